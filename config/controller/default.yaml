@@ -1,0 +1,44 @@
+# Controller gains. Paper values where the paper gives them (Section VI.A/B);
+# the RBF network's centres, widths, learning rate and initial weights are ours.
+kinematic: kanayama          # kanayama | positioning_pd
+torque: rbf                  # rbf | pd | ct
+xd_dot_tau_s: 0.02           # filter of X_d' (s)
+positioning_pd:              # eq. (4)-(6)
+  ks: 0.21
+  kth: 0.6
+  ksd: 0.01
+  kthd: 0.01
+  deriv_tau_s: 0.02
+  stop_radius_m: 0.01
+kanayama:
+  kx: 1.0
+  ky: 8.0
+  kth: 3.0
+rbf:                         # eq. (12)-(22)
+  gain_k: [1.5, 1.5]         # K
+  centres:                   # (v m/s, w rad/s), six units
+    - [-0.3, -1.0]
+    - [0.0, -1.0]
+    - [0.3, -1.0]
+    - [-0.3, 1.0]
+    - [0.0, 1.0]
+    - [0.3, 1.0]
+  widths: [0.3, 1.0]         # Gaussian widths per input (m/s, rad/s)
+  learning_rate: 50.0        # F = learning_rate * I
+  initial_weight: 0.0
+  sigma: 0.0                 # sigma-modification (0 = off)
+  weight_bound: 0.0          # projection bound on |W|_F (0 = off)
+  paper_sign: false          # true = the paper's printed (diverging) update sign
+pd:                          # dynamic PD baseline, Section VI.B
+  form: stable               # stable | literal (literal is unstable, see docs/paper.md)
+  kv: 0.8
+  kvd: 0.53
+  kw: 0.2
+  kwd: 0.01
+  deriv_tau_s: 0.02
+ct:
+  gain_k: [1.5, 1.5]
+limits:
+  torque_nm: 0.0             # 0 = the robot file's torque_limit_nm
+  wheel_speed_rad_s: 15.0
+  accel_m_s2: 0.0
