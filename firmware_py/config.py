@@ -113,7 +113,8 @@ def _convert(tp: Any, value: Any, meta: dict[str, Any], source: str, key: str) -
             raise ConfigError(source, key, f"must be a string, got {value!r}")
         allowed = meta.get("choices")
         if allowed and value not in allowed:
-            raise ConfigError(source, key, f"{value!r} is not allowed; choose one of {list(allowed)}")
+            raise ConfigError(source, key,
+                              f"{value!r} is not allowed; choose one of {list(allowed)}")
         return value
     if tp is Any:
         return value

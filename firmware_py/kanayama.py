@@ -45,4 +45,5 @@ class Kanayama:
         eth = wrap_angle(ref.heading - theta)
         self.e_x, self.e_y, self.e_theta = ex, ey, eth
         vr, g = ref.speed, self.g
-        return vr * math.cos(eth) + g.kx * ex, ref.turn_rate + vr * (g.ky * ey + g.kth * math.sin(eth))
+        vd = vr * math.cos(eth) + g.kx * ex
+        return vd, ref.turn_rate + vr * (g.ky * ey + g.kth * math.sin(eth))
