@@ -94,6 +94,10 @@ def _convert(tp: Any, value: Any, meta: dict[str, Any], source: str, key: str) -
         return tuple(
             _convert(a, v, meta, source, f"{key}[{i}]") for i, (a, v) in enumerate(zip(args, value))
         )
+    if origin is dict:
+        if not isinstance(value, dict):
+            raise ConfigError(source, key, f"must be a mapping, got {type(value).__name__}")
+        return dict(value)
     if tp is bool:
         if not isinstance(value, bool):
             raise ConfigError(source, key, f"must be true or false, got {value!r}")

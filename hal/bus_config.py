@@ -1,0 +1,72 @@
+"""Bus configuration (config/bus/*.yaml), shared by the HAL (host) and the SIL target.
+
+One file says how the controller reaches its two drives: which transport, which python-can
+interface and channel (anything python-can supports: ``remote``, ``socketcan``, ``pcan``,
+``kvaser``, ``slcan``, ``virtual`` ...; extra keyword arguments go through untouched), or
+which serial port and baud rate; the CAN node IDs and direction signs of the two wheels;
+and how the SIL target emulating those drives behaves.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+from firmware_py.config import ConfigError, choice, load, resolve, rng
+from sim_target.target_core import TargetSpec
+
+
+@dataclass(frozen=True, slots=True)
+class CanSpec:
+    #: python-can interface name; nothing interface-specific lives in our code.
+    interface: str = "remote"
+    #: python-can channel: "ws://127.0.0.1:54701/" for remote, "can0"/"vcan0" for socketcan.
+    channel: str = "ws://127.0.0.1:54701/"
+    bitrate: int = field(default=1_000_000, metadata=rng(10_000, 8_000_000))
+    #: Extra keyword arguments for ``can.Bus(...)``.
+    options: dict[str, Any] = field(default_factory=dict)
+    #: For ``rbfbot sil``: host a python-can-remote server on this port (127.0.0.1 only)
+    #: serving a python-can ``virtual`` bus; 0 = pick a free port.
+    remote_server_port: int = field(default=0, metadata=rng(0, 65535))
+
+
+@dataclass(frozen=True, slots=True)
+class SerialSpec:
+    #: Device path; empty = take it from the SIL target (``rbfbot sil``).
+    port: str = ""
+    baudrate: int = field(default=921_600, metadata=rng(1200, 12_000_000))
+    checksums: bool = True
+    #: Read timeout for one reply line, s.
+    reply_timeout_s: float = field(default=0.2, metadata=rng(0.001, 10.0))
+
+
+@dataclass(frozen=True, slots=True)
+class BusConfig:
+    transport: str = field(default="can", metadata=choice("can", "serial", "inprocess"))
+    #: CAN node ID (or serial axis number) of the right and the left wheel drive.
+    node_ids: tuple[int, int] = (0, 1)
+    #: +1, or -1 for a motor mounted so that positive turns roll its wheel backwards.
+    directions: tuple[int, int] = (1, -1)
+    #: Advance the plant one control period per sync message (SIL only).
+    lockstep: bool = True
+    connect_timeout_s: float = field(default=3.0, metadata=rng(0.0, 600.0))
+    arm_timeout_s: float = field(default=2.0, metadata=rng(0.0, 600.0))
+    #: Drive watchdog timeout the host configures / expects, s.
+    watchdog_timeout_s: float = field(default=0.1, metadata=rng(0.0, 10.0))
+    can: CanSpec = CanSpec()
+    serial: SerialSpec = SerialSpec()
+    target: TargetSpec = TargetSpec()
+
+    def validate(self, source: str, prefix: str) -> None:
+        for i, d in enumerate(self.directions):
+            if d not in (1, -1):
+                raise ConfigError(source, f"directions[{i}]", f"{d} is not allowed; use 1 or -1")
+        for i, n in enumerate(self.node_ids):
+            if not 0 <= n <= 63:
+                raise ConfigError(source, f"node_ids[{i}]", f"{n} is out of range; allowed [0, 63]")
+        if self.node_ids[0] == self.node_ids[1]:
+            raise ConfigError(source, "node_ids", "the two drives need different node IDs")
+
+
+def load_bus(name_or_path: str) -> BusConfig:
+    return load(BusConfig, resolve(name_or_path, "bus"))
