@@ -61,6 +61,8 @@ class ScenarioConfig:
     #: Override of the controller file's torque law; empty = keep it.
     torque: str = field(default="", metadata=choice("", "rbf", "pd", "ct"))
     start: StartSpec = StartSpec()
+    #: Further start poses for multi-start experiments (the set-point test, Fig. 5).
+    alt_starts: tuple[StartSpec, ...] = ()
     plant: PlantOptions = PlantOptions()
     encoder: EncoderSpec = EncoderSpec()
     events: tuple[EventSpec, ...] = ()
@@ -82,6 +84,9 @@ class Resolved:
     @property
     def period_s(self) -> float:
         return 1.0 / self.scenario.control_rate_hz
+
+    def with_start(self, start: StartSpec) -> Resolved:
+        return replace(self, scenario=replace(self.scenario, start=start))
 
     def with_laws(self, torque: str | None = None, kinematic: str | None = None) -> Resolved:
         c = self.controller

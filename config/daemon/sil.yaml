@@ -1,0 +1,39 @@
+# Control daemon for SIL over CAN (python-can-remote, see config/bus/can_remote.yaml), at
+# 500 Hz in lockstep with the SIL target. Start the target first (`rbfbot sil ...`), then
+# `rbfbot run --config config/daemon/sil.yaml`; watch it with `rbfbot monitor`.
+scenario: lemniscate          # robot, controller, start pose and the reference followed
+task: follow                  # follow | hold
+rate_hz: 500
+bus: can_remote
+transport: ""                 # "" = the bus file's (can); inprocess = no bus at all
+weights_dir: out/sil/weights  # checkpoint store (relative to the current directory)
+checkpoint_interval_s: 30
+keep_generations: 5
+warm_start: true
+command_socket: ""            # "" = $XDG_RUNTIME_DIR/rbfbot/command.sock or /tmp/rbfbot-$UID/
+telemetry_socket: ""
+socket_group: ""              # "" = owner only (0600); a group name = 0660 for that group
+telemetry_rate_hz: 20
+rms_window_s: 1.0
+rms_trend_len: 60
+run_log: out/sil/runlog.f64   # full-rate log; "" = off
+run_for_s: 0                  # 0 = until SIGTERM / SIGINT
+lockstep_timeout_s: 1.0
+exit_on_safe_stop: false
+realtime:
+  sched_fifo_priority: 0      # 1..99 to run SCHED_FIFO (needs CAP_SYS_NICE); 0 = off
+  cpu_affinity: []
+  mlockall: false
+  gc_freeze: true
+  gc_slack_us: 500
+  spin_us: 200
+safety:
+  heartbeat_timeout_s: 0.25   # the SIL target sends heartbeats every 0.1 s
+  feedback_stale_periods: 5
+  max_consecutive_overruns: 5
+  max_bus_errors: 0
+  require_closed_loop: true
+  closed_loop_state: 8
+  recovery: none              # none | rearm
+  rearm_delay_s: 1.0
+  max_rearms: 3

@@ -1,0 +1,355 @@
+"""Safety supervisor of the control daemon: a pure state machine (no I/O, no clock).
+
+States::
+
+    INIT -> CONNECTING -> ARMING -> RUNNING -> FAULT -> SAFE_STOP
+                            ^                    |
+                            +---- re-arm --------+     (recovery: rearm)
+
+Every cycle the loop calls :meth:`SafetySupervisor.check` after reading the drives, with
+the time, the drive state and the loop figures; it returns whether torque is allowed this
+cycle. :meth:`SafetySupervisor.check_output` does the same for the controller's output.
+Faults checked (each becomes a typed :class:`Fault` record):
+
+* ``drive_error``: a drive's heartbeat carries error bits (``axis_error != 0``);
+* ``axis_state``: a drive left closed-loop control while RUNNING (``require_closed_loop``);
+* ``heartbeat_timeout``: a drive's last heartbeat is older than ``heartbeat_timeout_s``;
+* ``feedback_stale``: encoder feedback older than ``feedback_stale_periods`` periods;
+* ``nonfinite_state`` / ``nonfinite_output``: NaN or inf in the state or the torques;
+* ``overruns``: more than ``max_consecutive_overruns`` overruns in a row;
+* ``bus_error``: the transport counted more than ``max_bus_errors`` bus errors since
+  arming, or the loop reported a transport exception (:meth:`report`).
+
+THE RULE: on any fault the next write is zero torque, then IDLE is requested, within the
+same cycle. The supervisor enforces the first half (``check`` returns False and
+:meth:`gate` zeroes the torques) and asks for the second (:attr:`idle_pending`); the loop
+writes the zero torques, requests IDLE and acknowledges with :meth:`idle_requested`.
+Then, per ``recovery``: ``none`` -> SAFE_STOP; ``rearm`` -> after ``rearm_delay_s``
+:meth:`poll_recovery` says to re-arm (state ARMING), at most ``max_rearms`` times, after
+which the next fault ends in SAFE_STOP. All times are passed in, in the loop's clock s.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from enum import Enum
+from typing import Any
+
+from firmware_py.config import choice, rng
+from hal.interface import DriveSet
+
+__all__ = ["Fault", "FaultKind", "LoopFigures", "SafetyConfig", "SafetyState",
+           "SafetySupervisor"]
+
+#: ODrive AXIS_STATE_CLOSED_LOOP_CONTROL.
+AXIS_CLOSED_LOOP = 8
+
+
+class SafetyState(str, Enum):
+    INIT = "INIT"
+    CONNECTING = "CONNECTING"
+    ARMING = "ARMING"
+    RUNNING = "RUNNING"
+    FAULT = "FAULT"
+    SAFE_STOP = "SAFE_STOP"
+
+
+class FaultKind(str, Enum):
+    DRIVE_ERROR = "drive_error"
+    AXIS_STATE = "axis_state"
+    HEARTBEAT_TIMEOUT = "heartbeat_timeout"
+    FEEDBACK_STALE = "feedback_stale"
+    NONFINITE_STATE = "nonfinite_state"
+    NONFINITE_OUTPUT = "nonfinite_output"
+    OVERRUNS = "overruns"
+    BUS_ERROR = "bus_error"
+    CONNECT_FAILED = "connect_failed"
+    ARM_FAILED = "arm_failed"
+
+
+@dataclass(frozen=True, slots=True)
+class SafetyConfig:
+    """Fault thresholds and the recovery policy (section ``safety`` of the daemon file)."""
+
+    #: A drive whose last heartbeat is older than this is lost, s.
+    heartbeat_timeout_s: float = field(default=0.25, metadata=rng(0.0, 60.0, lo_open=True))
+    #: Feedback older than this many control periods is stale.
+    feedback_stale_periods: int = field(default=5, metadata=rng(1, 1_000_000))
+    #: Fault when more overruns than this happen in a row.
+    max_consecutive_overruns: int = field(default=5, metadata=rng(0, 1_000_000))
+    #: Fault when the transport counted more bus errors than this since arming.
+    max_bus_errors: int = field(default=0, metadata=rng(0, 1_000_000))
+    #: Fault when a drive leaves closed-loop control while RUNNING.
+    require_closed_loop: bool = True
+    #: The axis state meaning closed-loop control (ODrive: 8).
+    closed_loop_state: int = field(default=AXIS_CLOSED_LOOP, metadata=rng(0, 255))
+    #: What to do after a fault: stay stopped (``none``) or re-arm (``rearm``).
+    recovery: str = field(default="none", metadata=choice("none", "rearm"))
+    #: Wait this long after requesting IDLE before re-arming, s.
+    rearm_delay_s: float = field(default=1.0, metadata=rng(0.0, 3600.0))
+    #: Re-arm at most this many times in the daemon's life.
+    max_rearms: int = field(default=3, metadata=rng(0, 1_000_000))
+
+
+@dataclass(frozen=True, slots=True)
+class Fault:
+    """One detected fault.
+
+    Attributes:
+        kind: what went wrong.
+        wheel: 0 right, 1 left, or None when not wheel-specific.
+        figures: the numbers behind it (ages in s, counts, error bits ...).
+        t_s: when it was detected, loop clock s.
+        message: one readable line.
+    """
+
+    kind: FaultKind
+    wheel: int | None
+    figures: dict[str, float]
+    t_s: float
+    message: str
+
+    def as_dict(self) -> dict[str, Any]:
+        """JSON-able form (for telemetry and logs)."""
+        return {"kind": self.kind.value, "wheel": self.wheel, "figures": dict(self.figures),
+                "t_s": self.t_s, "message": self.message}
+
+
+@dataclass(slots=True)
+class LoopFigures:
+    """What the loop tells the supervisor each cycle.
+
+    Attributes:
+        period_s: nominal control period, s.
+        consecutive_overruns: overruns in a row up to this cycle.
+    """
+
+    period_s: float
+    consecutive_overruns: int = 0
+
+
+_WHEEL = ("right", "left")
+
+
+class SafetySupervisor:
+    """See the module doc. Attributes of interest:
+
+    Attributes:
+        state: the current :class:`SafetyState`.
+        torque_allowed: the verdict of the latest ``check`` / ``check_output``.
+        idle_pending: the loop must write zero torque and then request IDLE.
+        faults: the most recent faults (bounded), oldest first; ``fault_count`` counts all.
+        rearms: re-arms done so far.
+        stop_requested: :meth:`request_stop` was called.
+        transitions: recent ``(t_s, from, to, reason)``.
+    """
+
+    def __init__(self, cfg: SafetyConfig | None = None, history: int = 64) -> None:
+        self.cfg = cfg or SafetyConfig()
+        self.state = SafetyState.INIT
+        self.torque_allowed = False
+        self.idle_pending = False
+        self.faults: deque[Fault] = deque(maxlen=history)
+        self.fault_count = 0
+        self.rearms = 0
+        self.stop_requested = False
+        self.transitions: deque[tuple[float, str, str, str]] = deque(maxlen=history)
+        self.idle_at_s = math.nan
+        self.running_since_s = math.nan
+        self._bus_base: int | None = None
+        self._reported: list[Fault] = []
+
+    # ------------------------------------------------------------------ transitions
+
+    def _go(self, t_s: float, to: SafetyState, reason: str) -> None:
+        if to is not self.state:
+            self.transitions.append((t_s, self.state.value, to.value, reason))
+            self.state = to
+
+    @property
+    def last_fault(self) -> Fault | None:
+        return self.faults[-1] if self.faults else None
+
+    def _record(self, f: Fault) -> None:
+        self.faults.append(f)
+        self.fault_count += 1
+
+    def _enter_fault(self, t_s: float, found: Sequence[Fault]) -> None:
+        for f in found:
+            self._record(f)
+        self.torque_allowed = False
+        self.idle_pending = True
+        self.running_since_s = math.nan
+        self._go(t_s, SafetyState.FAULT, found[0].kind.value)
+
+    def begin_connect(self, t_s: float) -> None:
+        """INIT -> CONNECTING."""
+        self._require(SafetyState.INIT, SafetyState.SAFE_STOP)
+        self.torque_allowed = False
+        self._go(t_s, SafetyState.CONNECTING, "connect")
+
+    def connected(self, t_s: float) -> None:
+        """CONNECTING -> ARMING (both drives seen)."""
+        self._require(SafetyState.CONNECTING)
+        self._go(t_s, SafetyState.ARMING, "connected")
+
+    def connect_failed(self, t_s: float, message: str) -> None:
+        """CONNECTING -> SAFE_STOP with a ``connect_failed`` fault (nothing was armed)."""
+        self._record(Fault(FaultKind.CONNECT_FAILED, None, {}, t_s, message))
+        self.torque_allowed = False
+        self._go(t_s, SafetyState.SAFE_STOP, FaultKind.CONNECT_FAILED.value)
+
+    def armed(self, t_s: float, bus_errors: int | None = None) -> None:
+        """ARMING -> RUNNING (both drives confirmed in closed loop); ``bus_errors`` is the
+        transport's bus-error count now (the baseline; default: at the first check)."""
+        self._require(SafetyState.ARMING)
+        self._bus_base = bus_errors
+        self.running_since_s = t_s
+        self._go(t_s, SafetyState.RUNNING, "armed")
+
+    def arm_failed(self, t_s: float, message: str) -> None:
+        """ARMING -> FAULT with an ``arm_failed`` fault; IDLE is requested again."""
+        self._require(SafetyState.ARMING)
+        self._enter_fault(t_s, [Fault(FaultKind.ARM_FAILED, None, {}, t_s, message)])
+
+    def _require(self, *states: SafetyState) -> None:
+        if self.state not in states:
+            allowed = ", ".join(s.value for s in states)
+            raise RuntimeError(f"safety: not allowed in state {self.state.value} "
+                               f"(needs {allowed})")
+
+    def request_stop(self, t_s: float, reason: str = "stop requested") -> None:
+        """Any state -> SAFE_STOP: zero torque from now on, IDLE requested if armed."""
+        self.stop_requested = True
+        self.torque_allowed = False
+        if self.state in (SafetyState.ARMING, SafetyState.RUNNING, SafetyState.FAULT):
+            self.idle_pending = True
+        self._go(t_s, SafetyState.SAFE_STOP, reason)
+
+    def report(self, t_s: float, kind: FaultKind, message: str, wheel: int | None = None,
+               **figures: float) -> None:
+        """A fault found by the loop itself (e.g. a transport exception); it is acted on at
+        the next :meth:`check` or :meth:`check_output` of this cycle, or at once here if the
+        loop is RUNNING."""
+        f = Fault(kind, wheel, dict(figures), t_s, message)
+        if self.state is SafetyState.RUNNING:
+            self._enter_fault(t_s, [f])
+        else:
+            self._record(f)
+
+    def idle_requested(self, t_s: float) -> None:
+        """The loop wrote zero torque and requested IDLE."""
+        self.idle_pending = False
+        self.idle_at_s = t_s
+        if self.state is SafetyState.FAULT and not self._can_rearm():
+            self._go(t_s, SafetyState.SAFE_STOP,
+                     "no recovery" if self.cfg.recovery == "none" else "re-arms used up")
+
+    def _can_rearm(self) -> bool:
+        return (self.cfg.recovery == "rearm" and self.rearms < self.cfg.max_rearms
+                and not self.stop_requested)
+
+    def poll_recovery(self, t_s: float) -> bool:
+        """True (and state ARMING) when the loop should clear errors and re-arm now."""
+        if (self.state is not SafetyState.FAULT or self.idle_pending
+                or not self._can_rearm() or t_s - self.idle_at_s < self.cfg.rearm_delay_s):
+            return False
+        self.rearms += 1
+        self._go(t_s, SafetyState.ARMING, f"re-arm {self.rearms}/{self.cfg.max_rearms}")
+        return True
+
+    # ------------------------------------------------------------------ per cycle
+
+    def check(self, t_s: float, drives: DriveSet, values: Sequence[float] = (),
+              loop: LoopFigures | None = None) -> bool:
+        """Fault checks of one cycle (see the module doc); True = torque allowed.
+
+        ``values`` are further state figures that must be finite (pose, body speeds);
+        the wheel feedback in ``drives`` is always checked.
+        """
+        if self.state is not SafetyState.RUNNING:
+            self.torque_allowed = False
+            return False
+        found = self._faults_in(t_s, drives, values, loop)
+        if found:
+            self._enter_fault(t_s, found)
+            return False
+        self.torque_allowed = True
+        return True
+
+    def check_output(self, t_s: float, tau_r_nm: float, tau_l_nm: float,
+                     ok: bool = True) -> bool:
+        """The controller's torques (Nm) must be finite (``ok`` False = the torque guard
+        found a non-finite value); True = torque allowed."""
+        if not self.torque_allowed or self.state is not SafetyState.RUNNING:
+            self.torque_allowed = False
+            return False
+        if ok and math.isfinite(tau_r_nm) and math.isfinite(tau_l_nm):
+            return True
+        self._enter_fault(t_s, [Fault(FaultKind.NONFINITE_OUTPUT, None,
+                                      {"tau_r_nm": tau_r_nm, "tau_l_nm": tau_l_nm}, t_s,
+                                      "non-finite torque output from the controller")])
+        return False
+
+    def gate(self, tau_r_nm: float, tau_l_nm: float) -> tuple[float, float]:
+        """The torques to write: as given when allowed, else (0, 0)."""
+        if self.torque_allowed:
+            return tau_r_nm, tau_l_nm
+        return 0.0, 0.0
+
+    def _faults_in(self, t_s: float, drives: DriveSet, values: Sequence[float],
+                   loop: LoopFigures | None) -> list[Fault]:
+        cfg = self.cfg
+        found: list[Fault] = []
+        for i in (0, 1):
+            st = drives.status[i]
+            name = _WHEEL[i]
+            if st.axis_error:
+                found.append(Fault(FaultKind.DRIVE_ERROR, i, {"axis_error": st.axis_error,
+                                                              "axis_state": st.axis_state},
+                                   t_s, f"{name} drive reports error 0x{st.axis_error:x}"))
+            elif cfg.require_closed_loop and st.axis_state != cfg.closed_loop_state:
+                found.append(Fault(FaultKind.AXIS_STATE, i, {"axis_state": st.axis_state},
+                                   t_s, f"{name} drive left closed loop (state "
+                                        f"{st.axis_state})"))
+            hb_age = t_s - st.stamp_s
+            if hb_age > cfg.heartbeat_timeout_s:
+                found.append(Fault(FaultKind.HEARTBEAT_TIMEOUT, i,
+                                   {"age_s": hb_age, "limit_s": cfg.heartbeat_timeout_s}, t_s,
+                                   f"{name} drive heartbeat is {hb_age:.3f} s old"))
+        if loop is not None:
+            limit = cfg.feedback_stale_periods * loop.period_s
+            for i in (0, 1):
+                age = drives.feedback[i].age_s(t_s)
+                if age > limit:
+                    found.append(Fault(FaultKind.FEEDBACK_STALE, i,
+                                       {"age_s": age, "limit_s": limit}, t_s,
+                                       f"{_WHEEL[i]} feedback is {age:.4f} s old"))
+            if loop.consecutive_overruns > cfg.max_consecutive_overruns:
+                found.append(Fault(FaultKind.OVERRUNS, None,
+                                   {"consecutive": loop.consecutive_overruns,
+                                    "limit": cfg.max_consecutive_overruns}, t_s,
+                                   f"{loop.consecutive_overruns} overruns in a row"))
+        for i in (0, 1):
+            fb = drives.feedback[i]
+            if not (math.isfinite(fb.pos_turns) and math.isfinite(fb.vel_turns_s)):
+                found.append(Fault(FaultKind.NONFINITE_STATE, i,
+                                   {"pos_turns": fb.pos_turns, "vel_turns_s": fb.vel_turns_s},
+                                   t_s, f"{_WHEEL[i]} feedback is not finite"))
+        for j, v in enumerate(values):
+            if not math.isfinite(v):
+                found.append(Fault(FaultKind.NONFINITE_STATE, None, {"index": j, "value": v},
+                                   t_s, f"state value {j} is not finite ({v!r})"))
+                break
+        bus_errors = drives.stats.bus_errors
+        if self._bus_base is None:
+            self._bus_base = bus_errors
+        new = bus_errors - self._bus_base
+        if new > cfg.max_bus_errors:
+            found.append(Fault(FaultKind.BUS_ERROR, None,
+                               {"bus_errors": new, "limit": cfg.max_bus_errors}, t_s,
+                               f"{new} bus errors since arming"))
+        return found
