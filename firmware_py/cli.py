@@ -106,7 +106,8 @@ def build_parser() -> argparse.ArgumentParser:
     from firmware_py.weights_cli import add_weights_subparser
 
     add_weights_subparser(sub)
-    for mod, fn in (("sim_target.main", "add_sim_subparser"), ("firmware_py.sil", "add_sil_subparser"),
+    for mod, fn in (("sim_target.main", "add_sim_subparser"),
+                    ("firmware_py.sil", "add_sil_subparser"),
                     ("firmware_py.daemon.cli", "add_daemon_subparsers")):
         try:
             module = __import__(mod, fromlist=[fn])

@@ -106,8 +106,9 @@ def exp_reboot(folder: Path | None = None) -> tuple[dict[str, Any], dict[str, Ru
                      "peak_torque_nm": r.summary["peak_torque_nm"]}
     out["weights_loaded_exactly"] = bool(np.array_equal(loaded.weights, cold.stack.rbf.weights
                                                         if cold.stack.rbf else None))
-    out["warm_over_cold_first_10s"] = out["warm"]["rms_first_10s_m"] / out["cold"]["rms_first_10s_m"]
-    out["warm_over_cold_whole"] = out["warm"]["rms_whole_run_m"] / out["cold"]["rms_whole_run_m"]
+    w, c = out["warm"], out["cold"]
+    out["warm_over_cold_first_10s"] = w["rms_first_10s_m"] / c["rms_first_10s_m"]
+    out["warm_over_cold_whole"] = w["rms_whole_run_m"] / c["rms_whole_run_m"]
     return out, {"cold": cold, "warm": warm}
 
 
@@ -152,7 +153,8 @@ def results_table(s: dict[str, Any]) -> Table:
         p = pay[k]["payload"]
         t.add_row("4 payload +60 %" if k == "rbf" else "", k.upper(),
                   "RMS before / after the change (ratio)",
-                  f"{_fmt(p['rms_before_m'], ' mm', 1e3, 2)} / {_fmt(p['rms_after_m'], ' mm', 1e3, 2)}"
+                  f"{_fmt(p['rms_before_m'], ' mm', 1e3, 2)} / "
+                  f"{_fmt(p['rms_after_m'], ' mm', 1e3, 2)}"
                   f" ({p['ratio_after_before']:.2f})", "< 2 x" if k == "rbf" else "")
     rb = s["reboot"]
     for k in ("cold", "warm"):

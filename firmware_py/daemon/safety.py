@@ -35,7 +35,7 @@ import math
 from collections import deque
 from collections.abc import Sequence
 from dataclasses import dataclass, field
-from enum import Enum
+from enum import StrEnum
 from typing import Any
 
 from firmware_py.config import choice, rng
@@ -48,7 +48,7 @@ __all__ = ["Fault", "FaultKind", "LoopFigures", "SafetyConfig", "SafetyState",
 AXIS_CLOSED_LOOP = 8
 
 
-class SafetyState(str, Enum):
+class SafetyState(StrEnum):
     INIT = "INIT"
     CONNECTING = "CONNECTING"
     ARMING = "ARMING"
@@ -57,7 +57,7 @@ class SafetyState(str, Enum):
     SAFE_STOP = "SAFE_STOP"
 
 
-class FaultKind(str, Enum):
+class FaultKind(StrEnum):
     DRIVE_ERROR = "drive_error"
     AXIS_STATE = "axis_state"
     HEARTBEAT_TIMEOUT = "heartbeat_timeout"
