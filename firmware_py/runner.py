@@ -94,8 +94,15 @@ def make_inprocess(res: Resolved) -> tuple[Plant, InProcessDrives]:
 
 def run_loop(res: Resolved, drives: WheelDrives, stack: ControlStack,
              truth: Callable[[], tuple[float, float, float]] | None = None,
-             on_step: Callable[[int], None] | None = None) -> np.ndarray:
-    """The fixed-period lockstep loop; returns the full-rate record."""
+             on_step: Callable[[int], None] | None = None, realtime: bool = False,
+             timing: dict[str, float] | None = None) -> np.ndarray:
+    """The fixed-period loop; returns the full-rate record.
+
+    Lockstep (default): time is k dt, each cycle waits for the feedback of the previous
+    sync. Real time: absolute deadlines t0 + k dt on the monotonic clock, feedback is polled
+    without blocking, and the control step gets the measured period; an overrun is counted
+    in ``timing`` and its missed deadlines are skipped (phase kept).
+    """
     sc = res.scenario
     dt = res.period_s
     n = int(round(sc.duration_s / dt))
@@ -106,13 +113,32 @@ def run_loop(res: Resolved, drives: WheelDrives, stack: ControlStack,
     kin = stack.kinematic
     rbf = stack.rbf
     fb = drives.state.feedback
+    t0 = time.monotonic()
+    t_prev = -dt
+    overruns = 0
+    next_k = 0
     for k in range(n):
-        t = k * dt
-        drives.wait_feedback(t, k, 1.0)
+        if realtime:
+            if k < next_k:
+                continue
+            deadline = t0 + k * dt
+            slack = deadline - time.monotonic()
+            if slack > 0:
+                time.sleep(slack)
+            t = time.monotonic() - t0
+            if t > (k + 1) * dt:  # overran: skip the missed deadlines, keep the phase
+                overruns += 1
+                next_k = int(t / dt) + 1
+            drives.poll(t)
+        else:
+            t = k * dt
+            drives.wait_feedback(t, k, 1.0)
+        step_dt = t - t_prev
+        t_prev = t
         odo.update(fb[RIGHT].pos_turns, fb[LEFT].pos_turns, fb[RIGHT].vel_turns_s,
                    fb[LEFT].vel_turns_s)
         ref.sample(t, rs)
-        o = stack.step(odo.x, odo.y, odo.theta, odo.v, odo.w, rs, dt)
+        o = stack.step(odo.x, odo.y, odo.theta, odo.v, odo.w, rs, step_dt)
         drives.send_torques(o.tau_r, o.tau_l)
         row = rec[k]
         row[0:14] = (t, odo.x, odo.y, odo.theta, rs.x, rs.y, rs.x - odo.x, rs.y - odo.y,
@@ -124,15 +150,21 @@ def run_loop(res: Resolved, drives: WheelDrives, stack: ControlStack,
         row[16] = rbf.weight_norm if rbf is not None else 0.0
         if truth is not None:
             row[17:20] = truth()
-        drives.sync(k)
+        if not realtime:
+            drives.sync(k)
         if on_step is not None:
             on_step(k)
+    if timing is not None:
+        timing["overruns"] = overruns
+        timing["wall_s"] = time.monotonic() - t0
+    if realtime:  # rows of skipped cycles stay NaN: drop them
+        rec = rec[~np.isnan(rec[:, 0])]
     return rec
 
 
 def run_scenario(res: Resolved, torque: str | None = None, kinematic: str | None = None,
                  initial_weights: weights_file.RbfWeights | None = None,
-                 drives: WheelDrives | None = None) -> RunResult:
+                 drives: WheelDrives | None = None, realtime: bool = False) -> RunResult:
     """Run one scenario; in-process unless a connected, armed ``drives`` is given."""
     res = res.with_laws(torque, kinematic)
     stack = ControlStack(res.controller, res.nominal, res.true_robot,
@@ -155,7 +187,8 @@ def run_scenario(res: Resolved, torque: str | None = None, kinematic: str | None
             return plant.pose
 
     t0 = time.perf_counter()
-    rec = run_loop(res, drives, stack, truth)
+    timing: dict[str, float] = {}
+    rec = run_loop(res, drives, stack, truth, realtime=realtime, timing=timing)
     wall = time.perf_counter() - t0
     has_truth = truth is not None
     names = COLUMNS if has_truth else tuple(c for c in COLUMNS if c not in TRUTH_COLUMNS)
@@ -165,6 +198,8 @@ def run_scenario(res: Resolved, torque: str | None = None, kinematic: str | None
                "kinematic_law": res.controller.kinematic,
                "control_rate_hz": res.scenario.control_rate_hz,
                "duration_s": res.scenario.duration_s, "warm_start": initial_weights is not None,
+               "realtime": realtime, "overruns": int(timing.get("overruns", 0)),
+               "drive_stats": drives.state.stats.as_dict(),
                **summary, "wall_s": wall,
                "step_cost_us": wall / max(1, rec.shape[0]) * 1e6}
     if stack.rbf is not None:

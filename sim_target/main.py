@@ -1,0 +1,247 @@
+"""``rbfbot sim``: run the SIL target (two emulated ODrives on the simulated plant).
+
+The lead wires :func:`add_sim_subparser` / :func:`run_sim` into ``firmware_py.cli``; until
+then (and for tests that need a real child process) ``python -m sim_target.main [options]``
+runs the same thing with the same options.
+
+Examples::
+
+    python -m sim_target.main --bus can --channel ws://127.0.0.1:54701/
+    python -m sim_target.main --bus serial --pty-file /tmp/rbfbot.pty
+    python -m sim_target.main --bus can --realtime --fault drive_error:right@5.0 \\
+        --fault heartbeat_stop:left@3.0 --max-seconds 10
+
+Exit status: 0 after SIGTERM/SIGINT, ``--max-seconds`` or (serial) the host closing the
+port; 1 if the transport cannot be opened or fails; 2 for a configuration error.
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import math
+import signal
+import sys
+import time
+from types import FrameType
+from typing import Any
+
+import can
+
+from firmware_py.config import ConfigError
+from firmware_py.scenario import Resolved, load_scenario
+from hal.bus_config import BusConfig, load_bus
+from sim_target.can_target import (
+    BusLostError,
+    CanTarget,
+    FaultSpec,
+    TargetFrontEnd,
+    parse_fault,
+)
+from sim_target.serial_target import SerialTarget
+from sim_target.target_core import TargetCore
+
+__all__ = ["DEFAULT_BUS_CONFIGS", "add_sim_arguments", "add_sim_subparser", "main", "run_sim"]
+
+log = logging.getLogger("sim_target.main")
+
+DEFAULT_BUS_CONFIGS = {"can": "can_remote", "serial": "serial_pty"}
+"""Bus file (config/bus/<name>.yaml) used per transport when ``--bus-config`` is not given."""
+
+_LOG_LEVELS = ("DEBUG", "INFO", "WARNING", "ERROR")
+
+
+def add_sim_arguments(parser: argparse.ArgumentParser) -> None:
+    """Add the options of ``rbfbot sim`` to ``parser``."""
+    parser.add_argument(
+        "--bus", choices=("can", "serial"), default=None,
+        help="transport (default: the bus file's, else can)")
+    parser.add_argument(
+        "--bus-config", metavar="NAME|PATH", default=None,
+        help="bus file: a name in config/bus/ or a path (default: can_remote for CAN, "
+             "serial_pty for serial)")
+    parser.add_argument(
+        "--scenario", metavar="NAME|PATH", default="lemniscate",
+        help="scenario: plant start pose, events, encoder and control rate "
+             "(default: lemniscate)")
+    parser.add_argument(
+        "--channel", metavar="URL", default=None,
+        help="override the python-can channel of the bus file, e.g. ws://127.0.0.1:PORT/")
+    parser.add_argument(
+        "--realtime", action="store_true",
+        help="advance on the wall clock (default: lockstep, one period per SYNC / 'y' line)")
+    parser.add_argument(
+        "--pty-file", metavar="PATH", default=None,
+        help="serial: also write the pty slave path to this file (atomically)")
+    parser.add_argument(
+        "--fault", metavar="SPEC", action="append", default=[],
+        help="inject a fault at a simulated time, KIND:AXIS[:BITS][@SECONDS] with KIND "
+             "drive_error|heartbeat_stop|feedback_freeze and AXIS right|left, e.g. "
+             "drive_error:right@5.0 (repeatable; heartbeat_stop is CAN only)")
+    parser.add_argument(
+        "--max-seconds", metavar="S", type=float, default=None,
+        help="exit after S seconds of simulated time (default: run until SIGTERM/SIGINT)")
+    parser.add_argument(
+        "--log-level", choices=_LOG_LEVELS, default="INFO", type=str.upper,
+        help="logging level on stderr (default: INFO)")
+
+
+def add_sim_subparser(subparsers: Any) -> argparse.ArgumentParser:
+    """Register the ``sim`` subcommand on an ``argparse`` subparsers object.
+
+    Sets ``func=run_sim`` as the parser default; returns the new parser.
+    """
+    parser = subparsers.add_parser(
+        "sim", help="run the SIL target (emulated ODrives on the simulated plant)",
+        description=__doc__.split("\n\n")[0] if __doc__ else None)
+    add_sim_arguments(parser)
+    parser.set_defaults(func=run_sim)
+    return parser
+
+
+def _bus_config(args: argparse.Namespace) -> BusConfig:
+    """The bus file chosen by ``--bus`` / ``--bus-config`` (raises ConfigError)."""
+    if args.bus_config:
+        cfg = load_bus(args.bus_config)
+        if args.bus is not None and args.bus != cfg.transport:
+            raise ConfigError(args.bus_config, "transport",
+                              f"is {cfg.transport!r} but --bus {args.bus} was given")
+    else:
+        cfg = load_bus(DEFAULT_BUS_CONFIGS[args.bus or "can"])
+    if cfg.transport not in DEFAULT_BUS_CONFIGS:
+        raise ConfigError(args.bus_config or "", "transport",
+                          f"{cfg.transport!r} cannot be served by the SIL target; use can or "
+                          "serial")
+    return cfg
+
+
+def _faults(args: argparse.Namespace, transport: str) -> list[FaultSpec]:
+    faults = [parse_fault(text) for text in args.fault]
+    for f in faults:
+        if f.kind == "heartbeat_stop" and transport != "can":
+            raise ValueError(f"{f}: the ASCII protocol has no heartbeats")
+    return faults
+
+
+def _open_can(cfg: BusConfig, channel: str, stop: list[bool]) -> can.BusABC:
+    """Open the python-can bus, retrying refused connections for ``connect_timeout_s``."""
+    deadline = time.monotonic() + cfg.connect_timeout_s
+    while True:
+        try:
+            return can.Bus(interface=cfg.can.interface, channel=channel,
+                           bitrate=cfg.can.bitrate, **cfg.can.options)
+        except OSError as exc:  # e.g. the python-can-remote server is not up yet
+            if stop[0] or time.monotonic() >= deadline:
+                raise
+            log.debug("CAN bus not reachable yet (%s); retrying", exc)
+            time.sleep(0.1)
+
+
+def run_sim(args: argparse.Namespace) -> int:
+    """Run the SIL target as ``args`` (from :func:`add_sim_arguments`) say; exit status."""
+    level = getattr(logging, str(args.log_level).upper(), logging.INFO)
+    logging.basicConfig(level=level, stream=sys.stderr,
+                        format="%(asctime)s %(levelname)s %(name)s: %(message)s")
+    logging.getLogger("sim_target").setLevel(level)
+    try:
+        cfg = _bus_config(args)
+        res = load_scenario(args.scenario)
+        faults = _faults(args, cfg.transport)
+        if args.max_seconds is not None and not (
+                math.isfinite(args.max_seconds) and args.max_seconds > 0.0):
+            raise ValueError(f"--max-seconds must be a finite number > 0, "
+                             f"got {args.max_seconds!r}")
+    except ConfigError as exc:
+        print(f"rbfbot sim: configuration error: {exc}", file=sys.stderr)
+        return 2
+    except ValueError as exc:
+        print(f"rbfbot sim: {exc}", file=sys.stderr)
+        return 2
+
+    stop = [False]
+    holder: list[TargetFrontEnd] = []
+
+    def on_signal(signum: int, _frame: FrameType | None) -> None:
+        stop[0] = True
+        for t in holder:
+            t.request_stop()
+
+    previous: dict[int, Any] = {}
+    for sig in (signal.SIGTERM, signal.SIGINT):
+        try:
+            previous[sig] = signal.signal(sig, on_signal)
+        except ValueError:  # not the main thread: the caller handles signals
+            pass
+    try:
+        return _serve(args, cfg, res, faults, stop, holder)
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+
+
+def _serve(args: argparse.Namespace, cfg: BusConfig, res: Resolved, faults: list[FaultSpec],
+           stop: list[bool], holder: list[TargetFrontEnd]) -> int:
+    lockstep = cfg.lockstep and not args.realtime
+    mode = "lockstep" if lockstep else "realtime"
+    core = TargetCore(res, cfg.target, cfg.node_ids, cfg.directions)
+    target: CanTarget | SerialTarget
+    if cfg.transport == "can":
+        channel = args.channel or cfg.can.channel
+        try:
+            bus = _open_can(cfg, channel, stop)
+        except Exception as exc:  # any failure to reach the bus is fatal here
+            print(f"rbfbot sim: cannot open CAN bus {cfg.can.interface}:{channel}: {exc}",
+                  file=sys.stderr)
+            return 1
+        target = CanTarget(core, bus, res.period_s, lockstep)
+        where = f"interface={cfg.can.interface} channel={channel}"
+    else:
+        if args.channel:
+            log.warning("--channel is ignored for the serial transport")
+        try:
+            target = SerialTarget(core, None, res.period_s, lockstep, cfg.serial.checksums)
+        except OSError as exc:
+            print(f"rbfbot sim: cannot open a pty: {exc}", file=sys.stderr)
+            return 1
+        where = (f"pty={target.slave_path} "
+                 f"checksums={'required' if cfg.serial.checksums else 'optional'}")
+    holder.append(target)
+    if stop[0]:
+        target.request_stop()
+    try:
+        for f in faults:
+            target.schedule_fault(f)
+        log.info(
+            "rbfbot sim: bus=%s %s scenario=%s mode=%s period=%g s node_ids=%s "
+            "(right, left) directions=%s faults=[%s]",
+            cfg.transport, where, res.scenario.name, mode, res.period_s,
+            tuple(cfg.node_ids), tuple(cfg.directions), ", ".join(str(f) for f in faults))
+        if isinstance(target, SerialTarget):
+            try:
+                target.publish_path(args.pty_file)
+            except OSError as exc:
+                print(f"rbfbot sim: cannot write --pty-file {args.pty_file}: {exc}",
+                      file=sys.stderr)
+                return 1
+        try:
+            reason = target.run(args.max_seconds)
+        except BusLostError as exc:
+            print(f"rbfbot sim: {exc}", file=sys.stderr)
+            return 1
+        log.info("rbfbot sim: stopping (%s) %s", reason, target.stats())
+        return 0
+    finally:
+        target.close()
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``python -m sim_target.main``: the ``sim`` options without a subcommand."""
+    parser = argparse.ArgumentParser(
+        prog="python -m sim_target.main",
+        description="Run the SIL target (same options as 'rbfbot sim').")
+    add_sim_arguments(parser)
+    return run_sim(parser.parse_args(argv))
+
+
+if __name__ == "__main__":
+    sys.exit(main())
