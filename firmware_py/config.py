@@ -132,9 +132,9 @@ def build(cls: type[T], data: dict[str, Any] | None, source: str, prefix: str = 
         raise ConfigError(source, prefix, f"must be a mapping, got {type(data).__name__}")
     hints = typing.get_type_hints(cls)
     fields = {f.name: f for f in dataclasses.fields(cls) if f.init}
-    unknown = sorted(set(data) - set(fields))
+    unknown = sorted(str(k) for k in set(data) - set(fields))
     if unknown:
-        where = f"{prefix}.{unknown[0]}" if prefix else str(unknown[0])
+        where = f"{prefix}.{unknown[0]}" if prefix else unknown[0]
         raise ConfigError(source, where, f"unknown key; allowed keys: {sorted(fields)}")
     kwargs: dict[str, Any] = {}
     for name, f in fields.items():
@@ -166,6 +166,8 @@ def read_yaml(path: Path) -> dict[str, Any]:
         text = Path(path).read_text(encoding="utf-8")
     except OSError as exc:
         raise ConfigError(source, "", f"cannot read file: {exc.strerror}") from exc
+    except UnicodeDecodeError as exc:
+        raise ConfigError(source, "", f"not UTF-8 text: {exc.reason} at byte {exc.start}") from exc
     try:
         data = yaml.safe_load(text)
     except yaml.YAMLError as exc:

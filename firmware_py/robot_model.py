@@ -100,4 +100,5 @@ def wheels_from_body(v_m_s: float, w_rad_s: float, r: float, track: float
 
 def wrap_angle(a: float) -> float:
     """Wrap an angle in rad into [-pi, pi)."""
-    return (a + math.pi) % (2.0 * math.pi) - math.pi
+    w = (a + math.pi) % (2.0 * math.pi) - math.pi
+    return -math.pi if w >= math.pi else w  # the modulo can round up to exactly 2 pi

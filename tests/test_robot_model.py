@@ -190,8 +190,5 @@ def test_wrap_angle_edge_values(a: float) -> None:
     _assert_wrapped(a)
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "source bug: wrap_angle(x) for x just below -pi (e.g. nextafter(-pi, -inf)) returns "
-    "+pi, outside the documented [-pi, pi): (x + pi) % 2pi rounds up to exactly 2pi"))
 def test_wrap_angle_just_below_minus_pi() -> None:
     _assert_wrapped(math.nextafter(-math.pi, -10.0))
