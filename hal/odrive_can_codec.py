@@ -358,6 +358,7 @@ CanMessage: TypeAlias = (
 
 REQUESTABLE: Final[frozenset[Cmd]] = frozenset(
     {
+        Cmd.HEARTBEAT,  # our SIL answers it; the HAL asks only in lockstep (no real drive)
         Cmd.GET_ERROR,
         Cmd.GET_ENCODER_ESTIMATES,
         Cmd.GET_IQ,

@@ -520,7 +520,9 @@ class CanTarget(TargetFrontEnd):
         self.requests += 1
         ax = self.core.axes[idx]
         reply: codec.CanMessage
-        if cmd == codec.Cmd.GET_ENCODER_ESTIMATES:
+        if cmd == codec.Cmd.HEARTBEAT:  # the host asks while lockstep time stands still
+            reply = codec.Heartbeat(*ax.heartbeat())
+        elif cmd == codec.Cmd.GET_ENCODER_ESTIMATES:
             reply = codec.EncoderEstimates(*self.feedback(idx))
         elif cmd == codec.Cmd.GET_ERROR:
             reply = codec.GetError(ax.errors, ax.disarm_reason)

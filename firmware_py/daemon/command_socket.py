@@ -104,6 +104,9 @@ def parse_request(line: bytes | str) -> Request:
         raise RequestError(f"cmd: {cmd!r} is not allowed; choose one of {sorted(_KINDS)}")
     fields = {k: v for k, v in doc.items() if k != "cmd"}
     try:
+        if cmd == "follow" and isinstance(fields.get("reference"), dict):
+            # Built on its own first, so an error names the nested key (reference.xyz).
+            build(ReferenceSpec, fields["reference"], SOURCE, "reference")
         return build(_KINDS[cmd], fields, SOURCE)
     except ConfigError as exc:
         raise RequestError(f"{cmd}: {exc.key or '<top>'}: {exc.message}") from None

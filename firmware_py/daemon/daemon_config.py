@@ -145,4 +145,9 @@ def default_socket_dir() -> Path:
 
 def load_daemon_config(name_or_path: str | os.PathLike[str]) -> DaemonConfig:
     """Load a daemon file: a path, or a name in config/daemon (raises ConfigError)."""
-    return cfgmod.load(DaemonConfig, cfgmod.resolve(str(name_or_path), "daemon"))
+    path = cfgmod.resolve(str(name_or_path), "daemon")
+    data = cfgmod.read_yaml(path)
+    if isinstance(data.get("reference"), dict):
+        # Built on its own first, so an error names the nested key (reference.xyz).
+        cfgmod.build(ReferenceSpec, data["reference"], str(path), "reference")
+    return cfgmod.build(DaemonConfig, data, str(path))

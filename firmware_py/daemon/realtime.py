@@ -25,8 +25,8 @@ from dataclasses import dataclass, field
 
 from firmware_py.daemon.daemon_config import RealtimeOptions
 
-__all__ = ["GcInSlack", "RealtimeReport", "apply_realtime", "freeze_gc", "lock_memory",
-           "set_affinity", "set_fifo", "unfreeze_gc"]
+__all__ = ["GcInSlack", "RealtimeReport", "apply_realtime", "collect_in_slack", "freeze_gc",
+           "lock_memory", "set_affinity", "set_fifo", "unfreeze_gc"]
 
 log = logging.getLogger("rbfbot.realtime")
 
@@ -102,6 +102,14 @@ def unfreeze_gc() -> None:
     gc.enable()
 
 
+def collect_in_slack(slack_s: float, budget_s: float) -> bool:
+    """``gc.collect(0)`` if the cycle's slack (s) is at least ``budget_s`` (s); True if run."""
+    if slack_s < budget_s:
+        return False
+    gc.collect(0)
+    return True
+
+
 class GcInSlack:
     """Young-generation collections only when a cycle has at least ``budget_s`` of slack.
 
@@ -122,10 +130,9 @@ class GcInSlack:
         """Run ``gc.collect(0)`` if enabled and ``slack_s`` >= the budget; True if it ran."""
         if not self.enabled:
             return False
-        if slack_s < self.budget_s:
+        if not collect_in_slack(slack_s, self.budget_s):
             self.skipped += 1
             return False
-        gc.collect(0)
         self.collections += 1
         return True
 

@@ -54,10 +54,7 @@ def jsonable(obj: Any) -> Any:
         return {str(k): jsonable(v) for k, v in obj.items()}
     if isinstance(obj, list | tuple):
         return [jsonable(v) for v in obj]
-    item = getattr(obj, "item", None)  # numpy scalar
-    if callable(item):
-        return jsonable(item())
-    tolist = getattr(obj, "tolist", None)  # numpy array
+    tolist = getattr(obj, "tolist", None)  # numpy array or scalar
     if callable(tolist):
         return jsonable(tolist())
     return str(obj)
@@ -92,11 +89,24 @@ def _group_id(group: str) -> int:
         raise ValueError(f"no such group {group!r}") from None
 
 
+def _check_parent(parent: Path) -> None:
+    """Refuse a socket folder someone else controls: owned by another user (not root), or
+    writable by others without the sticky bit."""
+    st = os.stat(parent)
+    if st.st_uid not in (os.getuid(), 0):
+        raise PermissionError(errno.EPERM, f"socket folder {parent} belongs to uid "
+                                           f"{st.st_uid}, not to this user")
+    if st.st_mode & stat.S_IWOTH and not st.st_mode & stat.S_ISVTX:
+        raise PermissionError(errno.EPERM, f"socket folder {parent} is writable by anyone")
+
+
 def bind_unix_listener(path: Path, group: str = "", backlog: int = 16) -> socket.socket:
     """A non-blocking listening Unix stream socket at ``path``, mode 0600 (0660 + chgrp
     when ``group`` is given).
 
-    The parent folder is created (mode 0700, or 0750 with the group) if missing. A stale
+    The parent folder is created (mode 0700, or 0750 with the group) if missing; an
+    existing one must belong to this user or root and not be writable by others (unless
+    sticky, like /tmp). A stale
     socket file left by a dead process is replaced; a live one (something accepts a
     connection on it) is an error, as is a non-socket file at ``path``.
 
@@ -112,6 +122,8 @@ def bind_unix_listener(path: Path, group: str = "", backlog: int = 16) -> socket
         if gid >= 0:
             os.chown(parent, -1, gid)
             os.chmod(parent, 0o750)
+    else:
+        _check_parent(parent)
     if os.path.lexists(path):
         if not _is_socket(path):
             raise OSError(errno.EEXIST, f"{path} exists and is not a socket")

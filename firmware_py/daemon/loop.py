@@ -1,0 +1,726 @@
+"""The control daemon: read -> update -> write on absolute deadlines, under a supervisor.
+
+:class:`ControlDaemon` wires the pieces together, in the manner of ros2_control's
+controller manager:
+
+* start-up: CONNECTING (``drives.connect``) -> warm start of the RBF weights from the
+  newest valid checkpoint (or a cold-start warning) -> ARMING (``drives.arm``) -> RUNNING;
+* each cycle, on the deadline grid of :class:`~firmware_py.daemon.scheduler.FixedRateScheduler`:
+  ``drives.poll(now)`` (lockstep: ``wait_feedback``) -> odometry -> reference ->
+  :meth:`SafetySupervisor.check` -> :meth:`ControlStack.step` with the MEASURED period ->
+  ``send_torques`` (zero torque when not allowed; every cycle, since the command path is
+  what feeds the drives' watchdogs) -> on a fault, IDLE is requested right after that zero
+  write (``drives.disarm``) -> lockstep: ``drives.sync`` -> in the cycle's slack:
+  recovery, commands, telemetry, checkpoints, young-generation gc;
+* shutdown (:meth:`request_stop`, e.g. from SIGTERM): zero torque, IDLE, a final
+  checkpoint, exit status 0. A second request exits at once, torque zeroed first.
+
+With a lockstep backend the plant advances exactly one period per ``sync``, so the period
+handed to the controller is the plant's (the nominal period); the measured one still goes
+into the loop statistics. On :class:`~firmware_py.daemon.clock.SimClock` with
+:class:`~hal.inprocess.InProcessDrives` the daemon is deterministic.
+
+The optional full-rate run log (``run_log``) is a binary file: one header line
+``RBFBOTLOG1 {json}\\n`` (columns, rate) followed by little-endian float64 rows; read it
+with :func:`read_run_log`.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import logging
+import math
+import os
+import queue
+import threading
+import time
+from collections import deque
+from collections.abc import Callable
+from dataclasses import dataclass, replace
+from pathlib import Path
+from typing import Any, BinaryIO
+
+import numpy as np
+
+from firmware_py.checkpoint_store import CheckpointStore
+from firmware_py.controller import ControlStack
+from firmware_py.daemon.clock import Clock, MonotonicClock
+from firmware_py.daemon.command_socket import (
+    CommandServer,
+    FollowRequest,
+    GotoRequest,
+    Request,
+    StatusRequest,
+    StopRequest,
+)
+from firmware_py.daemon.daemon_config import DaemonConfig
+from firmware_py.daemon.realtime import GcInSlack
+from firmware_py.daemon.safety import FaultKind, LoopFigures, SafetyState, SafetySupervisor
+from firmware_py.daemon.scheduler import FixedRateScheduler
+from firmware_py.daemon.telemetry import TelemetryPublisher
+from firmware_py.kanayama import Kanayama
+from firmware_py.odometry import Odometry
+from firmware_py.positioning_pd import PositioningPd
+from firmware_py.references import Reference, ReferenceSpec, RefSample
+from firmware_py.scenario import Resolved, load_scenario
+from firmware_py.weights_file import RbfWeights, WeightsError
+from hal.errors import HalError
+from hal.interface import LEFT, RIGHT, WheelDrives
+
+__all__ = ["ControlDaemon", "RUN_LOG_COLUMNS", "RunLog", "read_run_log", "resolve_for_daemon"]
+
+log = logging.getLogger("rbfbot.daemon")
+
+RUN_LOG_MAGIC = b"RBFBOTLOG1 "
+#: Columns of the full-rate run log, units in the names; ``state`` is the index into
+#: :data:`STATE_CODES`.
+RUN_LOG_COLUMNS = ("t_s", "k", "period_s", "x_m", "y_m", "theta_rad", "x_ref_m", "y_ref_m",
+                   "v_m_s", "w_rad_s", "vd_m_s", "wd_rad_s", "tau_r_nm", "tau_l_nm",
+                   "weight_norm", "state")
+STATE_CODES = tuple(s.value for s in SafetyState)
+_WHEELS = ("right", "left")
+
+
+def resolve_for_daemon(cfg: DaemonConfig, res: Resolved | None = None) -> Resolved:
+    """The daemon's scenario (loaded from ``cfg.scenario`` unless given) at ``cfg.rate_hz``
+    and with ``cfg.reference`` in place of the scenario's reference, when set."""
+    res = load_scenario(cfg.scenario) if res is None else res
+    sc = res.scenario
+    if sc.control_rate_hz != cfg.rate_hz:
+        sc = replace(sc, control_rate_hz=cfg.rate_hz)
+    if cfg.reference is not None:
+        sc = replace(sc, reference=cfg.reference)
+    return replace(res, scenario=sc) if sc is not res.scenario else res
+
+
+# --------------------------------------------------------------------------- run log
+
+
+class RunLog:
+    """Full-rate log: rows go into a preallocated chunk written out when full."""
+
+    def __init__(self, path: Path, rate_hz: float, chunk_rows: int = 512) -> None:
+        self.path = Path(path)
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self._fh: BinaryIO | None = open(self.path, "wb")  # noqa: SIM115 - closed in close()
+        header = {"columns": list(RUN_LOG_COLUMNS), "rate_hz": rate_hz,
+                  "states": list(STATE_CODES), "dtype": "<f8"}
+        self._fh.write(RUN_LOG_MAGIC + json.dumps(header).encode() + b"\n")
+        self._buf = np.zeros((chunk_rows, len(RUN_LOG_COLUMNS)), dtype="<f8")
+        self._n = 0
+        self.rows = 0
+
+    def add(self, row: tuple[float, ...]) -> None:
+        self._buf[self._n] = row
+        self._n += 1
+        self.rows += 1
+        if self._n == self._buf.shape[0]:
+            self.flush()
+
+    def flush(self) -> None:
+        if self._fh is not None and self._n:
+            self._buf[: self._n].tofile(self._fh)
+            self._fh.flush()
+        self._n = 0
+
+    def close(self) -> None:
+        if self._fh is not None:
+            self.flush()
+            self._fh.close()
+            self._fh = None
+
+
+def read_run_log(path: Path | str) -> tuple[dict[str, Any], np.ndarray]:
+    """(header, rows) of a run log written by :class:`RunLog`."""
+    data = Path(path).read_bytes()
+    if not data.startswith(RUN_LOG_MAGIC):
+        raise ValueError(f"{path}: not an rbfbot run log")
+    end = data.index(b"\n")
+    header = json.loads(data[len(RUN_LOG_MAGIC):end])
+    body = np.frombuffer(data[end + 1:], dtype="<f8")
+    ncol = len(header["columns"])
+    rows = body[: (body.size // ncol) * ncol].reshape(-1, ncol)
+    return header, rows
+
+
+# --------------------------------------------------------------------------- checkpoints
+
+
+class _CheckpointWriter:
+    """Saves weight generations in a worker thread, so fsync never stalls the loop.
+
+    ``submit`` hands one snapshot over (skipped while a save is still running);
+    ``save_now`` waits for the worker and saves in the calling thread.
+    """
+
+    def __init__(self, store: CheckpointStore, threaded: bool) -> None:
+        self.store = store
+        self.threaded = threaded
+        self.written = 0
+        self.errors = 0
+        self.skipped = 0
+        self.last_path: Path | None = None
+        self.last_error = ""
+        self._q: queue.Queue[RbfWeights | None] = queue.Queue(maxsize=1)
+        self._lock = threading.Lock()
+        self._thread: threading.Thread | None = None
+
+    def _save(self, w: RbfWeights) -> Path | None:
+        with self._lock:
+            try:
+                path = self.store.save(w)
+            except (OSError, WeightsError) as exc:
+                self.errors += 1
+                self.last_error = str(exc)
+                log.error("checkpoint failed: %s", exc)
+                return None
+            self.written += 1
+            self.last_path = path
+            log.info("checkpoint %s (update_count=%d)", path.name, w.update_count)
+            return path
+
+    def _work(self) -> None:
+        while True:
+            w = self._q.get()
+            try:
+                if w is None:
+                    return
+                self._save(w)
+            finally:
+                self._q.task_done()
+
+    def submit(self, w: RbfWeights) -> bool:
+        if not self.threaded:
+            return self._save(w) is not None
+        if self._thread is None:
+            self._thread = threading.Thread(target=self._work, name="rbfbot-checkpoint",
+                                            daemon=True)
+            self._thread.start()
+        try:
+            self._q.put_nowait(w)
+        except queue.Full:
+            self.skipped += 1
+            return False
+        return True
+
+    def save_now(self, w: RbfWeights) -> Path | None:
+        self.drain()
+        return self._save(w)
+
+    def drain(self) -> None:
+        if self._thread is not None:
+            self._q.join()
+
+    def close(self) -> None:
+        if self._thread is not None:
+            self._q.join()
+            self._q.put(None)
+            self._thread.join(timeout=10.0)
+            self._thread = None
+
+
+# --------------------------------------------------------------------------- the daemon
+
+
+@dataclass(slots=True)
+class _Errors:
+    ex: float = 0.0
+    ey: float = 0.0
+    dist: float = 0.0
+    eth: float = 0.0
+    ev: float = 0.0
+    ew: float = 0.0
+
+
+class ControlDaemon:
+    """The control loop of one robot; see the module doc.
+
+    Args:
+        cfg: daemon configuration.
+        drives: the wheel drives (not yet connected); the daemon never closes them.
+        res: the resolved scenario (robot, controller, start pose, reference); it is put
+            at ``cfg.rate_hz`` (see :func:`resolve_for_daemon`).
+        clock: time source (default :class:`MonotonicClock` with ``realtime.spin_us``).
+        lockstep: the backend advances its plant per ``sync`` (SIL): use
+            ``wait_feedback`` and ``sync``, and hand the nominal period to the controller.
+        connect_timeout_s, arm_timeout_s: for ``drives.connect`` / ``drives.arm``.
+        sockets: open the telemetry and command sockets.
+        checkpoint_thread: save periodic checkpoints in a worker thread (the final one is
+            always saved in the calling thread).
+        truth: optional callable giving the true pose (x m, y m, theta rad) for telemetry.
+        exit_hook: called with the exit status by the second :meth:`request_stop`
+            (default :func:`os._exit`).
+    """
+
+    def __init__(self, cfg: DaemonConfig, drives: WheelDrives, res: Resolved,
+                 clock: Clock | None = None, *, lockstep: bool = False,
+                 connect_timeout_s: float = 3.0, arm_timeout_s: float = 2.0,
+                 sockets: bool = True, checkpoint_thread: bool = True,
+                 truth: Callable[[], tuple[float, float, float]] | None = None,
+                 exit_hook: Callable[[int], Any] | None = None) -> None:
+        self.cfg = cfg
+        self.drives = drives
+        self.res = res = resolve_for_daemon(cfg, res)
+        self.clock: Clock = clock or MonotonicClock(cfg.realtime.spin_us * 1e-6)
+        self.lockstep = lockstep
+        self.connect_timeout_s = connect_timeout_s
+        self.arm_timeout_s = arm_timeout_s
+        self.truth = truth
+        self.exit_hook = exit_hook or os._exit
+        self.period_s = res.period_s
+        ctrl = res.controller
+        self.stack = ControlStack(ctrl, res.nominal, res.true_robot,
+                                  res.scenario.plant.offset_terms)
+        self._laws: dict[str, Kanayama | PositioningPd] = {
+            "kanayama": Kanayama(ctrl.kanayama), "positioning_pd": PositioningPd(
+                ctrl.positioning_pd)}
+        self._laws[ctrl.kinematic] = self.stack.kinematic
+        self.odo = Odometry(res.nominal.wheel_radius_m, res.nominal.track_width_m,
+                            res.scenario.start.pose_rad)
+        self.sched = FixedRateScheduler(self.period_s, self.clock, cfg.stats_window)
+        self.supervisor = SafetySupervisor(cfg.safety)
+        self._figures = LoopFigures(self.period_s)
+        self.store = CheckpointStore(cfg.weights_path(), keep=cfg.keep_generations)
+        self._ckpt = _CheckpointWriter(self.store, checkpoint_thread)
+        self.telemetry: TelemetryPublisher | None = None
+        self.commands: CommandServer | None = None
+        if sockets:
+            self.telemetry = TelemetryPublisher(cfg.telemetry_socket_path(), cfg.socket_group)
+            self.commands = CommandServer(cfg.command_socket_path(), self._handle,
+                                          cfg.socket_group)
+        self.gc: GcInSlack | None = None
+        self.realtime_report: dict[str, list[str]] = {"applied": [], "refused": []}
+        self.run_log: RunLog | None = None
+        # loop state
+        self.seq = 0
+        self.t_ctrl = 0.0
+        self.tau = (0.0, 0.0)
+        self.err = _Errors()
+        self.exit_code = 0
+        self.io_errors = 0
+        self.done = False
+        self.started = False
+        self.stop_reason = ""
+        self._stop_requests = 0
+        self._t_start = math.nan
+        self._faults_logged = 0
+        self._rms_sum = 0.0
+        self._rms_n = 0
+        self._rms_t0 = 0.0
+        self.rms_trend: deque[float] = deque(maxlen=cfg.rms_trend_len)
+        self._next_telemetry = -math.inf
+        self._last_ckpt_t = math.nan
+        self.warm_start_from: str | None = None
+        self._created_unix_s = time.time()
+        # reference and task
+        self.ref = Reference(res.scenario.reference)
+        self.rs = RefSample()
+        self.mode = "follow"
+        self.target = res.scenario.name
+        self._ref_t0 = 0.0
+        self.law = ctrl.kinematic
+        if cfg.task == "hold":
+            self._set_hold(*res.scenario.start.pose_rad[:2], "hold start pose")
+
+    # ------------------------------------------------------------------ tasks
+
+    def _use_law(self, name: str) -> None:
+        law = self._laws[name]
+        law.reset()
+        self.stack.kinematic = law
+        self.law = name
+
+    def _set_reference(self, spec: ReferenceSpec, law: str, mode: str, target: str) -> None:
+        self.ref = Reference(spec)
+        self._ref_t0 = self.t_ctrl
+        self.mode, self.target = mode, target
+        self._use_law(law)
+
+    def _set_hold(self, x: float, y: float, target: str, mode: str = "hold") -> None:
+        self._set_reference(ReferenceSpec(kind="setpoint", centre=(x, y)), "positioning_pd",
+                            mode, target)
+
+    def _handle(self, req: Request) -> dict[str, Any]:
+        """Command-socket handler (runs in the loop's slack)."""
+        if isinstance(req, StatusRequest):
+            return {"status": self.snapshot()}
+        if isinstance(req, GotoRequest):
+            self._set_hold(req.x, req.y, f"goto ({req.x:g}, {req.y:g})", mode="goto")
+        elif isinstance(req, StopRequest):
+            self._set_hold(self.odo.x, self.odo.y, "stopped")
+        elif isinstance(req, FollowRequest):
+            if req.reference is not None:
+                spec = req.reference
+                law = "positioning_pd" if spec.kind == "setpoint" else self.res.controller.kinematic
+                self._set_reference(spec, law, "follow", f"reference {spec.kind}")
+            else:
+                other = load_scenario(req.scenario)
+                spec = other.scenario.reference
+                law = other.controller.kinematic
+                self._set_reference(spec, law, "follow", other.scenario.name)
+        log.info("command: %s -> %s (%s)", type(req).__name__, self.mode, self.target)
+        return {"state": self.supervisor.state.value, "mode": self.mode, "target": self.target}
+
+    # ------------------------------------------------------------------ weights
+
+    def _rbf_dims(self) -> tuple[int, np.ndarray, np.ndarray]:
+        rbf = self.stack.rbf
+        assert rbf is not None
+        return rbf.weights.shape[0], rbf.centres, np.array(self.res.controller.rbf.widths,
+                                                           dtype=float)
+
+    def current_weights(self) -> RbfWeights | None:
+        """The RBF network's state as a weights record (None without an RBF law)."""
+        rbf = self.stack.rbf
+        if rbf is None:
+            return None
+        _, centres, widths = self._rbf_dims()
+        now = time.time()
+        return RbfWeights(weights=rbf.weights.copy(), centres=centres.copy(), widths=widths,
+                          fingerprint=self.res.fingerprint(), update_count=rbf.update_count,
+                          created_unix_s=self._created_unix_s, saved_unix_s=now,
+                          meta={"scenario": self.res.scenario.name, "source": "daemon"})
+
+    def warm_start(self) -> Path | None:
+        """Load the newest valid checkpoint into the RBF network; None = cold start."""
+        rbf = self.stack.rbf
+        if rbf is None or not self.cfg.warm_start:
+            return None
+        units, centres, widths = self._rbf_dims()
+        try:
+            found = self.store.load_newest(units, 2, 2, centres=centres, widths=widths,
+                                           fingerprint=self.res.fingerprint())
+        except OSError as exc:
+            log.warning("cold start: cannot read checkpoints in %s: %s", self.store.folder, exc)
+            return None
+        for rej in self.store.last_rejections:
+            log.warning("checkpoint %s rejected (%s): %s", rej.path.name, rej.code, rej.reason)
+        if found is None:
+            log.warning("cold start: no valid checkpoint in %s; the RBF weights start at %g",
+                        self.store.folder, self.res.controller.rbf.initial_weight)
+            return None
+        w, path = found
+        rbf.load_weights(np.array(w.weights), w.update_count)
+        self._created_unix_s = w.created_unix_s
+        self.warm_start_from = path.name
+        log.info("warm start from %s (update_count=%d, |W|=%.4g)", path, w.update_count,
+                 rbf.weight_norm)
+        return path
+
+    def checkpoint(self, wait: bool = False) -> bool:
+        """Save the weights now (``wait``: in this thread, after any pending save)."""
+        w = self.current_weights()
+        if w is None:
+            return False
+        if not np.all(np.isfinite(w.weights)):
+            log.error("checkpoint skipped: the weights are not finite")
+            return False
+        self._last_ckpt_t = self.clock.now()
+        if wait:
+            return self._ckpt.save_now(w) is not None
+        return self._ckpt.submit(w)
+
+    @property
+    def checkpoints_written(self) -> int:
+        return self._ckpt.written
+
+    @property
+    def last_checkpoint(self) -> Path | None:
+        return self._ckpt.last_path
+
+    # ------------------------------------------------------------------ start / stop
+
+    def start(self) -> bool:
+        """Connect, warm-start, arm (through the supervisor's states), open the sockets and
+        the run log, anchor the schedule. False when the drives could not be connected
+        (state SAFE_STOP, exit status 1) or armed (state FAULT/SAFE_STOP per recovery)."""
+        sup, now = self.supervisor, self.clock.now
+        self._t_start = now()
+        if self.telemetry is not None:
+            self.telemetry.open()
+        if self.commands is not None:
+            self.commands.open()
+        if self.cfg.run_log:
+            self.run_log = RunLog(Path(self.cfg.run_log), self.cfg.rate_hz)
+        sup.begin_connect(now())
+        try:
+            self.drives.connect(self.connect_timeout_s)
+        except HalError as exc:
+            sup.connect_failed(now(), f"connect failed: {exc}")
+            log.error("drives not connected: %s", exc)
+            self.exit_code = 1
+            return False
+        sup.connected(now())
+        self.warm_start()
+        self.started = True
+        ok = self._arm()
+        self.sched.start()
+        self._last_ckpt_t = self.clock.now()
+        return ok
+
+    def _arm(self) -> bool:
+        sup = self.supervisor
+        try:
+            self.drives.clear_errors()
+            self.drives.send_torques(0.0, 0.0)
+            self.drives.arm(self.arm_timeout_s)
+        except HalError as exc:
+            sup.arm_failed(self.clock.now(), f"arm failed: {exc}")
+            log.error("arming failed: %s", exc)
+            self._write_zero_and_idle()
+            return False
+        sup.armed(self.clock.now(), self.drives.state.stats.bus_errors)
+        log.info("armed: RUNNING at %g Hz (%s)", self.cfg.rate_hz,
+                 "lockstep" if self.lockstep else "free-running")
+        return True
+
+    def _write_zero_and_idle(self, write_zero: bool = True) -> None:
+        """THE RULE: zero torque (unless this cycle's write already was), then IDLE,
+        acknowledged to the supervisor."""
+        if write_zero:
+            with contextlib.suppress(HalError):
+                self.drives.send_torques(0.0, 0.0)
+        self.tau = (0.0, 0.0)
+        try:
+            self.drives.disarm()
+        except HalError as exc:
+            log.error("requesting IDLE failed: %s", exc)
+        self.supervisor.idle_requested(self.clock.now())
+
+    def request_stop(self, reason: str = "stop requested") -> None:
+        """For signal handlers: the next cycle writes zero torque, requests IDLE, then the
+        daemon saves a checkpoint and :meth:`run` returns 0. A second call zeroes the
+        torque and exits at once through ``exit_hook`` (status 1)."""
+        self._stop_requests += 1
+        if self._stop_requests == 1:
+            self.stop_reason = reason
+            return
+        with contextlib.suppress(Exception):
+            self.drives.send_torques(0.0, 0.0)
+        with contextlib.suppress(Exception):
+            self.drives.disarm()
+        for srv in (self.telemetry, self.commands):
+            with contextlib.suppress(Exception):
+                if srv is not None:
+                    srv.close()
+        self.exit_hook(1)
+
+    def shutdown(self) -> None:
+        """Zero torque and IDLE if still armed, final checkpoint, close sockets and log."""
+        sup = self.supervisor
+        armed = sup.state in (SafetyState.RUNNING, SafetyState.ARMING, SafetyState.FAULT)
+        if (self.started and armed) or sup.idle_pending:
+            sup.request_stop(self.clock.now(), self.stop_reason or "shutdown")
+            self._write_zero_and_idle()
+        if self.started:
+            self.checkpoint(wait=True)
+        self._ckpt.close()
+        if self.run_log is not None:
+            self.run_log.close()
+        for srv in (self.telemetry, self.commands):
+            if srv is not None:
+                srv.close()
+        self.started = False
+
+    def run(self, max_cycles: int | None = None) -> int:
+        """Start, run cycles until stopped (or ``max_cycles``), shut down; exit status."""
+        try:
+            if not self.start() and not self.started:
+                return self.exit_code
+            n = 0
+            while not self.done and (max_cycles is None or n < max_cycles):
+                self.cycle()
+                n += 1
+        finally:
+            self.shutdown()
+        return self.exit_code
+
+    # ------------------------------------------------------------------ one cycle
+
+    def cycle(self) -> None:
+        """Wait for the next deadline and run one read -> update -> write cycle."""
+        info = self.sched.wait_next()
+        now = info.now_s
+        sup, drives, odo, rs = self.supervisor, self.drives, self.odo, self.rs
+        dt = self.period_s if (self.lockstep or self.seq == 0) else info.measured_period_s
+        if self.seq > 0:
+            self.t_ctrl += dt
+        # --- read
+        try:
+            if self.lockstep:
+                if not drives.wait_feedback(now, self.seq, self.cfg.lockstep_timeout_s):
+                    self._io_fault(now, FaultKind.FEEDBACK_STALE,
+                                   f"no lockstep feedback for cycle {self.seq} within "
+                                   f"{self.cfg.lockstep_timeout_s} s")
+            else:
+                drives.poll(now)
+        except HalError as exc:
+            self._io_fault(now, FaultKind.BUS_ERROR, f"read failed: {exc}")
+        if self._stop_requests and not sup.stop_requested:
+            sup.request_stop(now, self.stop_reason)
+        fb = drives.state.feedback
+        odo.update(fb[RIGHT].pos_turns, fb[LEFT].pos_turns, fb[RIGHT].vel_turns_s,
+                   fb[LEFT].vel_turns_s)
+        self.ref.sample(self.t_ctrl - self._ref_t0, rs)
+        # --- update
+        self._figures.consecutive_overruns = self.sched.stats.consecutive_overruns
+        allowed = sup.check(now, drives.state, (odo.x, odo.y, odo.theta, odo.v, odo.w),
+                            self._figures)
+        o = self.stack.out
+        if allowed:
+            o = self.stack.step(odo.x, odo.y, odo.theta, odo.v, odo.w, rs, dt)
+            sup.check_output(now, o.tau_r, o.tau_l, o.ok)
+        tau_r, tau_l = sup.gate(o.tau_r, o.tau_l)
+        # --- write (every cycle: the command path feeds the drives' watchdogs)
+        wrote = True
+        try:
+            drives.send_torques(tau_r, tau_l)
+        except HalError as exc:
+            wrote = False
+            self._io_fault(now, FaultKind.BUS_ERROR, f"write failed: {exc}")
+        self.tau = (tau_r, tau_l)
+        if sup.idle_pending:  # then this cycle's write was zero torque (gate)
+            self._write_zero_and_idle(write_zero=not wrote)
+        if self.lockstep:
+            try:
+                drives.sync(self.seq)
+            except HalError as exc:
+                self._io_fault(now, FaultKind.BUS_ERROR, f"sync failed: {exc}")
+                if sup.idle_pending:
+                    self._write_zero_and_idle()
+        self.seq += 1
+        self._track(o.vd, o.wd, allowed)
+        if self.run_log is not None:
+            self.run_log.add((self.t_ctrl, float(info.k), info.measured_period_s, odo.x, odo.y,
+                              odo.theta, rs.x, rs.y, odo.v, odo.w, o.vd, o.wd, tau_r, tau_l,
+                              self.weight_norm, float(STATE_CODES.index(sup.state.value))))
+        self._after_write(now)
+
+    def _io_fault(self, now: float, kind: FaultKind, message: str) -> None:
+        """A transport failure: a fault while RUNNING, else only counted (no log flood
+        while the drives are stopped anyway)."""
+        self.io_errors += 1
+        if self.supervisor.state is SafetyState.RUNNING:
+            self.supervisor.report(now, kind, message)
+
+    def _track(self, vd: float, wd: float, allowed: bool) -> None:
+        odo, rs, e = self.odo, self.rs, self.err
+        e.ex, e.ey = rs.x - odo.x, rs.y - odo.y
+        e.dist = math.hypot(e.ex, e.ey)
+        e.eth = math.remainder(rs.heading - odo.theta, 2.0 * math.pi) if rs.speed > 1e-9 else (
+            0.0)
+        e.ev, e.ew = (vd - odo.v, wd - odo.w) if allowed else (0.0, 0.0)
+        if math.isfinite(e.dist):
+            self._rms_sum += e.dist * e.dist
+            self._rms_n += 1
+        if self.t_ctrl - self._rms_t0 >= self.cfg.rms_window_s and self._rms_n:
+            self.rms_trend.append(math.sqrt(self._rms_sum / self._rms_n))
+            self._rms_sum, self._rms_n, self._rms_t0 = 0.0, 0, self.t_ctrl
+
+    def _after_write(self, now: float) -> None:
+        """Bookkeeping and the slack work of a cycle."""
+        sup = self.supervisor
+        if sup.fault_count > self._faults_logged:
+            recent = list(sup.faults)[-(sup.fault_count - self._faults_logged):]
+            for f in recent:
+                log.error("FAULT %s%s: %s", f.kind.value,
+                          "" if f.wheel is None else f" ({_WHEELS[f.wheel]})", f.message)
+            self._faults_logged = sup.fault_count
+            log.warning("state %s (torque zeroed, IDLE requested)", sup.state.value)
+        if sup.stop_requested and not sup.idle_pending:
+            self.done = True
+            log.info("stopping: %s", self.stop_reason or "stop requested")
+            return
+        if sup.state is SafetyState.SAFE_STOP and self.cfg.exit_on_safe_stop:
+            self.done = True
+            self.exit_code = 1
+            return
+        if self.cfg.run_for_s > 0.0 and now - self._t_start >= self.cfg.run_for_s:
+            self.request_stop(f"run_for_s={self.cfg.run_for_s:g} s elapsed")
+        if sup.poll_recovery(now):
+            log.warning("re-arming (%d/%d)", sup.rearms, self.cfg.safety.max_rearms)
+            self._arm()
+            self.sched.restart()
+            return
+        margin = 0.25 * self.period_s
+        if self.commands is not None and self.sched.slack_s() > margin:
+            self.commands.poll()
+        if (self.telemetry is not None and now >= self._next_telemetry
+                and self.sched.slack_s() > margin):
+            self._next_telemetry = now + 1.0 / self.cfg.telemetry_rate_hz
+            self.telemetry.publish(self.snapshot())
+        interval = self.cfg.checkpoint_interval_s
+        if (interval > 0.0 and now - self._last_ckpt_t >= interval and self.stack.rbf
+                is not None and self.sched.slack_s() > margin):
+            self.checkpoint()
+        if self.gc is not None:
+            self.gc.collect_in_slack(self.sched.slack_s())
+
+    # ------------------------------------------------------------------ telemetry
+
+    @property
+    def weight_norm(self) -> float:
+        return self.stack.rbf.weight_norm if self.stack.rbf is not None else 0.0
+
+    def snapshot(self) -> dict[str, Any]:
+        """The status snapshot published on the telemetry socket (plain data; see the
+        module doc of :mod:`firmware_py.daemon.telemetry`)."""
+        now = self.clock.now()
+        st = self.sched.stats
+        per = st.period.summary()
+        exe = st.exec.summary()
+        mean = per["mean"]
+        sup, odo, rs, e = self.supervisor, self.odo, self.rs, self.err
+        ds = self.drives.state
+        drives = []
+        for i in (0, 1):
+            s, f = ds.status[i], ds.feedback[i]
+            drives.append({"wheel": _WHEELS[i], "axis_state": s.axis_state,
+                           "axis_error": s.axis_error, "heartbeat_age_s": now - s.stamp_s,
+                           "feedback_age_s": f.age_s(now), "pos_turns": f.pos_turns,
+                           "vel_turns_s": f.vel_turns_s})
+        rbf = self.stack.rbf
+        last = sup.last_fault
+        snap: dict[str, Any] = {
+            "v": 1, "t_s": now, "wall_unix_s": time.time(), "pid": os.getpid(),
+            "state": sup.state.value, "mode": self.mode, "target": self.target,
+            "scenario": self.res.scenario.name, "torque_law": self.res.controller.torque,
+            "kinematic_law": self.law,
+            "lockstep": self.lockstep,
+            "loop": {"rate_hz": self.cfg.rate_hz,
+                     "measured_rate_hz": 1.0 / mean if mean and mean > 0.0 else None,
+                     "period_s": per, "exec_s": exe, "jitter_s": per["std"],
+                     "cycles": st.cycles, "overruns": st.overruns, "missed": st.missed,
+                     "consecutive_overruns": st.consecutive_overruns},
+            "drives": drives, "bus": ds.stats.as_dict(),
+            "pose": {"x_m": odo.x, "y_m": odo.y, "theta_rad": odo.theta},
+            "reference": {"x_m": rs.x, "y_m": rs.y, "theta_rad": rs.heading,
+                          "v_m_s": rs.speed, "w_rad_s": rs.turn_rate},
+            "errors": {"ex_m": e.ex, "ey_m": e.ey, "pos_m": e.dist, "theta_rad": e.eth,
+                       "v_m_s": e.ev, "w_rad_s": e.ew},
+            "velocity": {"v_m_s": odo.v, "w_rad_s": odo.w, "vd_m_s": self.stack.out.vd,
+                         "wd_rad_s": self.stack.out.wd},
+            "torque": {"r_nm": self.tau[0], "l_nm": self.tau[1],
+                       "limit_nm": self.stack.torque_limit_nm},
+            "rbf": None if rbf is None else {"weight_norm": rbf.weight_norm,
+                                             "update_count": rbf.update_count},
+            "rms_err_m": {"window_s": self.cfg.rms_window_s,
+                          "last": self.rms_trend[-1] if self.rms_trend else None,
+                          "trend": list(self.rms_trend)},
+            "checkpoint": {"age_s": now - self._last_ckpt_t,
+                           "last": self._ckpt.last_path.name if self._ckpt.last_path else None,
+                           "written": self._ckpt.written, "errors": self._ckpt.errors,
+                           "warm_start_from": self.warm_start_from,
+                           "dir": str(self.store.folder)},
+            "faults": {"count": sup.fault_count, "rearms": sup.rearms,
+                       "io_errors": self.io_errors,
+                       "last": last.as_dict() if last is not None else None},
+            "telemetry": self.telemetry.stats() if self.telemetry is not None else None,
+            "realtime": self.realtime_report,
+        }
+        if self.truth is not None:
+            x, y, th = self.truth()
+            snap["truth"] = {"x_m": x, "y_m": y, "theta_rad": th}
+        return snap
+
