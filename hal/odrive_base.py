@@ -25,10 +25,12 @@ feed it).
 
 Lockstep. ``sync(seq)`` sends the transport's SYNC (lockstep mode only) and takes a *mark* of
 the feedback received so far; ``wait_feedback`` then blocks until BOTH wheels have feedback
-newer than that mark. Before the first sync (or the first feedback request, for transports
-that must ask) there is no mark: ``wait_feedback`` only processes what has arrived and returns
-True. In real-time mode (``lockstep=False``) ``sync`` sends nothing but still takes the mark,
-so ``wait_feedback`` waits for fresh feedback since the previous cycle.
+newer than that mark. Before the first sync there is no mark: ``wait_feedback`` lets the
+transport ask for feedback (:meth:`~OdriveDrives._request_feedback`: serial always asks; CAN
+asks once, in lockstep, for cycle 0) and waits for it; if the transport does not ask, it only
+processes what has arrived and returns True. In real-time mode (``lockstep=False``) ``sync``
+sends nothing but still takes the mark, so ``wait_feedback`` waits for fresh feedback since
+the previous cycle.
 
 Transport failures. Each failed send or receive is counted in ``stats.bus_errors``;
 :meth:`~OdriveDrives.send_torques` raises :class:`~hal.errors.BusError` once

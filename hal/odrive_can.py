@@ -8,16 +8,23 @@ order and a lockstep run is deterministic.
 
 Wire conventions (drive ``i`` = node ``config.node_ids[i]``; 0 right, 1 left):
 
-* connect: waits for a Heartbeat (cmd 0x01) from both nodes; nothing is sent.
+* connect: waits for a Heartbeat (cmd 0x01) from both nodes. Real time: nothing is sent.
+  Lockstep: the SIL's cyclic heartbeat runs on simulated time, which stands still before the
+  first SYNC, so the wait loops of connect and arm send RTR heartbeat requests (ID
+  ``node << 5 | 0x01``, DLC 0, node right then left) at most every 20 ms; the SIL target
+  answers each with a Heartbeat. They are never sent by the running loop.
 * arm, per node (right, then left): Set_Controller_Mode(TORQUE=1, PASSTHROUGH=1),
   Clear_Errors(identify=0, DLC 1), Set_Axis_State(CLOSED_LOOP_CONTROL=8); then waits for a
   heartbeat received after those frames reporting state 8.
 * each cycle: Set_Input_Torque to node right, then left (the watchdog feed); in lockstep then
   SYNC (ID 0x080, u32 seq LE, DLC 4). The SIL target answers SYNC by advancing one period and
   sending Get_Encoder_Estimates of both axes; :meth:`wait_feedback` waits for both.
+  Cycle 0 (the first wait_feedback, before any SYNC) sends one RTR Get_Encoder_Estimates
+  per node (right, then left) and waits for the answers: the initial encoder values.
 * feedback: Get_Encoder_Estimates (cmd 0x09) frames update the wheels; Heartbeats update
-  state/errors. The host never sends requests (RTR) for them, so reading feedback can never
-  feed a watchdog.
+  state/errors. Apart from that single lockstep cycle-0 request, poll/wait_feedback/sync
+  never send requests (RTR), so reading feedback cannot keep a watchdog fed (and the SIL
+  target does not feed its watchdog on requests at all). Real time: nothing, ever.
 * disarm: Set_Input_Torque(0) to both, then Set_Axis_State(IDLE=1) to both. estop: Estop.
 
 Received frames that fail to decode (:class:`~hal.odrive_can_codec.FrameError`: wrong DLC,
@@ -37,6 +44,7 @@ ASC, ``.log`` candump; python-can's other formats work too) and records every fr
 
 from __future__ import annotations
 
+import math
 import os
 import time
 from collections import Counter
@@ -49,10 +57,12 @@ from hal.bus_config import BusConfig
 from hal.errors import BusError
 from hal.odrive_base import DEFAULT_BUS_ERROR_LIMIT, OdriveDrives
 
-__all__ = ["OdriveCanDrives"]
+__all__ = ["STATUS_REQUEST_INTERVAL_S", "OdriveCanDrives"]
 
 #: Pause after a failed receive before the caller retries, s (avoids a busy loop).
 _RX_ERROR_BACKOFF_S: Final = 0.001
+STATUS_REQUEST_INTERVAL_S: Final = 0.02
+"""Lockstep connect/arm: least time between two rounds of RTR heartbeat requests, s."""
 
 
 class OdriveCanDrives(OdriveDrives):
@@ -79,6 +89,9 @@ class OdriveCanDrives(OdriveDrives):
         self.channel = channel if channel is not None else spec.channel
         #: Malformed received frames by :class:`~hal.odrive_can_codec.FrameError` reason.
         self.malformed_reasons: Counter[str] = Counter()
+        self._last_status_request = -math.inf
+        self._sync_sent = False
+        self._asked_initial_feedback = False
         self._log: can.Listener | None = None
         if log_path is not None:
             try:
@@ -95,12 +108,11 @@ class OdriveCanDrives(OdriveDrives):
 
     # ------------------------------------------------------------------ frames out
 
-    _last_status_request = float("-inf")
-
-    def _send(self, frame: tuple[int, bytes]) -> None:
+    def _send(self, frame: tuple[int, bytes], remote: bool = False) -> None:
         arb_id, data = frame
         msg = can.Message(arbitration_id=arb_id, data=data, is_extended_id=False,
-                          timestamp=self._now_s, is_rx=False)
+                          is_remote_frame=remote, dlc=len(data), timestamp=self._now_s,
+                          is_rx=False)
         try:
             self.bus.send(msg)
         except can.CanError as exc:
@@ -129,29 +141,36 @@ class OdriveCanDrives(OdriveDrives):
         self._node_send(i, codec.Estop())
 
     def _tx_sync(self, seq: int) -> None:
+        self._sync_sent = True
         self._send(codec.encode_sync(seq))
+
+    def _request_feedback(self) -> bool:
+        """Lockstep only, once, in the first :meth:`wait_feedback` before any SYNC: the SIL
+        sends encoder estimates only after a SYNC, so cycle 0 asks for them with RTR
+        Get_Encoder_Estimates requests (node right, then left) and waits for both, instead of
+        running on the 0.0 defaults. Never again afterwards, and never with real drives."""
+        if not self.lockstep or self._sync_sent or self._asked_initial_feedback:
+            return False
+        self._asked_initial_feedback = True
+        for i in (0, 1):
+            self._send(codec.encode_request(self.node_ids[i], codec.Cmd.GET_ENCODER_ESTIMATES),
+                       remote=True)
+        return True
 
     def _request_status(self) -> None:
         """Lockstep only: simulated time (and so the cyclic heartbeat) stands still until the
         first SYNC, so connect/arm ask for heartbeats with RTR requests instead, at most once
-        per 20 ms. Requests never feed the watchdog. With real drives (no lockstep) the
-        cyclic heartbeats are enough and nothing is sent."""
+        per :data:`STATUS_REQUEST_INTERVAL_S`. Only connect/arm call this, never the running
+        loop; the SIL target does not feed its watchdog on requests. With real drives (no
+        lockstep) the cyclic heartbeats are enough and nothing is sent."""
         if not self.lockstep:
             return
         now = time.monotonic()
-        if now - self._last_status_request < 0.02:
+        if now - self._last_status_request < STATUS_REQUEST_INTERVAL_S:
             return
         self._last_status_request = now
         for i in (0, 1):
-            arb_id, _ = codec.encode_request(self.node_ids[i], codec.Cmd.HEARTBEAT)
-            msg = can.Message(arbitration_id=arb_id, is_remote_frame=True, dlc=0,
-                              is_extended_id=False, timestamp=self._now_s, is_rx=False)
-            try:
-                self.bus.send(msg)
-            except can.CanError as exc:
-                self._tx_failed(exc)
-                continue
-            self._tx_ok()
+            self._send(codec.encode_request(self.node_ids[i], codec.Cmd.HEARTBEAT), remote=True)
 
     # ------------------------------------------------------------------ frames in
 

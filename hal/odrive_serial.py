@@ -34,7 +34,11 @@ So a lost or garbled reply can never shift a value onto the wrong wheel:
 * a batch incomplete after ``config.serial.reply_timeout_s`` counts in ``stats.timeouts``;
   its partial replies are discarded (dropped);
 * lines arriving while no query is outstanding (late replies, unsolicited error replies) are
-  dropped; pending input is drained before every new batch.
+  dropped; pending input is drained before every new batch, and ``sync`` first waits (at most
+  the reply timeout) for an outstanding batch so that ``y`` never overtakes its queries.
+
+``sc`` clears the errors of the whole board; it is sent once per axis in arm and
+:meth:`~OdriveSerialDrives.clear_errors` (twice in all), which is harmless.
 
 Serial exceptions on read/write count in ``stats.bus_errors``; ``send_torques`` raises
 :class:`~hal.errors.BusError` after ``bus_error_limit`` (default 5) consecutive failures.

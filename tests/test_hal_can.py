@@ -51,11 +51,14 @@ class FakeDrive:
     """Two scripted ODrive nodes answering on ``bus`` from a thread."""
 
     def __init__(self, bus: can.BusABC, probe: can.BusABC, node_ids: tuple[int, int] = NODES,
-                 heartbeat_period_s: float | None = None) -> None:
+                 heartbeat_period_s: float | None = None, quiet: bool = False) -> None:
         self.bus = bus
         self.probe = probe
         self.node_ids = node_ids
         self.heartbeat_period_s = heartbeat_period_s
+        #: quiet: no heartbeat at start or on a state change, only answers to RTR requests
+        #: (like the SIL target in lockstep, whose cyclic heartbeat runs on simulated time).
+        self.quiet = quiet
         self.state = {n: int(codec.AxisState.IDLE) for n in node_ids}
         self.errors = {n: 0 for n in node_ids}
         #: node -> error bits that Clear_Errors cannot clear and that refuse closed loop.
@@ -72,8 +75,9 @@ class FakeDrive:
 
     # -- test side
     def start(self) -> FakeDrive:
-        for n in self.node_ids:
-            self._heartbeat(n)
+        if not self.quiet:
+            for n in self.node_ids:
+                self._heartbeat(n)
         self._thread.start()
         return self
 
@@ -99,6 +103,13 @@ class FakeDrive:
     def host_frames(self) -> list[tuple[int, object]]:
         with self._lock:
             return list(self.host)
+
+    def commands(self) -> list[tuple[int, object]]:
+        """Host frames other than RTR requests."""
+        return [f for f in self.host_frames() if not isinstance(f[1], codec.Request)]
+
+    def requests(self) -> list[tuple[int, object]]:
+        return [f for f in self.host_frames() if isinstance(f[1], codec.Request)]
 
     def push_encoders(self, values: dict[int, tuple[float, float]]) -> None:
         for n, (p, v) in values.items():
@@ -143,18 +154,26 @@ class FakeDrive:
             return
         if node not in self.state:
             return
-        if isinstance(m, codec.ClearErrors):
+        if isinstance(m, codec.Request):
+            if m.cmd == codec.Cmd.HEARTBEAT:
+                self._heartbeat(node)
+            elif m.cmd == codec.Cmd.GET_ENCODER_ESTIMATES:
+                self._send(codec.encode(node, codec.EncoderEstimates(
+                    script_pos(-1, node), script_vel(-1, node))))
+        elif isinstance(m, codec.ClearErrors):
             self.errors[node] = self.sticky_errors.get(node, 0)
         elif isinstance(m, codec.SetAxisState):
             if m.requested_state == codec.AxisState.CLOSED_LOOP_CONTROL and self.errors[node]:
                 self.state[node] = int(codec.AxisState.IDLE)
             else:
                 self.state[node] = m.requested_state
-            self._heartbeat(node)
+            if not self.quiet:
+                self._heartbeat(node)
         elif isinstance(m, codec.Estop):
             self.state[node] = int(codec.AxisState.IDLE)
             self.errors[node] |= codec.ESTOP_REQUESTED
-            self._heartbeat(node)
+            if not self.quiet:
+                self._heartbeat(node)
 
 
 
@@ -202,8 +221,8 @@ class Rig:
         self.closers.append(d.close)
         return d
 
-    def fake(self) -> FakeDrive:
-        f = FakeDrive(self.virtual(), self.virtual())
+    def fake(self, quiet: bool = False) -> FakeDrive:
+        f = FakeDrive(self.virtual(), self.virtual(), quiet=quiet)
         self.fakes.append(f)
         return f.start()
 
@@ -241,7 +260,7 @@ def test_connect_and_arm_sequence(rig: Rig) -> None:
     fake = rig.fake()
     drives.connect(2.0)
     fake.barrier()
-    assert fake.host_frames() == []  # connecting only listens
+    assert fake.commands() == []  # connecting sends no command (at most heartbeat requests)
     assert [s.axis_state for s in drives.state.status] == [1, 1]
     drives.arm(2.0)
     fake.barrier()
@@ -249,14 +268,54 @@ def test_connect_and_arm_sequence(rig: Rig) -> None:
     for n in NODES:
         expected += [(n, codec.SetControllerMode(1, 1)), (n, codec.ClearErrors(0)),
                      (n, codec.SetAxisState(8))]
-    assert fake.host_frames() == expected
-    assert fake.host_raw[:3] == [(0x00B, bytes([1, 0, 0, 0, 1, 0, 0, 0])), (0x018, b"\x00"),
-                                 (0x007, bytes([8, 0, 0, 0]))]
-    assert fake.host_raw[3][0] == 1 << 5 | 0x0B
+    assert fake.commands() == expected
+    raw = [r for r, (_, m) in zip(fake.host_raw, fake.host_frames())
+           if not isinstance(m, codec.Request)]
+    assert raw[:3] == [(0x00B, bytes([1, 0, 0, 0, 1, 0, 0, 0])), (0x018, b"\x00"),
+                       (0x007, bytes([8, 0, 0, 0]))]
+    assert raw[3][0] == 1 << 5 | 0x0B
+    assert all(m == codec.Request(n, codec.Cmd.HEARTBEAT) for n, m in fake.requests())
     assert drives.armed
     assert [s.axis_state for s in drives.state.status] == [8, 8]
-    assert drives.state.stats.sent == 6
+    assert drives.state.stats.sent == 6 + len(fake.requests())
     assert drives.state.stats.malformed == 0
+
+
+def test_lockstep_connect_and_arm_ask_for_heartbeats(rig: Rig) -> None:
+    drives = rig.drives()
+    fake = rig.fake(quiet=True)  # heartbeats only on request
+    drives.connect(2.0)
+    drives.arm(2.0)
+    assert drives.armed
+    fake.barrier()
+    reqs = fake.requests()
+    assert len(reqs) >= 4 and len(reqs) % 2 == 0
+    assert reqs[:2] == [(0, codec.Request(0, codec.Cmd.HEARTBEAT)),
+                        (1, codec.Request(1, codec.Cmd.HEARTBEAT))]
+    assert {raw for raw, (_, m) in zip(fake.host_raw, fake.host_frames())
+            if isinstance(m, codec.Request)} == {(0x001, b""), (0x021, b"")}
+    # ...but only while connecting/arming: then, once, the initial encoder estimates for
+    # cycle 0 (no SYNC yet), and nothing else while polling
+    n = len(fake.host_frames())
+    for k in range(10):
+        drives.poll(k * DT)
+        assert drives.wait_feedback(k * DT, 0, 1.0)
+    fake.barrier()
+    assert fake.host_frames()[n:] == [(0, codec.Request(0, codec.Cmd.GET_ENCODER_ESTIMATES)),
+                                      (1, codec.Request(1, codec.Cmd.GET_ENCODER_ESTIMATES))]
+    fb = drives.state.feedback
+    assert (fb[0].pos_turns, fb[1].pos_turns) == (script_pos(-1, 0), -script_pos(-1, 1))
+    assert fb[0].stamp_s == 0.0
+
+
+def test_realtime_connect_only_listens(rig: Rig) -> None:
+    drives = rig.drives(lockstep=False)
+    fake = rig.fake(quiet=True)
+    with pytest.raises(DriveConnectError):
+        drives.connect(0.1)
+    fake.barrier()
+    assert fake.host_frames() == []
+    assert drives.state.stats.sent == 0
 
 
 def test_connect_timeout_names_missing_drive(rig: Rig) -> None:
@@ -297,7 +356,7 @@ def test_direction_signs_both_ways(rig: Rig) -> None:
     drives.send_torques(0.5, 0.25)
     drives.send_torques(math.nan, math.inf)
     fake.barrier()
-    torques = [(n, m.torque_nm) for n, m in fake.host_frames()
+    torques = [(n, m.torque_nm) for n, m in fake.commands()
                if isinstance(m, codec.SetInputTorque)]
     assert torques == [(0, 0.5), (1, -0.25), (0, 0.0), (1, 0.0)]
     assert drives.nonfinite_torques == 2
@@ -314,16 +373,18 @@ def test_torque_is_zero_until_armed(rig: Rig) -> None:
     drives.connect(2.0)
     drives.send_torques(1.0, -1.0)
     fake.barrier()
-    assert [m for _, m in fake.host_frames()] == [codec.SetInputTorque(0.0)] * 2
+    assert [m for _, m in fake.commands()] == [codec.SetInputTorque(0.0)] * 2
 
 
 def test_lockstep_wait_feedback(rig: Rig) -> None:
     drives, fake = armed_pair(rig)
     fb = drives.state.feedback
-    assert drives.wait_feedback(0.0, 0, 1.0)  # nothing to wait for before the first sync
     for k in range(5):
-        if k:
-            assert drives.wait_feedback(k * DT, k, 2.0)
+        assert drives.wait_feedback(k * DT, k, 2.0)
+        if k == 0:  # cycle 0 asked for the initial estimates (RTR), once
+            assert (fb[0].pos_turns, fb[1].vel_turns_s) == (script_pos(-1, 0),
+                                                            -script_vel(-1, 1))
+        else:
             assert (fb[0].pos_turns, fb[0].vel_turns_s) == (script_pos(k - 1, 0),
                                                             script_vel(k - 1, 0))
             assert (fb[1].pos_turns, fb[1].vel_turns_s) == (-script_pos(k - 1, 1),
@@ -332,7 +393,7 @@ def test_lockstep_wait_feedback(rig: Rig) -> None:
         drives.send_torques(0.1 * k, 0.2)
         drives.sync(k)
     fake.barrier()
-    cycles = fake.host_frames()[6:]
+    cycles = fake.commands()[6:]
     assert len(cycles) == 15
     for k in range(5):
         n0, t0 = cycles[3 * k]
@@ -343,6 +404,9 @@ def test_lockstep_wait_feedback(rig: Rig) -> None:
         assert cycles[3 * k + 2] == (codec.BROADCAST_NODE, codec.Sync(k))
     assert drives.wait_feedback(5 * DT, 5, 2.0)
     assert drives.state.stats.timeouts == 0
+    enc_requests = [(n, m) for n, m in fake.requests() if m.cmd != codec.Cmd.HEARTBEAT]
+    assert enc_requests == [(0, codec.Request(0, codec.Cmd.GET_ENCODER_ESTIMATES)),
+                            (1, codec.Request(1, codec.Cmd.GET_ENCODER_ESTIMATES))]
     # the drive stops answering: one counted timeout, no exception
     fake.answer_sync = False
     drives.sync(5)
@@ -357,7 +421,7 @@ def test_sync_seq_wraps_to_u32(rig: Rig) -> None:
     drives, fake = armed_pair(rig)
     drives.sync(2**32 + 3)
     fake.barrier()
-    assert fake.host_frames()[-1] == (codec.BROADCAST_NODE, codec.Sync(3))
+    assert fake.commands()[-1] == (codec.BROADCAST_NODE, codec.Sync(3))
 
 
 # --------------------------------------------------------------------------- bad input
@@ -439,13 +503,13 @@ def test_disarm_zero_torque_before_idle_and_estop(rig: Rig) -> None:
     drives.send_torques(0.3, 0.3)
     drives.disarm()
     fake.barrier()
-    assert fake.host_frames()[-4:] == [(0, codec.SetInputTorque(0.0)),
+    assert fake.commands()[-4:] == [(0, codec.SetInputTorque(0.0)),
                                        (1, codec.SetInputTorque(0.0)),
                                        (0, codec.SetAxisState(1)), (1, codec.SetAxisState(1))]
     assert not drives.armed
     drives.estop()
     fake.barrier()
-    assert fake.host_frames()[-2:] == [(0, codec.Estop()), (1, codec.Estop())]
+    assert fake.commands()[-2:] == [(0, codec.Estop()), (1, codec.Estop())]
     assert fake.host_raw[-1] == (1 << 5 | 0x02, b"")
     drives.poll(1.0)
     assert all(s.axis_error & codec.ESTOP_REQUESTED for s in drives.state.status)
@@ -517,7 +581,8 @@ def test_can_log_round_trip(rig: Rig, tmp_path: Path, suffix: str) -> None:
     markers = [m for m in logged if m.is_extended_id]
     assert tx == fake.host_raw
     assert rx == fake.sent_raw
-    assert len(tx) == 6 + 3 * 3 + 4
+    assert len([m for m in logged if not m.is_rx and not m.is_remote_frame]) == 6 + 3 * 3 + 4
+    assert sum(m.is_remote_frame for m in logged) == len(fake.requests())
     # the barrier's marker frame was received (and logged) too, with its extended ID
     assert [(m.arbitration_id, m.is_rx) for m in markers] == [(MARKER_ID, True)]
     stamps = sorted({round(m.timestamp, 6) for m in logged})
