@@ -165,7 +165,7 @@ def test_requests(cmd: c.Cmd, node: int) -> None:
 
 
 @pytest.mark.parametrize(
-    "cmd", [c.Cmd.HEARTBEAT, c.Cmd.SET_INPUT_TORQUE, c.Cmd.SET_AXIS_STATE, c.Cmd.ESTOP]
+    "cmd", [c.Cmd.SET_INPUT_TORQUE, c.Cmd.SET_AXIS_STATE, c.Cmd.ESTOP]
 )
 def test_rtr_on_non_get_id(cmd: c.Cmd) -> None:
     with pytest.raises(c.FrameError) as ei:
@@ -178,7 +178,7 @@ def test_rtr_on_non_get_id(cmd: c.Cmd) -> None:
 
 
 WRONG_DLC = [
-    (c.Cmd.HEARTBEAT, [0, 1, 4, 7]),
+    (c.Cmd.HEARTBEAT, [1, 4, 7]),  # 0 bytes = a request (the SIL lockstep bring-up)
     (c.Cmd.ESTOP, [1, 4, 7]),
     (c.Cmd.GET_ERROR, [1, 4, 7]),
     (c.Cmd.SET_AXIS_STATE, [0, 1, 3, 5, 7]),

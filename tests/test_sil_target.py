@@ -263,7 +263,7 @@ def test_requests_answered_without_feeding_watchdog(rig: tuple[Host, CanTarget])
         for cmd in codec.REQUESTABLE:
             host.request(RIGHT, cmd)
         replies = host.drain()
-        assert {type(m) for _, m in replies} == {
+        assert {type(m) for _, m in replies} - {codec.Heartbeat} == {
             codec.GetError, codec.EncoderEstimates, codec.Iq, codec.BusVoltageCurrent,
             codec.Torques}
     err = host.ask(RIGHT, codec.Cmd.GET_ERROR)
