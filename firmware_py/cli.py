@@ -11,6 +11,11 @@ from rich.console import Console
 from rich.table import Table
 
 from firmware_py.config import ConfigError
+from firmware_py.daemon.cli import add_daemon_subparsers
+from firmware_py.sil import add_sil_subparser
+from firmware_py.weights_cli import add_weights_subparser
+from hal.errors import HalError
+from sim_target.main import add_sim_subparser
 
 
 def _scenario_table(summary: dict) -> Table:
@@ -103,19 +108,10 @@ def build_parser() -> argparse.ArgumentParser:
     pp.add_argument("--no-plot", action="store_true")
     pp.set_defaults(func=cmd_paper)
 
-    from firmware_py.weights_cli import add_weights_subparser
-
     add_weights_subparser(sub)
-    for mod, fn in (("sim_target.main", "add_sim_subparser"),
-                    ("firmware_py.sil", "add_sil_subparser"),
-                    ("firmware_py.daemon.cli", "add_daemon_subparsers")):
-        try:
-            module = __import__(mod, fromlist=[fn])
-        except ModuleNotFoundError as exc:
-            if exc.name != mod:
-                raise
-            continue
-        getattr(module, fn)(sub)
+    add_sim_subparser(sub)
+    add_sil_subparser(sub)
+    add_daemon_subparsers(sub)
     return p
 
 
@@ -129,6 +125,9 @@ def main(argv: list[str] | None = None) -> int:
     except ConfigError as exc:
         print(f"rbfbot: config error: {exc}", file=sys.stderr)
         return 2
+    except HalError as exc:
+        print(f"rbfbot: {type(exc).__name__}: {exc}", file=sys.stderr)
+        return 1
     except KeyboardInterrupt:
         return 130
 

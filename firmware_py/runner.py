@@ -162,6 +162,14 @@ def run_loop(res: Resolved, drives: WheelDrives, stack: ControlStack,
     return rec
 
 
+def period_stats_ms(t_s: np.ndarray) -> dict[str, float]:
+    """Mean, std, p99 and max [ms] of the measured periods between the cycle times ``t_s``
+    (an overrun shows as one long period: the missed cycles are skipped, not run)."""
+    d = np.diff(t_s) * 1e3
+    return {"mean": float(d.mean()), "std": float(d.std()),
+            "p99": float(np.percentile(d, 99)), "max": float(d.max())}
+
+
 def run_scenario(res: Resolved, torque: str | None = None, kinematic: str | None = None,
                  initial_weights: weights_file.RbfWeights | None = None,
                  drives: WheelDrives | None = None, realtime: bool = False) -> RunResult:
@@ -202,6 +210,8 @@ def run_scenario(res: Resolved, torque: str | None = None, kinematic: str | None
                "drive_stats": drives.state.stats.as_dict(),
                **summary, "wall_s": wall,
                "step_cost_us": wall / max(1, rec.shape[0]) * 1e6}
+    if realtime and rec.shape[0] > 1:
+        summary["period_ms"] = period_stats_ms(rec[:, 0])
     if stack.rbf is not None:
         summary["final_weight_norm"] = stack.rbf.weight_norm
         summary["update_count"] = stack.rbf.update_count

@@ -88,6 +88,12 @@ class Resolved:
     def with_start(self, start: StartSpec) -> Resolved:
         return replace(self, scenario=replace(self.scenario, start=start))
 
+    def with_rate(self, rate_hz: float) -> Resolved:
+        """The same scenario at control rate ``rate_hz`` [Hz] (one plant step per period)."""
+        if rate_hz == self.scenario.control_rate_hz:
+            return self
+        return replace(self, scenario=replace(self.scenario, control_rate_hz=float(rate_hz)))
+
     def with_laws(self, torque: str | None = None, kinematic: str | None = None) -> Resolved:
         c = self.controller
         c = replace(c, torque=torque or c.torque, kinematic=kinematic or c.kinematic)

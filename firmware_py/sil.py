@@ -25,48 +25,62 @@ from firmware_py.config import resolve
 from firmware_py.runner import RunResult, run_scenario
 from firmware_py.scenario import Resolved, load_scenario
 from hal.bus_config import BusConfig, load_bus
+from hal.errors import HalError
 from hal.factory import open_drives
 
 
 @contextlib.contextmanager
-def child_process(cmd: list[str], stop_timeout_s: float = 5.0) -> Iterator[subprocess.Popen]:
-    """A real child process that is terminated (then killed) and reaped on exit."""
-    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                            stdin=subprocess.DEVNULL, text=True)
+def child_process(cmd: list[str], log_path: Path,
+                  stop_timeout_s: float = 5.0) -> Iterator[subprocess.Popen]:
+    """A real child process, its stdout and stderr going to ``log_path`` (a file, never a
+    pipe nobody reads: a chatty child would block on a full pipe), terminated (then killed)
+    and reaped on exit."""
+    with open(log_path, "wb") as log:
+        proc = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT,
+                                stdin=subprocess.DEVNULL)
+        try:
+            yield proc
+        finally:
+            if proc.poll() is None:
+                proc.terminate()
+                try:
+                    proc.wait(stop_timeout_s)
+                except subprocess.TimeoutExpired:
+                    proc.kill()
+                    proc.wait()
+
+
+def log_tail(path: Path, lines: int = 15) -> str:
+    """The last ``lines`` lines of a child's log (empty if there is none)."""
     try:
-        yield proc
-    finally:
-        if proc.poll() is None:
-            proc.terminate()
-            try:
-                proc.wait(stop_timeout_s)
-            except subprocess.TimeoutExpired:
-                proc.kill()
-                proc.wait()
-        for f in (proc.stdout, proc.stderr):
-            if f is not None:
-                f.close()
+        text = path.read_text(errors="replace")
+    except OSError:
+        return ""
+    return "\n".join(text.strip().splitlines()[-lines:])
 
 
-def _wait_file(path: Path, proc: subprocess.Popen, timeout_s: float) -> str:
+def _wait_file(path: Path, proc: subprocess.Popen, log_path: Path, timeout_s: float) -> str:
     deadline = time.monotonic() + timeout_s
     while time.monotonic() < deadline:
         if path.exists() and path.stat().st_size > 0:
             return path.read_text().strip()
         if proc.poll() is not None:
-            err = proc.stderr.read() if proc.stderr else ""
-            raise RuntimeError(f"SIL target exited with {proc.returncode}: {err.strip()}")
+            raise RuntimeError(f"SIL target exited with {proc.returncode}: "
+                               f"{log_tail(log_path)}")
         time.sleep(0.02)
     raise TimeoutError(f"SIL target did not publish its pty in {timeout_s} s")
 
 
 def target_command(transport: str, scenario: str, bus_config: str, *, realtime: bool,
                    channel: str | None = None, pty_file: Path | None = None,
-                   faults: tuple[str, ...] = ()) -> list[str]:
+                   faults: tuple[str, ...] = (), rate_hz: float | None = None) -> list[str]:
+    """The SIL target's command line (``python -m sim_target.main ...``)."""
     cmd = [sys.executable, "-m", "sim_target.main", "--bus", transport, "--bus-config",
            bus_config, "--scenario", scenario]
     if realtime:
         cmd.append("--realtime")
+    if rate_hz is not None:
+        cmd += ["--rate-hz", repr(float(rate_hz))]
     if channel:
         cmd += ["--channel", channel]
     if pty_file is not None:
@@ -76,43 +90,90 @@ def target_command(transport: str, scenario: str, bus_config: str, *, realtime: 
     return cmd
 
 
-def run_sil(res: Resolved, scenario_arg: str, bus: BusConfig, bus_path: str, *,
-            realtime: bool = False, torque: str | None = None, can_log: Path | None = None,
-            faults: tuple[str, ...] = ()) -> RunResult:
-    """Run ``res`` over ``bus`` against a SIL target child process."""
+@dataclasses.dataclass(frozen=True, slots=True)
+class SilTarget:
+    """A running SIL target child and where to reach it.
+
+    Attributes:
+        proc: the target process.
+        bus: the bus configuration to connect with (channel / port filled in).
+        log_path: the target's stdout and stderr.
+        channel: CAN: the python-can channel (python-can-remote URL when it hosts one).
+        serial_port: serial: the pty device the target opened.
+    """
+
+    proc: subprocess.Popen
+    bus: BusConfig
+    log_path: Path
+    channel: str | None = None
+    serial_port: str | None = None
+
+    def log_tail(self, lines: int = 15) -> str:
+        return log_tail(self.log_path, lines)
+
+
+@contextlib.contextmanager
+def sil_target(bus: BusConfig, bus_path: str, scenario_arg: str, workdir: Path, *,
+               realtime: bool = False, faults: tuple[str, ...] = (),
+               rate_hz: float | None = None) -> Iterator[SilTarget]:
+    """Start what a SIL run over ``bus`` needs, the target last; stop and reap it all.
+
+    CAN with ``interface: remote``: a python-can-remote server on a free 127.0.0.1 port
+    first. Serial: waits for the target to publish its pty. ``workdir`` holds the target's
+    log (and the pty file). ``rate_hz`` overrides the scenario's control rate.
+    """
     bus = dataclasses.replace(bus, lockstep=not realtime)
-    with contextlib.ExitStack() as stack, tempfile.TemporaryDirectory() as tmp:
-        channel = serial_port = None
+    log_path = workdir / "target.log"
+    with contextlib.ExitStack() as stack:
         if bus.transport == "can":
             from hal.can_remote_server import RemoteBusServer
 
+            channel = bus.can.channel
             if bus.can.interface == "remote":
                 server = stack.enter_context(RemoteBusServer("rbfbot_sil",
                                                              bus.can.remote_server_port))
                 channel = server.url
+                bus = dataclasses.replace(bus, can=dataclasses.replace(bus.can,
+                                                                        channel=channel))
             cmd = target_command("can", scenario_arg, bus_path, realtime=realtime,
-                                 channel=channel, faults=faults)
-            proc = stack.enter_context(child_process(cmd))
+                                 channel=channel, faults=faults, rate_hz=rate_hz)
+            proc = stack.enter_context(child_process(cmd, log_path))
+            yield SilTarget(proc, bus, log_path, channel=channel)
         elif bus.transport == "serial":
-            pty_file = Path(tmp) / "pty"
+            pty_file = workdir / "pty"
             cmd = target_command("serial", scenario_arg, bus_path, realtime=realtime,
-                                 pty_file=pty_file, faults=faults)
-            proc = stack.enter_context(child_process(cmd))
-            serial_port = _wait_file(pty_file, proc, 10.0)
+                                 pty_file=pty_file, faults=faults, rate_hz=rate_hz)
+            proc = stack.enter_context(child_process(cmd, log_path))
+            port = _wait_file(pty_file, proc, log_path, 10.0)
+            bus = dataclasses.replace(bus, serial=dataclasses.replace(bus.serial, port=port))
+            yield SilTarget(proc, bus, log_path, serial_port=port)
         else:
-            raise ValueError(f"rbfbot sil needs a can or serial bus, not {bus.transport!r}")
-        drives = open_drives(bus, res.period_s, serial_port=serial_port, can_channel=channel,
-                             log_path=can_log)
-        stack.callback(drives.close)
+            raise ValueError(f"a SIL target needs a can or serial bus, not {bus.transport!r}")
+
+
+def run_sil(res: Resolved, scenario_arg: str, bus: BusConfig, bus_path: str, *,
+            realtime: bool = False, torque: str | None = None, can_log: Path | None = None,
+            faults: tuple[str, ...] = ()) -> RunResult:
+    """Run ``res`` over ``bus`` against a SIL target child process."""
+    with tempfile.TemporaryDirectory() as tmp, sil_target(
+            bus, bus_path, scenario_arg, Path(tmp), realtime=realtime, faults=faults) as tgt:
+        drives = open_drives(tgt.bus, res.period_s, serial_port=tgt.serial_port,
+                             can_channel=tgt.channel, log_path=can_log)
         try:
             drives.connect(bus.connect_timeout_s)
             drives.arm(bus.arm_timeout_s)
             result = run_scenario(res, torque=torque, drives=drives, realtime=realtime)
+        except HalError as exc:
+            if tgt.proc.poll() is None:
+                raise
+            raise HalError(f"{exc} (the SIL target exited with {tgt.proc.returncode}: "
+                           f"{tgt.log_tail()})") from exc
         finally:
             with contextlib.suppress(Exception):
                 drives.disarm()
+            drives.close()
         result.summary["transport"] = bus.transport
-        result.summary["target_pid"] = proc.pid
+        result.summary["target_pid"] = tgt.proc.pid
         return result
 
 
@@ -147,6 +208,7 @@ def cmd_sil(args: argparse.Namespace) -> int:
     r.write(out)
     Console().print(_scenario_table(r.summary))
     print(json.dumps({"transport": args.bus, "realtime": args.realtime,
-                      "overruns": r.summary["overruns"], "drive_stats": r.summary["drive_stats"]}))
+                      "overruns": r.summary["overruns"], "period_ms": r.summary.get("period_ms"),
+                      "drive_stats": r.summary["drive_stats"]}))
     print(f"summary: {out / 'summary.json'}")
     return 0

@@ -19,9 +19,12 @@ the ``now_s`` most recently passed to :meth:`~OdriveDrives.poll` or
 own deadlines only.
 
 Watchdog. Drives are fed only by :meth:`~OdriveDrives.send_torques` (and by the explicit
-state changes of arm/disarm). Receiving or waiting for feedback never sends anything that
-could feed a drive's watchdog (CAN: nothing at all; serial: ``f``/``r`` queries, which do not
-feed it).
+state changes of arm/disarm). In real time (``lockstep=False``) :meth:`~OdriveDrives.arm`
+also sends 0 Nm every :data:`_ARM_FEED_S` while it waits for the heartbeat that confirms
+CLOSED_LOOP_CONTROL: heartbeats come every 100 ms on an ODrive's defaults, so a drive armed
+with a 100 ms watchdog would otherwise trip before the loop's first setpoint reaches it.
+Receiving or waiting for feedback never sends anything that could feed a drive's watchdog
+(CAN: nothing at all; serial: ``f``/``r`` queries, which do not feed it).
 
 Lockstep. ``sync(seq)`` sends the transport's SYNC (lockstep mode only) and takes a *mark* of
 the feedback received so far; ``wait_feedback`` then blocks until BOTH wheels have feedback
@@ -66,6 +69,8 @@ DEFAULT_BUS_ERROR_LIMIT: Final = 5
 _U32_MASK: Final = 0xFFFF_FFFF
 #: Longest single block inside the connect/arm loops, s (they re-issue status requests).
 _WAIT_SLICE_S: Final = 0.01
+#: Zero-torque feed interval while arm() waits for its confirmation (real time only), s.
+_ARM_FEED_S: Final = 0.01
 #: Most messages one drain processes (so a flooded link cannot stall the caller forever).
 _MAX_DRAIN: Final = 10_000
 #: Largest magnitude a float32 field can carry; bigger torques are treated as non-finite.
@@ -262,16 +267,24 @@ class OdriveDrives(WheelDrives):
         if self._closed:
             raise BusError(f"{type(self).__name__} is closed")
 
-    def _wait_until(self, done: Callable[[], bool], timeout_s: float) -> bool:
-        """Run the status/receive loop until ``done()`` or ``timeout_s`` elapsed."""
+    def _wait_until(self, done: Callable[[], bool], timeout_s: float,
+                    feed_zero_torque: bool = False) -> bool:
+        """Run the status/receive loop until ``done()`` or ``timeout_s`` elapsed; with
+        ``feed_zero_torque`` send 0 Nm to both drives every :data:`_ARM_FEED_S`."""
         deadline = time.monotonic() + max(0.0, timeout_s)
+        next_feed = time.monotonic()
         while True:
             self._drain()
             if done():
                 return True
-            remaining = deadline - time.monotonic()
+            now = time.monotonic()
+            remaining = deadline - now
             if remaining <= 0.0:
                 return False
+            if feed_zero_torque and now >= next_feed:
+                next_feed = now + _ARM_FEED_S
+                for i in (0, 1):
+                    self._tx_torque(i, 0.0)
             self._request_status()
             self._rx_once(min(remaining, _WAIT_SLICE_S))
 
@@ -301,7 +314,8 @@ class OdriveDrives(WheelDrives):
     def arm(self, timeout_s: float) -> None:
         """For each drive (right, then left): Set_Controller_Mode(TORQUE, PASSTHROUGH),
         Clear_Errors, Set_Axis_State(CLOSED_LOOP_CONTROL); then wait up to ``timeout_s`` s for
-        a status received after those requests reporting state 8 on both drives.
+        a status received after those requests reporting state 8 on both drives (in real time
+        feeding the watchdogs with 0 Nm meanwhile; see the module docstring).
 
         Raises :class:`~hal.errors.DriveArmError` naming each drive that did not arm with its
         last reported state and error bits.
@@ -317,7 +331,8 @@ class OdriveDrives(WheelDrives):
             return (self._status_gen[i] > marks[i]
                     and self.state.status[i].axis_state == AxisState.CLOSED_LOOP_CONTROL)
 
-        if self._wait_until(lambda: armed(0) and armed(1), timeout_s):
+        if self._wait_until(lambda: armed(0) and armed(1), timeout_s,
+                            feed_zero_torque=not self.lockstep):
             self.armed = True
             return
         failed = [self._describe(i) for i in (0, 1) if not armed(i)]

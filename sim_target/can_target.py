@@ -81,7 +81,7 @@ BUS_VOLTAGE_V = 24.0
 AXIS_NAMES = ("right", "left")
 """Names of the two axes, in the order of ``node_ids`` / :attr:`TargetCore.axes`."""
 
-FAULT_KINDS = ("drive_error", "heartbeat_stop", "feedback_freeze")
+FAULT_KINDS = ("drive_error", "heartbeat_stop", "feedback_freeze", "feedback_stop")
 """Fault kinds accepted by :func:`parse_fault`."""
 
 STOP_REQUESTED = "stopped"
@@ -284,6 +284,7 @@ class TargetFrontEnd:
         self._faults: list[FaultSpec] = []
         self._frozen: list[tuple[float, float] | None] = [None, None]
         self._heartbeats_on = [True, True]
+        self._feedback_on = [True, True]
         self._stop = False
 
     # ----------------------------------------------------------------- stop / limits
@@ -330,6 +331,19 @@ class TargetFrontEnd:
         _fault_log.warning("fault: feedback of the %s axis frozen at t=%.4f s",
                     AXIS_NAMES[i], self.core.t_s)
 
+    def stop_feedback(self, axis: int | str) -> None:
+        """Stop reporting encoder estimates of ``axis`` (cyclic and requested: CAN sends
+        none, ASCII ``f`` gets no reply) while the drive keeps running: a lost feedback
+        path, which the host sees as feedback that grows old."""
+        i = axis_number(axis)
+        self._feedback_on[i] = False
+        _fault_log.warning("fault: feedback of the %s axis stopped at t=%.4f s",
+                           AXIS_NAMES[i], self.core.t_s)
+
+    def feedback_enabled(self, axis: int) -> bool:
+        """False after :meth:`stop_feedback` for axis index ``axis``."""
+        return self._feedback_on[axis]
+
     def heartbeats_enabled(self, axis: int | str) -> bool:
         """False after :meth:`stop_heartbeats` for ``axis``."""
         return self._heartbeats_on[axis_number(axis)]
@@ -352,6 +366,8 @@ class TargetFrontEnd:
                 self.inject_error(f.axis, f.bits)
             elif f.kind == "heartbeat_stop":
                 self.stop_heartbeats(f.axis)
+            elif f.kind == "feedback_stop":
+                self.stop_feedback(f.axis)
             else:
                 self.freeze_feedback(f.axis)
 
@@ -523,6 +539,8 @@ class CanTarget(TargetFrontEnd):
         if cmd == codec.Cmd.HEARTBEAT:  # the host asks while lockstep time stands still
             reply = codec.Heartbeat(*ax.heartbeat())
         elif cmd == codec.Cmd.GET_ENCODER_ESTIMATES:
+            if not self._feedback_on[idx]:
+                return
             reply = codec.EncoderEstimates(*self.feedback(idx))
         elif cmd == codec.Cmd.GET_ERROR:
             reply = codec.GetError(ax.errors, ax.disarm_reason)
@@ -561,7 +579,8 @@ class CanTarget(TargetFrontEnd):
         t = self.core.t_s
         if encoders or self._enc.due(t):
             for i, node in enumerate(self.node_ids):
-                self._send(node, codec.EncoderEstimates(*self.feedback(i)))
+                if self._feedback_on[i]:
+                    self._send(node, codec.EncoderEstimates(*self.feedback(i)))
         if self._hb.period_s > 0.0 and self._hb.due(t):
             for i, node in enumerate(self.node_ids):
                 if self._heartbeats_on[i]:

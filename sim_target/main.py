@@ -65,6 +65,10 @@ def add_sim_arguments(parser: argparse.ArgumentParser) -> None:
         help="scenario: plant start pose, events, encoder and control rate "
              "(default: lemniscate)")
     parser.add_argument(
+        "--rate-hz", metavar="HZ", type=float, default=None,
+        help="control rate: the plant advances 1/HZ s per SYNC (lockstep) or per deadline; "
+             "must equal the controller's rate (default: the scenario's control_rate_hz)")
+    parser.add_argument(
         "--channel", metavar="URL", default=None,
         help="override the python-can channel of the bus file, e.g. ws://127.0.0.1:PORT/")
     parser.add_argument(
@@ -76,8 +80,8 @@ def add_sim_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--fault", metavar="SPEC", action="append", default=[],
         help="inject a fault at a simulated time, KIND:AXIS[:BITS][@SECONDS] with KIND "
-             "drive_error|heartbeat_stop|feedback_freeze and AXIS right|left, e.g. "
-             "drive_error:right@5.0 (repeatable; heartbeat_stop is CAN only)")
+             "drive_error|heartbeat_stop|feedback_freeze|feedback_stop and AXIS right|left, "
+             "e.g. drive_error:right@5.0 (repeatable; heartbeat_stop is CAN only)")
     parser.add_argument(
         "--max-seconds", metavar="S", type=float, default=None,
         help="exit after S seconds of simulated time (default: run until SIGTERM/SIGINT)")
@@ -146,6 +150,10 @@ def run_sim(args: argparse.Namespace) -> int:
     try:
         cfg = _bus_config(args)
         res = load_scenario(args.scenario)
+        if args.rate_hz is not None:
+            if not (math.isfinite(args.rate_hz) and 1.0 <= args.rate_hz <= 20_000.0):
+                raise ValueError(f"--rate-hz must be in [1, 20000] Hz, got {args.rate_hz!r}")
+            res = res.with_rate(args.rate_hz)
         faults = _faults(args, cfg.transport)
         if args.max_seconds is not None and not (
                 math.isfinite(args.max_seconds) and args.max_seconds > 0.0):

@@ -264,7 +264,7 @@ class SerialTarget(TargetFrontEnd):
             idx = core.axis_index(cmd.axis)
             if idx is None:
                 self._reply(ascii_codec.REPLY_INVALID_MOTOR, cs)
-            else:
+            elif self.feedback_enabled(idx):
                 self._reply(ascii_codec.format_feedback_reply(*self.feedback(idx)), cs)
         elif isinstance(cmd, ascii_codec.TorqueCmd | ascii_codec.VelCmd
                         | ascii_codec.FeedWatchdog):

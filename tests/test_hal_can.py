@@ -281,6 +281,29 @@ def test_connect_and_arm_sequence(rig: Rig) -> None:
     assert drives.state.stats.malformed == 0
 
 
+def test_realtime_arm_feeds_the_watchdog_until_confirmed(rig: Rig) -> None:
+    """Real time: the closed-loop confirmation comes with the next cyclic heartbeat (100 ms
+    on ODrive defaults), as long as a 100 ms watchdog; arm sends 0 Nm meanwhile."""
+    drives = rig.drives(lockstep=False)
+    fake = FakeDrive(rig.virtual(), rig.virtual(), heartbeat_period_s=0.1, quiet=True)
+    rig.fakes.append(fake)
+    fake.start()
+    drives.connect(2.0)
+    t0 = time.monotonic()
+    drives.arm(2.0)
+    waited = time.monotonic() - t0
+    fake.barrier()
+    cmds = fake.commands()
+    last_state = max(i for i, (_, m) in enumerate(cmds) if isinstance(m, codec.SetAxisState))
+    feeds = [(n, m) for n, m in cmds[last_state + 1:] if isinstance(m, codec.SetInputTorque)]
+    assert drives.armed
+    assert {n for n, _ in feeds} == set(NODES)
+    assert all(m.torque_nm == 0.0 for _, m in feeds)
+    # at least one feed per 10 ms of waiting, per node (a 100 ms watchdog never starves)
+    assert len(feeds) >= 2 * int(waited / 0.01) - 2
+    assert fake.requests() == []  # real drives: cyclic heartbeats, nothing is requested
+
+
 def test_lockstep_connect_and_arm_ask_for_heartbeats(rig: Rig) -> None:
     drives = rig.drives()
     fake = rig.fake(quiet=True)  # heartbeats only on request

@@ -76,6 +76,10 @@ def open_drives(cfg: DaemonConfig, res: Resolved, factory: DrivesFactory | None 
         return drives, True, bus, plant
     if transport != bus.transport:
         bus = dataclasses.replace(bus, transport=transport)
+    if cfg.timing != "bus":
+        bus = dataclasses.replace(bus, lockstep=cfg.timing == "lockstep")
+    if cfg.can_log and transport != "can":
+        raise ConfigError(source, "can_log", f"a CAN log needs transport can, not {transport}")
     try:
         drives = (factory or default_drives_factory)(bus, res, cfg)
     except ValueError as exc:
@@ -84,10 +88,11 @@ def open_drives(cfg: DaemonConfig, res: Resolved, factory: DrivesFactory | None 
 
 
 def default_drives_factory(bus: BusConfig, res: Resolved, cfg: DaemonConfig) -> WheelDrives:
-    """CAN or serial drives from :func:`hal.factory.open_drives` (opened, not connected)."""
+    """CAN or serial drives from :func:`hal.factory.open_drives` (opened, not connected),
+    recording the CAN traffic to ``cfg.can_log`` when set."""
     from hal.factory import open_drives as hal_open_drives
 
-    return hal_open_drives(bus, res.period_s)
+    return hal_open_drives(bus, res.period_s, log_path=cfg.can_log or None)
 
 
 def run_daemon(cfg: DaemonConfig, factory: DrivesFactory | None = None,
@@ -103,8 +108,8 @@ def run_daemon(cfg: DaemonConfig, factory: DrivesFactory | None = None,
     drives, lockstep, bus, plant = open_drives(cfg, res, factory, source)
     if plant is None and lockstep and own.scenario.control_rate_hz != cfg.rate_hz:
         log.warning("lockstep at %g Hz: the SIL target advances its plant by ITS scenario's "
-                    "period per sync; scenario %s says %g Hz - start the target with a "
-                    "scenario at %g Hz", cfg.rate_hz, own.scenario.name,
+                    "period per sync; scenario %s says %g Hz - start the target with "
+                    "--rate-hz %g", cfg.rate_hz, own.scenario.name,
                     own.scenario.control_rate_hz, cfg.rate_hz)
     truth = (lambda: plant.pose) if plant is not None else None
     try:

@@ -69,6 +69,13 @@ class DaemonConfig:
     #: Override of the bus file's transport; ``inprocess`` builds the plant from the
     #: scenario and couples it straight to the loop (SIL without a bus, always lockstep).
     transport: str = field(default="", metadata=choice("", "can", "serial", "inprocess"))
+    #: ``bus``: lockstep or not as the bus file says; ``lockstep``: one plant period per
+    #: SYNC (SIL only); ``realtime``: free-running on the wall clock (real drives, or a SIL
+    #: target started with --realtime).
+    timing: str = field(default="bus", metadata=choice("bus", "lockstep", "realtime"))
+    #: Record the CAN traffic with python-can's logger (.asc, .log candump, .blf ...);
+    #: empty = off. CAN transport only.
+    can_log: str = ""
     #: Checkpoint store folder of the RBF weights; empty = $XDG_STATE_HOME/rbfbot/weights
     #: (default ~/.local/state/rbfbot/weights).
     weights_dir: str = ""
@@ -106,6 +113,8 @@ class DaemonConfig:
     def validate(self, source: str, prefix: str) -> None:
         if self.transport != "inprocess" and not self.bus:
             raise ConfigError(source, "bus", "a bus file is needed unless transport: inprocess")
+        if self.transport == "inprocess" and self.timing == "realtime":
+            raise ConfigError(source, "timing", "transport inprocess is always lockstep")
         for key in ("command_socket", "telemetry_socket"):
             path = getattr(self, key)
             if len(os.fsencode(path)) > MAX_SOCKET_PATH:

@@ -85,13 +85,10 @@ _WHEELS = ("right", "left")
 def resolve_for_daemon(cfg: DaemonConfig, res: Resolved | None = None) -> Resolved:
     """The daemon's scenario (loaded from ``cfg.scenario`` unless given) at ``cfg.rate_hz``
     and with ``cfg.reference`` in place of the scenario's reference, when set."""
-    res = load_scenario(cfg.scenario) if res is None else res
-    sc = res.scenario
-    if sc.control_rate_hz != cfg.rate_hz:
-        sc = replace(sc, control_rate_hz=cfg.rate_hz)
+    res = (load_scenario(cfg.scenario) if res is None else res).with_rate(cfg.rate_hz)
     if cfg.reference is not None:
-        sc = replace(sc, reference=cfg.reference)
-    return replace(res, scenario=sc) if sc is not res.scenario else res
+        res = replace(res, scenario=replace(res.scenario, reference=cfg.reference))
+    return res
 
 
 # --------------------------------------------------------------------------- run log
@@ -565,6 +562,7 @@ class ControlDaemon:
         self.ref.sample(self.t_ctrl - self._ref_t0, rs)
         # --- update
         self._figures.consecutive_overruns = self.sched.stats.consecutive_overruns
+        self._figures.last_tau_nm = self.tau
         allowed = sup.check(now, drives.state, (odo.x, odo.y, odo.theta, odo.v, odo.w),
                             self._figures)
         o = self.stack.out

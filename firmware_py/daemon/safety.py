@@ -15,6 +15,10 @@ Faults checked (each becomes a typed :class:`Fault` record):
 * ``axis_state``: a drive left closed-loop control while RUNNING (``require_closed_loop``);
 * ``heartbeat_timeout``: a drive's last heartbeat is older than ``heartbeat_timeout_s``;
 * ``feedback_stale``: encoder feedback older than ``feedback_stale_periods`` periods;
+* ``feedback_frozen``: ``feedback_frozen_count`` new encoder messages in a row carry the
+  bit-identical position and velocity while the wheel was commanded at least
+  ``feedback_frozen_min_torque_nm``: a stuck feedback path (or a stalled wheel); a
+  quantised, noisy estimate of a wheel under torque is never bit-identical for long;
 * ``nonfinite_state`` / ``nonfinite_output``: NaN or inf in the state or the torques;
 * ``overruns``: more than ``max_consecutive_overruns`` overruns in a row;
 * ``bus_error``: the transport counted more than ``max_bus_errors`` bus errors since
@@ -62,6 +66,7 @@ class FaultKind(StrEnum):
     AXIS_STATE = "axis_state"
     HEARTBEAT_TIMEOUT = "heartbeat_timeout"
     FEEDBACK_STALE = "feedback_stale"
+    FEEDBACK_FROZEN = "feedback_frozen"
     NONFINITE_STATE = "nonfinite_state"
     NONFINITE_OUTPUT = "nonfinite_output"
     OVERRUNS = "overruns"
@@ -78,6 +83,11 @@ class SafetyConfig:
     heartbeat_timeout_s: float = field(default=0.25, metadata=rng(0.0, 60.0, lo_open=True))
     #: Feedback older than this many control periods is stale.
     feedback_stale_periods: int = field(default=5, metadata=rng(1, 1_000_000))
+    #: Fault after this many new encoder messages in a row with bit-identical values while
+    #: the wheel is under torque; 0 = off.
+    feedback_frozen_count: int = field(default=50, metadata=rng(0, 1_000_000))
+    #: The torque [Nm] from which a wheel counts as commanded for ``feedback_frozen_count``.
+    feedback_frozen_min_torque_nm: float = field(default=0.02, metadata=rng(0.0, 1e3))
     #: Fault when more overruns than this happen in a row.
     max_consecutive_overruns: int = field(default=5, metadata=rng(0, 1_000_000))
     #: Fault when the transport counted more bus errors than this since arming.
@@ -125,10 +135,13 @@ class LoopFigures:
     Attributes:
         period_s: nominal control period, s.
         consecutive_overruns: overruns in a row up to this cycle.
+        last_tau_nm: torques written in the previous cycle (right, left), Nm.
     """
 
     period_s: float
     consecutive_overruns: int = 0
+    #: The torques written in the previous cycle (right, left), Nm.
+    last_tau_nm: tuple[float, float] = (0.0, 0.0)
 
 
 _WHEEL = ("right", "left")
@@ -161,6 +174,9 @@ class SafetySupervisor:
         self.running_since_s = math.nan
         self._bus_base: int | None = None
         self._reported: list[Fault] = []
+        # per wheel: stamp and values of the last encoder message seen, identical repeats
+        self._fb_last: list[tuple[float, float, float]] = [(math.nan,) * 3, (math.nan,) * 3]
+        self._fb_same = [0, 0]
 
     # ------------------------------------------------------------------ transitions
 
@@ -208,6 +224,7 @@ class SafetySupervisor:
         self._require(SafetyState.ARMING)
         self._bus_base = bus_errors
         self.running_since_s = t_s
+        self._fb_same = [0, 0]
         self._go(t_s, SafetyState.RUNNING, "armed")
 
     def arm_failed(self, t_s: float, message: str) -> None:
@@ -300,6 +317,21 @@ class SafetySupervisor:
             return tau_r_nm, tau_l_nm
         return 0.0, 0.0
 
+    def _frozen(self, i: int, drives: DriveSet, loop: LoopFigures) -> bool:
+        """Count wheel ``i``'s new encoder messages that repeat the previous one exactly
+        while the wheel was under torque; True once ``feedback_frozen_count`` is reached."""
+        fb = drives.feedback[i]
+        stamp, pos, vel = self._fb_last[i]
+        if fb.stamp_s == stamp:
+            return False  # no new message this cycle
+        under_torque = abs(loop.last_tau_nm[i]) >= self.cfg.feedback_frozen_min_torque_nm
+        if fb.pos_turns == pos and fb.vel_turns_s == vel and under_torque:
+            self._fb_same[i] += 1
+        else:
+            self._fb_same[i] = 0
+        self._fb_last[i] = (fb.stamp_s, fb.pos_turns, fb.vel_turns_s)
+        return self._fb_same[i] >= self.cfg.feedback_frozen_count
+
     def _faults_in(self, t_s: float, drives: DriveSet, values: Sequence[float],
                    loop: LoopFigures | None) -> list[Fault]:
         cfg = self.cfg
@@ -328,6 +360,14 @@ class SafetySupervisor:
                     found.append(Fault(FaultKind.FEEDBACK_STALE, i,
                                        {"age_s": age, "limit_s": limit}, t_s,
                                        f"{_WHEEL[i]} feedback is {age:.4f} s old"))
+                if cfg.feedback_frozen_count and self._frozen(i, drives, loop):
+                    fb = drives.feedback[i]
+                    found.append(Fault(FaultKind.FEEDBACK_FROZEN, i,
+                                       {"messages": self._fb_same[i],
+                                        "pos_turns": fb.pos_turns, "vel_turns_s": fb.vel_turns_s,
+                                        "tau_nm": loop.last_tau_nm[i]}, t_s,
+                                       f"{_WHEEL[i]} feedback unchanged in {self._fb_same[i]} "
+                                       f"messages under {loop.last_tau_nm[i]:.3f} Nm"))
             if loop.consecutive_overruns > cfg.max_consecutive_overruns:
                 found.append(Fault(FaultKind.OVERRUNS, None,
                                    {"consecutive": loop.consecutive_overruns,
