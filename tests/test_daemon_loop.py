@@ -403,6 +403,8 @@ def test_second_stop_request_exits_at_once_with_torque_zeroed(tmp_path: Path) ->
     run_cycles(d, 20)
     d.request_stop("SIGTERM")
     d.request_stop("SIGTERM again")
+    assert d._exit_thread is not None
+    d._exit_thread.join(5.0)
     assert exits == [1]
     assert drives.events[-2][0] == "send" and drives.events[-2][2:] == (0.0, 0.0)
     assert drives.events[-1][0] == "disarm"

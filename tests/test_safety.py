@@ -125,7 +125,7 @@ CASES = [
 def test_each_fault_zeroes_the_next_write_then_idle(name: str, breaker: Breaker,
                                                    kind: FaultKind, wheel: int | None) -> None:
     sup = running()
-    t = 0.0
+    t = 1.0  # well after the start of RUNNING (ages count from it at the earliest)
     for _ in range(10):  # healthy cycles pass the torque through
         t += P
         assert one_cycle(sup, t, healthy(t)) == (0.5, -0.5)
@@ -265,7 +265,7 @@ def test_recovery_rearm_policy() -> None:
     # re-arms used up: the next fault ends in SAFE_STOP
     t += P
     ds = healthy(t)
-    ds.status[1].stamp_s = -math.inf
+    ds.status[1].axis_error = 0x1
     assert one_cycle(sup, t, ds) == (0.0, 0.0)
     assert sup.state is SafetyState.SAFE_STOP
     assert not sup.poll_recovery(t + 10.0)
@@ -308,3 +308,51 @@ def test_fault_record_and_config_validation() -> None:
         build(SafetyConfig, {"recovery": "reboot"}, "safety.yaml")
     with pytest.raises(ConfigError, match="heartbeat_timeout_s"):
         build(SafetyConfig, {"heartbeat_timeout_s": 0.0}, "safety.yaml")
+
+
+def test_ages_count_from_the_start_of_running() -> None:
+    """Stamps from before RUNNING (e.g. on another clock reading while connecting) do not
+    fault at once; silence since RUNNING began still does, heartbeat_timeout_s later."""
+    sup = running(t=100.0)
+    ds = healthy(0.0)  # everything stamped 100 s ago
+    assert sup.check(100.0 + P, ds, (0.0,), LoopFigures(P))
+    assert sup.check(100.0 + 4 * P, ds, (0.0,), LoopFigures(P))
+    assert not sup.check(100.0 + 6 * P, ds, (0.0,), LoopFigures(P))  # 5 periods: stale
+    assert sup.last_fault is not None and sup.last_fault.kind is FaultKind.FEEDBACK_STALE
+    sup2 = running(t=100.0)
+    ds = healthy(0.0)
+    for k in range(1, 200):  # fresh feedback, no heartbeat since RUNNING began
+        t = 100.0 + k * P
+        for i in (0, 1):
+            ds.feedback[i].stamp_s = t
+        if not sup2.check(t, ds, (0.0,), LoopFigures(P)):
+            break
+    assert sup2.last_fault is not None
+    assert sup2.last_fault.kind is FaultKind.HEARTBEAT_TIMEOUT
+    assert t - 100.0 == pytest.approx(CFG.heartbeat_timeout_s, abs=1.5 * P)
+
+
+@pytest.mark.parametrize("tau, moving, faults", [(0.3, False, True), (0.3, True, False),
+                                                 (0.0, False, False)],
+                         ids=["stuck under torque", "moving", "no torque"])
+def test_feedback_frozen(tau: float, moving: bool, faults: bool) -> None:
+    """Bit-identical estimates in feedback_frozen_count new messages under torque fault;
+    changing estimates, or a wheel at rest without torque, do not."""
+    sup = running()
+    n = CFG.feedback_frozen_count
+    found = None
+    for k in range(1, n + 5):
+        t = 1.0 + k * P
+        ds = healthy(t)
+        if moving:
+            ds.feedback[0].pos_turns += k * 1e-4
+        if not sup.check(t, ds, (0.0,), LoopFigures(P, last_tau_nm=(tau, 0.0))):
+            found = k
+            break
+    if faults:
+        assert found == n + 1  # the first message sets the reference, then n repeats
+        f = sup.last_fault
+        assert f is not None and f.kind is FaultKind.FEEDBACK_FROZEN and f.wheel == 0
+        assert f.figures["tau_nm"] == tau
+    else:
+        assert found is None and sup.state is SafetyState.RUNNING

@@ -37,7 +37,7 @@ from types import FrameType
 from typing import Any
 
 from firmware_py.config import ConfigError
-from firmware_py.daemon.clock import Clock
+from firmware_py.daemon.clock import Clock, SimClock
 from firmware_py.daemon.command_socket import send_request
 from firmware_py.daemon.daemon_config import DaemonConfig, load_daemon_config
 from firmware_py.daemon.loop import ControlDaemon, resolve_for_daemon
@@ -112,6 +112,8 @@ def run_daemon(cfg: DaemonConfig, factory: DrivesFactory | None = None,
                     "--rate-hz %g", cfg.rate_hz, own.scenario.name,
                     own.scenario.control_rate_hz, cfg.rate_hz)
     truth = (lambda: plant.pose) if plant is not None else None
+    if clock is None and lockstep and cfg.lockstep_clock == "simulated":
+        clock = SimClock()
     try:
         report = apply_realtime(cfg.realtime)
         daemon = ControlDaemon(cfg, drives, res, clock, lockstep=lockstep,

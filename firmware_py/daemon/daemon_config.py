@@ -73,6 +73,10 @@ class DaemonConfig:
     #: SYNC (SIL only); ``realtime``: free-running on the wall clock (real drives, or a SIL
     #: target started with --realtime).
     timing: str = field(default="bus", metadata=choice("bus", "lockstep", "realtime"))
+    #: Lockstep only: ``wall`` paces the loop on the monotonic clock (watchable);
+    #: ``simulated`` runs it on simulated time (cycle k at k / rate_hz s), as fast as the
+    #: target answers and deterministic: every age, timeout and interval is in plant time.
+    lockstep_clock: str = field(default="wall", metadata=choice("wall", "simulated"))
     #: Record the CAN traffic with python-can's logger (.asc, .log candump, .blf ...);
     #: empty = off. CAN transport only.
     can_log: str = ""

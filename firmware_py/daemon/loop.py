@@ -79,6 +79,9 @@ RUN_LOG_COLUMNS = ("t_s", "k", "period_s", "x_m", "y_m", "theta_rad", "x_ref_m",
                    "v_m_s", "w_rad_s", "vd_m_s", "wd_rad_s", "tau_r_nm", "tau_l_nm",
                    "weight_norm", "state")
 STATE_CODES = tuple(s.value for s in SafetyState)
+#: After a second stop request the process exits within this long even if the zero-torque
+#: write hangs, s.
+EMERGENCY_EXIT_S = 0.5
 _WHEELS = ("right", "left")
 
 
@@ -300,6 +303,9 @@ class ControlDaemon:
         self.started = False
         self.stop_reason = ""
         self._stop_requests = 0
+        self._exit_thread: threading.Thread | None = None
+        self._write_lock = threading.Lock()
+        self._exiting = False
         self._t_start = math.nan
         self._faults_logged = 0
         self._rms_sum = 0.0
@@ -442,6 +448,7 @@ class ControlDaemon:
             self.run_log = RunLog(Path(self.cfg.run_log), self.cfg.rate_hz)
         sup.begin_connect(now())
         try:
+            self.drives.poll(now())  # what connect/arm receive is stamped on our clock
             self.drives.connect(self.connect_timeout_s)
         except HalError as exc:
             sup.connect_failed(now(), f"connect failed: {exc}")
@@ -487,20 +494,38 @@ class ControlDaemon:
 
     def request_stop(self, reason: str = "stop requested") -> None:
         """For signal handlers: the next cycle writes zero torque, requests IDLE, then the
-        daemon saves a checkpoint and :meth:`run` returns 0. A second call zeroes the
-        torque and exits at once through ``exit_hook`` (status 1)."""
+        daemon saves a checkpoint and :meth:`run` returns 0. A second call exits at once
+        through ``exit_hook`` (status 1), torque zeroed first, see :meth:`_exit_now`."""
         self._stop_requests += 1
         if self._stop_requests == 1:
             self.stop_reason = reason
             return
-        with contextlib.suppress(Exception):
-            self.drives.send_torques(0.0, 0.0)
-        with contextlib.suppress(Exception):
-            self.drives.disarm()
+        if self._exit_thread is None:
+            self._exit_thread = threading.Thread(target=self._exit_now, name="rbfbot-exit",
+                                                 daemon=True)
+            self._exit_thread.start()
+
+    def _exit_now(self) -> None:
+        """Zero torque, IDLE, close the sockets, ``exit_hook(1)``, in a thread of its own:
+        the signal handler interrupts the main thread, possibly inside a bus write whose
+        lock it holds, so writing from the handler itself could deadlock. The loop's torque
+        write shares a lock with this one, so no torque of the loop follows the zeros. Should
+        the bus
+        write hang anyway, a timer exits after :data:`EMERGENCY_EXIT_S` regardless."""
+        timer = threading.Timer(EMERGENCY_EXIT_S, self.exit_hook, args=(1,))
+        timer.daemon = True
+        timer.start()
+        with self._write_lock:  # waits for a write of the loop in flight, then zeros
+            self._exiting = True
+            with contextlib.suppress(Exception):
+                self.drives.send_torques(0.0, 0.0)
+            with contextlib.suppress(Exception):
+                self.drives.disarm()
         for srv in (self.telemetry, self.commands):
             with contextlib.suppress(Exception):
                 if srv is not None:
                     srv.close()
+        timer.cancel()
         self.exit_hook(1)
 
     def shutdown(self) -> None:
@@ -573,7 +598,10 @@ class ControlDaemon:
         # --- write (every cycle: the command path feeds the drives' watchdogs)
         wrote = True
         try:
-            drives.send_torques(tau_r, tau_l)
+            with self._write_lock:  # shared with _exit_now: after it, only zeros go out
+                if self._exiting:
+                    tau_r = tau_l = 0.0
+                drives.send_torques(tau_r, tau_l)
         except HalError as exc:
             wrote = False
             self._io_fault(now, FaultKind.BUS_ERROR, f"write failed: {exc}")

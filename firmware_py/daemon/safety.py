@@ -13,7 +13,8 @@ Faults checked (each becomes a typed :class:`Fault` record):
 
 * ``drive_error``: a drive's heartbeat carries error bits (``axis_error != 0``);
 * ``axis_state``: a drive left closed-loop control while RUNNING (``require_closed_loop``);
-* ``heartbeat_timeout``: a drive's last heartbeat is older than ``heartbeat_timeout_s``;
+* ``heartbeat_timeout``: a drive's last heartbeat is older than ``heartbeat_timeout_s``
+  (ages here count from the start of RUNNING at the earliest);
 * ``feedback_stale``: encoder feedback older than ``feedback_stale_periods`` periods;
 * ``feedback_frozen``: ``feedback_frozen_count`` new encoder messages in a row carry the
   bit-identical position and velocity while the wheel was commanded at least
@@ -336,6 +337,9 @@ class SafetySupervisor:
                    loop: LoopFigures | None) -> list[Fault]:
         cfg = self.cfg
         found: list[Fault] = []
+        # Ages count from the start of RUNNING at the earliest: what arrived while
+        # connecting and arming may carry the stamp of an earlier clock reading.
+        since = self.running_since_s if math.isfinite(self.running_since_s) else -math.inf
         for i in (0, 1):
             st = drives.status[i]
             name = _WHEEL[i]
@@ -347,7 +351,7 @@ class SafetySupervisor:
                 found.append(Fault(FaultKind.AXIS_STATE, i, {"axis_state": st.axis_state},
                                    t_s, f"{name} drive left closed loop (state "
                                         f"{st.axis_state})"))
-            hb_age = t_s - st.stamp_s
+            hb_age = t_s - max(st.stamp_s, since)
             if hb_age > cfg.heartbeat_timeout_s:
                 found.append(Fault(FaultKind.HEARTBEAT_TIMEOUT, i,
                                    {"age_s": hb_age, "limit_s": cfg.heartbeat_timeout_s}, t_s,
@@ -355,7 +359,7 @@ class SafetySupervisor:
         if loop is not None:
             limit = cfg.feedback_stale_periods * loop.period_s
             for i in (0, 1):
-                age = drives.feedback[i].age_s(t_s)
+                age = t_s - max(drives.feedback[i].stamp_s, since)
                 if age > limit:
                     found.append(Fault(FaultKind.FEEDBACK_STALE, i,
                                        {"age_s": age, "limit_s": limit}, t_s,

@@ -1,0 +1,198 @@
+"""Test rig: the control daemon (`rbfbot run`) as a real process against a SIL target
+process over the cross-process virtual CAN bus (python-can-remote), all reaped on exit.
+
+Used by tests/test_daemon_sil.py and tests/test_monitor_tmux.py. Every file lives in a
+short folder of the test (Unix socket paths hold 107 bytes).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import signal
+import subprocess
+import sys
+import time
+from collections.abc import Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import can
+import numpy as np
+import yaml
+
+from firmware_py.config import resolve
+from firmware_py.daemon.loop import STATE_CODES, read_run_log
+from firmware_py.daemon.monitor import fetch_snapshot
+from firmware_py.sil import child_process, log_tail, sil_target
+from hal import odrive_can_codec as codec
+from hal.bus_config import load_bus
+
+REPO = Path(__file__).resolve().parents[1]
+RATE_HZ = 500.0
+DT = 1.0 / RATE_HZ
+SCENARIO = "lemniscate_short"
+
+
+def children_of(pid: int) -> set[int]:
+    """Pids of the live children of ``pid`` (Linux /proc)."""
+    out: set[int] = set()
+    with contextlib.suppress(FileNotFoundError):
+        for task in os.listdir(f"/proc/{pid}/task"):
+            with contextlib.suppress(FileNotFoundError), open(
+                    f"/proc/{pid}/task/{task}/children") as f:
+                out |= {int(x) for x in f.read().split()}
+    return out
+
+
+@dataclass
+class DaemonRun:
+    """One daemon process and its files."""
+
+    folder: Path
+    tag: str
+    proc: subprocess.Popen
+    target: Any  # firmware_py.sil.SilTarget
+    cfg: dict[str, Any]
+    returncode: int | None = field(default=None)
+
+    @property
+    def telemetry(self) -> Path:
+        return Path(self.cfg["telemetry_socket"])
+
+    @property
+    def command(self) -> Path:
+        return Path(self.cfg["command_socket"])
+
+    @property
+    def log_path(self) -> Path:
+        return self.folder / f"daemon-{self.tag}.log"
+
+    def log(self) -> str:
+        return log_tail(self.log_path, 400)
+
+    def snapshot(self, timeout_s: float = 10.0) -> dict[str, Any]:
+        snap = fetch_snapshot(self.telemetry, timeout_s)
+        assert snap is not None, f"no telemetry from the daemon:\n{self.log()}"
+        return snap
+
+    def wait_for(self, pred: Any, what: str, timeout_s: float = 60.0) -> dict[str, Any]:
+        """Poll telemetry until ``pred(snapshot)``; the last snapshot."""
+        deadline = time.monotonic() + timeout_s
+        while True:
+            assert self.proc.poll() is None, f"daemon exited {self.proc.returncode}:\n{self.log()}"
+            snap = fetch_snapshot(self.telemetry, 2.0)
+            if snap is not None and pred(snap):
+                return snap
+            assert time.monotonic() < deadline, f"timed out waiting for {what}:\n{self.log()}"
+            time.sleep(0.05)
+
+    def run_log_rows(self) -> int:
+        """Rows written to the run log so far (flushed in chunks)."""
+        path = Path(self.cfg["run_log"])
+        try:
+            data = path.read_bytes()
+        except FileNotFoundError:
+            return 0
+        if b"\n" not in data:
+            return 0
+        body = len(data) - data.index(b"\n") - 1
+        return body // (8 * 16)
+
+    def wait_rows(self, rows: int, timeout_s: float = 120.0) -> None:
+        deadline = time.monotonic() + timeout_s
+        while self.run_log_rows() < rows:
+            assert self.proc.poll() is None, f"daemon exited {self.proc.returncode}:\n{self.log()}"
+            assert time.monotonic() < deadline, f"run log stuck at {self.run_log_rows()} rows"
+            time.sleep(0.05)
+
+    def stop(self, sig: int = signal.SIGTERM, timeout_s: float = 30.0) -> int:
+        """Signal the daemon and wait for its exit status."""
+        if self.proc.poll() is None:
+            self.proc.send_signal(sig)
+        self.returncode = self.proc.wait(timeout_s)
+        return self.returncode
+
+    def run_log(self) -> tuple[dict[str, Any], np.ndarray]:
+        return read_run_log(self.cfg["run_log"])
+
+    def states(self) -> list[str]:
+        _, rows = self.run_log()
+        return [STATE_CODES[int(s)] for s in rows[:, -1]]
+
+    def can_frames(self) -> list[tuple[can.Message, int, object]]:
+        """The daemon's CAN log (python-can candump format), decoded: (frame, node, msg)."""
+        out = []
+        for m in can.LogReader(self.cfg["can_log"]):
+            node, msg = codec.decode(m.arbitration_id, bytes(m.data), m.is_remote_frame)
+            out.append((m, node, msg))
+        return out
+
+
+def write_bus_file(folder: Path, channel: str, tag: str) -> Path:
+    """config/bus/can_remote.yaml with the channel of this run's server."""
+    doc = yaml.safe_load(resolve("can_remote", "bus").read_text())
+    doc["can"]["channel"] = channel
+    path = folder / f"bus-{tag}.yaml"
+    path.write_text(yaml.safe_dump(doc))
+    return path
+
+
+@contextlib.contextmanager
+def sil_daemon(folder: Path, *, tag: str = "a", timing: str = "lockstep",
+               clock: str = "simulated", faults: tuple[str, ...] = (),
+               scenario: str = SCENARIO, **extra: Any) -> Iterator[DaemonRun]:
+    """Bus server + SIL target (at RATE_HZ) + daemon, started in that order; on exit the
+    daemon, then the target, then the server are stopped and reaped."""
+    bus_path = str(resolve("can_remote", "bus"))
+    work = folder / f"target-{tag}"
+    work.mkdir()
+    with sil_target(load_bus(bus_path), bus_path, scenario, work,
+                    realtime=timing == "realtime", faults=faults, rate_hz=RATE_HZ) as tgt:
+        assert tgt.channel is not None
+        cfg: dict[str, Any] = {
+            "scenario": scenario, "rate_hz": RATE_HZ,
+            "bus": str(write_bus_file(folder, tgt.channel, tag)),
+            "timing": timing, "lockstep_clock": clock,
+            "weights_dir": str(folder / "weights"),
+            "command_socket": str(folder / f"c{tag}.sock"),
+            "telemetry_socket": str(folder / f"t{tag}.sock"),
+            "run_log": str(folder / f"run-{tag}.f64"),
+            "can_log": str(folder / f"can-{tag}.log"),
+            "checkpoint_interval_s": 0, "lockstep_timeout_s": 0.2,
+            "run_for_s": 600,  # bounded even if a test breaks
+            "realtime": {"spin_us": 0, "gc_freeze": True},
+        }
+        for key, value in extra.items():
+            if isinstance(value, dict) and isinstance(cfg.get(key), dict):
+                cfg[key] = {**cfg[key], **value}
+            else:
+                cfg[key] = value
+        cfg_path = folder / f"daemon-{tag}.yaml"
+        cfg_path.write_text(yaml.safe_dump(cfg))
+        cmd = [sys.executable, "-m", "firmware_py.daemon.cli", "run", "--config", str(cfg_path)]
+        with child_process(cmd, folder / f"daemon-{tag}.log") as proc:
+            yield DaemonRun(folder, tag, proc, tgt, cfg)
+
+
+def torque_cycles(frames: list[tuple[can.Message, int, object]], node_ids: tuple[int, int]
+                  ) -> list[dict[str, Any]]:
+    """Group the host's frames of a lockstep run by cycle (ended by its SYNC): per cycle the
+    torques per node, whether IDLE was requested, and the SYNC sequence number."""
+    cycles: list[dict[str, Any]] = []
+    cur: dict[str, Any] = {"tau": {}, "idle": set(), "seq": None}
+    for m, node, msg in frames:
+        if m.is_rx:
+            continue
+        if isinstance(msg, codec.SetInputTorque):
+            cur["tau"][node] = msg.torque_nm  # the last one: the loop's write
+        elif isinstance(msg, codec.SetAxisState) and msg.requested_state == codec.AxisState.IDLE:
+            cur["idle"].add(node)
+        elif isinstance(msg, codec.Sync):
+            cur["seq"] = msg.seq
+            cycles.append(cur)
+            cur = {"tau": {}, "idle": set(), "seq": None}
+    if cur["tau"] or cur["idle"]:
+        cycles.append(cur)
+    return cycles

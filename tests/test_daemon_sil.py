@@ -1,0 +1,288 @@
+"""The daemon (`rbfbot run`, a real process) against the SIL target (a real process) over
+the cross-process virtual CAN bus: tracking in lockstep and in real time, every fault the
+target can inject, the target killed, warm restarts, and a double signal.
+
+Lockstep runs use ``lockstep_clock: simulated``: cycle k happens at k / 500 s of plant time,
+so every age, timeout and detection delay below is in plant time and deterministic. The
+evidence is read back from three independent records: the daemon's telemetry, its
+full-rate run log, and the CAN traffic it recorded with python-can's logger (frames
+decoded with our codec, which tests/test_dbc_compat.py checks against the DBC files).
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+from collections.abc import Iterator
+from pathlib import Path
+
+import can
+import numpy as np
+import pytest
+from sil_daemon_rig import DT, children_of, sil_daemon, torque_cycles
+
+from firmware_py import weights_file
+from firmware_py.checkpoint_store import CheckpointStore
+from firmware_py.daemon.loop import RUN_LOG_COLUMNS
+from firmware_py.sil import child_process
+from hal import odrive_can_codec as codec
+
+NODES = (0, 1)
+T_FAULT_S = 2.0
+COL = {c: i for i, c in enumerate(RUN_LOG_COLUMNS)}
+
+
+@pytest.fixture
+def short_dir() -> Iterator[Path]:
+    d = Path(tempfile.mkdtemp(prefix="rbfs-", dir="/tmp"))
+    try:
+        yield d
+    finally:
+        shutil.rmtree(d, ignore_errors=True)
+
+
+@pytest.fixture(autouse=True)
+def no_leftover_processes() -> Iterator[None]:
+    before = children_of(os.getpid())
+    yield
+    assert children_of(os.getpid()) <= before
+
+
+def _pos_err(rows: np.ndarray) -> np.ndarray:
+    return np.hypot(rows[:, COL["x_ref_m"]] - rows[:, COL["x_m"]],
+                    rows[:, COL["y_ref_m"]] - rows[:, COL["y_m"]])
+
+
+def _zero_then_idle_at(cycles: list[dict], j: int) -> None:
+    """Cycle ``j`` wrote 0 Nm to both drives and then asked both for IDLE; the cycle
+    before still drove the motors."""
+    c = cycles[j]
+    assert c["idle"] == set(NODES), c
+    assert c["tau"] == {0: 0.0, 1: 0.0}, c
+    assert any(abs(v) > 1e-4 for v in cycles[j - 1]["tau"].values()), cycles[j - 1]
+
+
+# --------------------------------------------------------------------------- tracking
+
+
+def test_lockstep_tracks_then_stops_cleanly(short_dir: Path) -> None:
+    with sil_daemon(short_dir) as run:
+        snap = run.wait_for(lambda s: s["state"] == "RUNNING", "RUNNING")
+        assert snap["lockstep"] is True and snap["torque_law"] == "rbf"
+        run.wait_rows(int(15.0 / DT))
+        assert run.stop() == 0, run.log()
+    log = run.log()
+    assert "cold start" in log and "stopping: signal SIGTERM" in log
+    _, rows = run.run_log()
+    states = run.states()
+    k_stop = states.index("SAFE_STOP")
+    assert set(states[:k_stop]) == {"RUNNING"} and k_stop >= 15.0 / DT
+    # issue 2's lemniscate bar, after the same 10 s settle as the lemniscate_short scenario
+    t = rows[:, COL["t_s"]]
+    settled = (t >= 10.0) & (np.arange(len(rows)) < k_stop)
+    assert math.sqrt(np.mean(_pos_err(rows[settled]) ** 2)) < 0.02
+    assert np.max(np.abs(rows[:k_stop, COL["tau_r_nm"]:COL["tau_l_nm"] + 1])) <= 1.0
+    # the periods handed to the controller are the plant's (lockstep, simulated clock)
+    assert np.allclose(rows[1:k_stop, COL["period_s"]], DT)
+    # on the bus: SYNCs numbered by cycle; the stop wrote 0 Nm, then IDLE
+    cycles = torque_cycles(run.can_frames(), NODES)
+    assert [c["seq"] for c in cycles[:k_stop]] == list(range(k_stop))
+    j = next(i for i, c in enumerate(cycles) if c["idle"])
+    _zero_then_idle_at(cycles, j)
+    # the final checkpoint
+    gens = CheckpointStore(short_dir / "weights").generations()
+    assert len(gens) == 1
+
+
+def test_realtime_tracks(short_dir: Path) -> None:
+    with sil_daemon(short_dir, timing="realtime", clock="wall", run_for_s=13) as run:
+        run.wait_for(lambda s: s["state"] == "RUNNING", "RUNNING", timeout_s=30.0)
+        assert run.proc.wait(60.0) == 0, run.log()
+    assert "run_for_s=13 s elapsed" in run.log()
+    _, rows = run.run_log()
+    states = run.states()
+    k_stop = states.index("SAFE_STOP")
+    assert set(states[:k_stop]) == {"RUNNING"}
+    period = rows[1:k_stop, COL["period_s"]]
+    # absolute deadlines: the measured period averages the nominal one
+    assert float(np.mean(period)) == pytest.approx(DT, rel=0.02)
+    t = rows[:, COL["t_s"]]
+    settled = (t >= 10.0) & (np.arange(len(rows)) < k_stop)
+    assert settled.sum() > 1.0 / DT
+    assert math.sqrt(np.mean(_pos_err(rows[settled]) ** 2)) < 0.02
+    assert np.max(np.abs(rows[:k_stop, COL["tau_r_nm"]:COL["tau_l_nm"] + 1])) <= 1.0
+
+
+# --------------------------------------------------------------------------- faults
+
+FAULTS = [
+    # target fault, fault kind the daemon must report, wheel, longest detection delay (s)
+    ("drive_error:right@2", "drive_error", 0, 0.1 + 2 * DT),  # next heartbeat (100 ms)
+    ("heartbeat_stop:left@2", "heartbeat_timeout", 1, 0.1 + 0.25 + 2 * DT),
+    ("feedback_freeze:right@2", "feedback_frozen", 0, 50 * DT + 2 * DT),
+    ("feedback_stop:left@2", "feedback_stale", None, 2 * DT),  # the lockstep wait times out
+]
+
+
+@pytest.mark.parametrize("fault, kind, wheel, max_delay_s", FAULTS,
+                         ids=[f[0].split(":")[0] for f in FAULTS])
+def test_fault_gives_zero_torque_then_idle(short_dir: Path, fault: str, kind: str,
+                                           wheel: int | None, max_delay_s: float) -> None:
+    with sil_daemon(short_dir, faults=(fault,)) as run:
+        snap = run.wait_for(lambda s: s["state"] == "SAFE_STOP", "SAFE_STOP")
+        last = snap["faults"]["last"]
+        assert last["kind"] == kind, last
+        if wheel is not None:
+            assert last["wheel"] == wheel, last
+        assert snap["torque"] == {**snap["torque"], "r_nm": 0.0, "l_nm": 0.0}
+        assert run.stop() == 0, run.log()
+    assert f"FAULT {kind}" in run.log()
+    _, rows = run.run_log()
+    states = run.states()
+    k = next(i for i, s in enumerate(states) if s != "RUNNING")
+    assert set(states[:k]) == {"RUNNING"}
+    t_detect = rows[k, COL["t_s"]]
+    assert T_FAULT_S - 1e-9 <= t_detect <= T_FAULT_S + max_delay_s, t_detect
+    # the run log: torque up to the cycle before, zero from the detecting cycle on
+    assert np.all(rows[k:, COL["tau_r_nm"]] == 0.0) and np.all(rows[k:, COL["tau_l_nm"]] == 0.0)
+    assert abs(rows[k - 1, COL["tau_r_nm"]]) + abs(rows[k - 1, COL["tau_l_nm"]]) > 1e-4
+    # the bus: the detecting cycle (SYNC seq k) wrote 0 Nm and then requested IDLE
+    cycles = torque_cycles(run.can_frames(), NODES)
+    j = next(i for i, c in enumerate(cycles) if c["idle"])
+    assert cycles[j]["seq"] == k
+    _zero_then_idle_at(cycles, j)
+
+
+def test_target_killed(short_dir: Path) -> None:
+    with sil_daemon(short_dir) as run:
+        run.wait_rows(1024)
+        run.target.proc.kill()
+        run.target.proc.wait(10.0)
+        snap = run.wait_for(lambda s: s["state"] == "SAFE_STOP", "SAFE_STOP")
+        assert snap["faults"]["last"]["kind"] == "feedback_stale"
+        assert run.stop() == 0, run.log()
+    frames = run.can_frames()
+    last_rx = max(i for i, (m, _, msg) in enumerate(frames)
+                  if m.is_rx and isinstance(msg, codec.EncoderEstimates))
+    idle = next(i for i, (m, _, msg) in enumerate(frames) if not m.is_rx
+                and isinstance(msg, codec.SetAxisState)
+                and msg.requested_state == codec.AxisState.IDLE)
+    between = frames[last_rx:idle]
+    # after the last feedback: at most the SYNC of that cycle, then the timed-out cycle
+    # writes 0 Nm and IDLE
+    assert sum(isinstance(msg, codec.Sync) for _, _, msg in between) <= 1
+    cycles = torque_cycles(frames, NODES)
+    j = next(i for i, c in enumerate(cycles) if c["idle"])
+    _zero_then_idle_at(cycles, j)
+
+
+def test_rearm_after_a_drive_error(short_dir: Path) -> None:
+    with sil_daemon(short_dir, faults=("drive_error:left@2",),
+                    safety={"recovery": "rearm", "rearm_delay_s": 0.5}) as run:
+        snap = run.wait_for(lambda s: s["faults"]["rearms"] == 1 and s["state"] == "RUNNING",
+                            "re-armed and RUNNING")
+        assert snap["faults"]["last"]["kind"] == "drive_error"
+        assert snap["drives"][1]["axis_error"] == 0
+        run.wait_for(lambda s: s["t_s"] > 4.0, "2 s of running after the re-arm")
+        assert run.stop() == 0, run.log()
+    assert "re-arming (1/3)" in run.log()
+    states = run.states()
+    k = states.index("FAULT")
+    assert "RUNNING" in states[k:]  # running again after the fault
+
+
+# --------------------------------------------------------------------------- restarts
+
+
+def _newest(folder: Path) -> tuple[str, int]:
+    """Name and update count of the newest generation (read, and checked, as a file)."""
+    gens = CheckpointStore(folder).generations()
+    assert gens, f"no checkpoint in {folder}"
+    path = gens[-1][1]
+    return path.name, weights_file.loads(path.read_bytes(), str(path)).update_count
+
+
+def test_warm_start_after_a_clean_stop(short_dir: Path) -> None:
+    with sil_daemon(short_dir, tag="a") as run:
+        run.wait_rows(2048)
+        assert run.stop() == 0, run.log()
+    name, count = _newest(short_dir / "weights")
+    assert count >= 2048
+    with sil_daemon(short_dir, tag="b") as run:
+        snap = run.wait_for(lambda s: s["state"] == "RUNNING", "RUNNING")
+        assert snap["checkpoint"]["warm_start_from"] == name
+        assert snap["rbf"]["update_count"] >= count
+        assert run.stop() == 0
+    assert f"warm start from {short_dir / 'weights' / name}" in run.log()
+
+
+def test_warm_start_after_sigkill(short_dir: Path) -> None:
+    with sil_daemon(short_dir, tag="a", checkpoint_interval_s=1.0) as run:
+        run.wait_rows(int(5.5 / DT))
+        run.proc.kill()
+        run.proc.wait(10.0)
+    name, count = _newest(short_dir / "weights")
+    assert count >= 1.0 / DT
+    with sil_daemon(short_dir, tag="b") as run:
+        snap = run.wait_for(lambda s: s["state"] == "RUNNING", "RUNNING")
+        assert snap["checkpoint"]["warm_start_from"] == name
+        assert snap["rbf"]["update_count"] >= count
+        assert run.stop() == 0
+    assert "warm start from" in run.log()
+
+
+# --------------------------------------------------------------------------- signals
+
+
+def test_second_signal_exits_at_once_after_zero_torque(short_dir: Path) -> None:
+    """SIGINT and SIGTERM back to back: exit status 1 at once, and on the bus (seen by
+    python-can's own logger, a separate client) the last torques are 0 Nm, then IDLE."""
+    with sil_daemon(short_dir, clock="wall") as run:
+        run.wait_for(lambda s: s["state"] == "RUNNING", "RUNNING")
+        bus_log = short_dir / "bus.log"
+        cmd = [sys.executable, "-m", "can.logger", "-i", "remote", "-c",
+               run.target.channel, "-f", str(bus_log)]
+        with child_process(cmd, short_dir / "logger.out") as logger:
+            deadline = time.monotonic() + 20.0
+            while "Connected to" not in (short_dir / "logger.out").read_text():
+                assert logger.poll() is None and time.monotonic() < deadline
+                time.sleep(0.05)
+            time.sleep(0.3)  # some cycles of traffic
+            os.kill(run.proc.pid, signal.SIGINT)
+            os.kill(run.proc.pid, signal.SIGTERM)
+            assert run.proc.wait(10.0) == 1, run.log()
+            time.sleep(0.3)
+            logger.send_signal(signal.SIGINT)
+            logger.wait(10.0)
+    frames = [(m, *codec.decode(m.arbitration_id, bytes(m.data), m.is_remote_frame))
+              for m in can.LogReader(str(bus_log))]
+    host = [(node, msg) for _, node, msg in frames
+            if isinstance(msg, codec.SetInputTorque | codec.SetAxisState)]
+    assert any(isinstance(msg, codec.SetInputTorque) and abs(msg.torque_nm) > 1e-4
+               for _, msg in host)  # it was driving
+    idle = [i for i, (_, msg) in enumerate(host) if isinstance(msg, codec.SetAxisState)]
+    assert idle and {host[i][0] for i in idle} == set(NODES)
+    assert all(host[i][1].requested_state == codec.AxisState.IDLE for i in idle)
+    first_idle = idle[0]
+    last_torques = {}
+    for node, msg in host[:first_idle]:
+        if isinstance(msg, codec.SetInputTorque):
+            last_torques[node] = msg.torque_nm
+    assert last_torques == {0: 0.0, 1: 0.0}
+    assert all(isinstance(msg, codec.SetAxisState) or msg.torque_nm == 0.0
+               for _, msg in host[first_idle:])
+
+
+def test_no_daemon_output_leaks(short_dir: Path) -> None:
+    """The rig itself reaps everything, also when the body fails."""
+    with pytest.raises(AssertionError, match="boom"), sil_daemon(short_dir) as run:
+        pids = {run.proc.pid, run.target.proc.pid}
+        raise AssertionError("boom")
+    for pid in pids:
+        assert subprocess.run(["kill", "-0", str(pid)], capture_output=True).returncode != 0
