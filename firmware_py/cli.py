@@ -88,7 +88,8 @@ def cmd_paper(args: argparse.Namespace) -> int:
 
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="rbfbot", description=__doc__)
-    p.add_argument("--log-level", default="WARNING")
+    p.add_argument("--log-level", default=None,
+                   help="debug, info, warning or error (default: warning; info for run)")
     sub = p.add_subparsers(dest="command", required=True)
 
     s = sub.add_parser("scenario", help="run one scenario in-process (deterministic)")
@@ -118,7 +119,8 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
-    logging.basicConfig(level=getattr(logging, str(args.log_level).upper(), logging.WARNING),
+    logging.basicConfig(level=getattr(logging, str(args.log_level or "warning").upper(),
+                                      logging.WARNING),
                         format="%(asctime)s %(levelname)s %(name)s: %(message)s")
     try:
         return int(args.func(args) or 0)

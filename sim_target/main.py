@@ -1,11 +1,11 @@
 """``rbfbot sim``: run the SIL target (two emulated ODrives on the simulated plant).
 
-The lead wires :func:`add_sim_subparser` / :func:`run_sim` into ``firmware_py.cli``; until
-then (and for tests that need a real child process) ``python -m sim_target.main [options]``
-runs the same thing with the same options.
+``rbfbot sim`` and ``python -m sim_target.main`` (for scripts and tests that need a real
+child process) take the same options.
 
 Examples::
 
+    rbfbot sim --bus can --scenario lemniscate --rate-hz 500 --start-bus-server
     python -m sim_target.main --bus can --channel ws://127.0.0.1:54701/
     python -m sim_target.main --bus serial --pty-file /tmp/rbfbot.pty
     python -m sim_target.main --bus can --realtime --fault drive_error:right@5.0 \\
@@ -18,11 +18,13 @@ port; 1 if the transport cannot be opened or fails; 2 for a configuration error.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import logging
 import math
 import signal
 import sys
 import time
+import urllib.parse
 from types import FrameType
 from typing import Any
 
@@ -31,6 +33,7 @@ import can
 from firmware_py.config import ConfigError
 from firmware_py.scenario import Resolved, load_scenario
 from hal.bus_config import BusConfig, load_bus
+from hal.can_remote_server import RemoteBusServer, RemoteServerError
 from sim_target.can_target import (
     BusLostError,
     CanTarget,
@@ -71,6 +74,11 @@ def add_sim_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--channel", metavar="URL", default=None,
         help="override the python-can channel of the bus file, e.g. ws://127.0.0.1:PORT/")
+    parser.add_argument(
+        "--start-bus-server", action="store_true",
+        help="CAN over python-can-remote: also host the bus (a python-can-remote server on "
+             "127.0.0.1 at the port of the channel, stopped on exit), so that a daemon and a "
+             "monitor can join it")
     parser.add_argument(
         "--realtime", action="store_true",
         help="advance on the wall clock (default: lockstep, one period per SYNC / 'y' line)")
@@ -181,10 +189,33 @@ def run_sim(args: argparse.Namespace) -> int:
         except ValueError:  # not the main thread: the caller handles signals
             pass
     try:
-        return _serve(args, cfg, res, faults, stop, holder)
+        with contextlib.ExitStack() as stack:
+            if args.start_bus_server:
+                try:
+                    args.channel = _start_bus_server(stack, cfg, args.channel)
+                except (ValueError, RemoteServerError) as exc:
+                    print(f"rbfbot sim: --start-bus-server: {exc}", file=sys.stderr)
+                    return 2 if isinstance(exc, ValueError) else 1
+            return _serve(args, cfg, res, faults, stop, holder)
     finally:
         for sig, handler in previous.items():
             signal.signal(sig, handler)
+
+
+def _start_bus_server(stack: contextlib.ExitStack, cfg: BusConfig, channel: str | None) -> str:
+    """Host the python-can-remote bus of ``cfg`` (or ``channel``); returns its URL."""
+    if cfg.transport != "can" or cfg.can.interface != "remote":
+        raise ValueError("needs a CAN bus file with interface: remote")
+    url = channel or cfg.can.channel
+    try:
+        port = urllib.parse.urlsplit(url).port
+    except ValueError as exc:
+        raise ValueError(f"bad channel {url!r}: {exc}") from exc
+    if not port:
+        raise ValueError(f"channel {url!r} names no port (ws://127.0.0.1:PORT/)")
+    server = stack.enter_context(RemoteBusServer("rbfbot", port))
+    log.info("rbfbot sim: hosting the CAN bus at %s", server.url)
+    return server.url
 
 
 def _serve(args: argparse.Namespace, cfg: BusConfig, res: Resolved, faults: list[FaultSpec],

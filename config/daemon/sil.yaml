@@ -1,11 +1,16 @@
 # Control daemon for SIL over CAN (python-can-remote, see config/bus/can_remote.yaml), at
-# 500 Hz in lockstep with the SIL target. Start the target first (`rbfbot sil ...`), then
-# `rbfbot run --config config/daemon/sil.yaml`; watch it with `rbfbot monitor`.
+# 500 Hz in lockstep with the SIL target, paced on the wall clock so that it can be watched.
+#   terminal 1: rbfbot sim --bus can --scenario lemniscate --rate-hz 500 --start-bus-server
+#   terminal 2: rbfbot run --config sil
+#   terminal 3: rbfbot monitor --config sil
+# Real time instead of lockstep: add --realtime to the target and set timing: realtime.
 scenario: lemniscate          # robot, controller, start pose and the reference followed
 task: follow                  # follow | hold
-rate_hz: 500
+rate_hz: 500                  # the target must run at the same rate (--rate-hz 500)
 bus: can_remote
 transport: ""                 # "" = the bus file's (can); inprocess = no bus at all
+timing: bus                   # bus (the file says lockstep) | lockstep | realtime
+lockstep_clock: wall          # wall = paced at rate_hz | simulated = as fast as possible
 weights_dir: out/sil/weights  # checkpoint store (relative to the current directory)
 checkpoint_interval_s: 30
 keep_generations: 5
@@ -17,6 +22,7 @@ telemetry_rate_hz: 20
 rms_window_s: 1.0
 rms_trend_len: 60
 run_log: out/sil/runlog.f64   # full-rate log; "" = off
+can_log: ""                   # e.g. out/sil/can.asc: CAN traffic via python-can's logger
 run_for_s: 0                  # 0 = until SIGTERM / SIGINT
 lockstep_timeout_s: 1.0
 exit_on_safe_stop: false
@@ -30,6 +36,8 @@ realtime:
 safety:
   heartbeat_timeout_s: 0.25   # the SIL target sends heartbeats every 0.1 s
   feedback_stale_periods: 5
+  feedback_frozen_count: 50
+  feedback_frozen_min_torque_nm: 0.02
   max_consecutive_overruns: 5
   max_bus_errors: 0
   require_closed_loop: true

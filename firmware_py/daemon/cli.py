@@ -107,10 +107,10 @@ def run_daemon(cfg: DaemonConfig, factory: DrivesFactory | None = None,
     res = resolve_for_daemon(cfg, own)
     drives, lockstep, bus, plant = open_drives(cfg, res, factory, source)
     if plant is None and lockstep and own.scenario.control_rate_hz != cfg.rate_hz:
-        log.warning("lockstep at %g Hz: the SIL target advances its plant by ITS scenario's "
-                    "period per sync; scenario %s says %g Hz - start the target with "
-                    "--rate-hz %g", cfg.rate_hz, own.scenario.name,
-                    own.scenario.control_rate_hz, cfg.rate_hz)
+        log.info("lockstep at %g Hz while scenario %s says %g Hz: the SIL target must run "
+                 "at %g Hz too (rbfbot sim --rate-hz %g), since it advances its plant one "
+                 "of its own periods per SYNC", cfg.rate_hz, own.scenario.name,
+                 own.scenario.control_rate_hz, cfg.rate_hz, cfg.rate_hz)
     truth = (lambda: plant.pose) if plant is not None else None
     if clock is None and lockstep and cfg.lockstep_clock == "simulated":
         clock = SimClock()
