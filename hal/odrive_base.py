@@ -103,6 +103,8 @@ class OdriveDrives(WheelDrives):
         directions: +1/-1 per drive: ``wheel = direction * drive``.
         period_s: Nominal control period, s (> 0); informational (``self.period_s``).
         lockstep: SIL lockstep mode: :meth:`sync` sends the transport's SYNC message.
+        watchdog_timeout_s: Drive watchdog timeout that :meth:`arm` configures where the
+            protocol allows (0 = leave the drives' setting alone).
         bus_error_limit: Consecutive failed sends (or receives) before :meth:`send_torques`
             raises :class:`~hal.errors.BusError` (>= 1).
 
@@ -115,7 +117,8 @@ class OdriveDrives(WheelDrives):
 
     def __init__(self, node_ids: tuple[int, int], directions: tuple[int, int], *,
                  period_s: float, lockstep: bool,
-                 bus_error_limit: int = DEFAULT_BUS_ERROR_LIMIT) -> None:
+                 bus_error_limit: int = DEFAULT_BUS_ERROR_LIMIT,
+                 watchdog_timeout_s: float = 0.0) -> None:
         super().__init__()
         if len(node_ids) != 2 or node_ids[0] == node_ids[1]:
             raise ValueError(f"need two different node ids, got {node_ids!r}")
@@ -130,6 +133,7 @@ class OdriveDrives(WheelDrives):
         self.period_s = float(period_s)
         self.lockstep = bool(lockstep)
         self.bus_error_limit = int(bus_error_limit)
+        self.watchdog_timeout_s = float(watchdog_timeout_s)
         self.armed = False
         self.nonfinite_torques = 0
         self._now_s = 0.0
@@ -151,6 +155,11 @@ class OdriveDrives(WheelDrives):
     @abstractmethod
     def _tx_clear_errors(self, i: int) -> None:
         """Send Clear_Errors to drive ``i``."""
+
+    def _tx_watchdog(self, i: int, timeout_s: float) -> None:  # noqa: B027 - optional hook
+        """Configure and enable drive ``i``'s watchdog with ``timeout_s`` s, where the
+        protocol can (ASCII: ``w axisN.config.watchdog_timeout``; CAN Simple has no message
+        for it: set it on the drive). Default: nothing."""
 
     @abstractmethod
     def _tx_state(self, i: int, state: int) -> None:
@@ -312,8 +321,10 @@ class OdriveDrives(WheelDrives):
         raise DriveConnectError(f"no answer within {timeout_s:g} s from " + " and ".join(missing))
 
     def arm(self, timeout_s: float) -> None:
-        """For each drive (right, then left): Set_Controller_Mode(TORQUE, PASSTHROUGH),
-        Clear_Errors, Set_Axis_State(CLOSED_LOOP_CONTROL); then wait up to ``timeout_s`` s for
+        """For each drive (right, then left): the watchdog configured where the protocol
+        can (``watchdog_timeout_s`` > 0, see :meth:`_tx_watchdog`),
+        Set_Controller_Mode(TORQUE, PASSTHROUGH), Clear_Errors,
+        Set_Axis_State(CLOSED_LOOP_CONTROL); then wait up to ``timeout_s`` s for
         a status received after those requests reporting state 8 on both drives (in real time
         feeding the watchdogs with 0 Nm meanwhile; see the module docstring).
 
@@ -322,6 +333,8 @@ class OdriveDrives(WheelDrives):
         """
         self._ensure_open()
         for i in (0, 1):
+            if self.watchdog_timeout_s > 0.0:
+                self._tx_watchdog(i, self.watchdog_timeout_s)
             self._tx_controller_mode(i, ControlMode.TORQUE, InputMode.PASSTHROUGH)
             self._tx_clear_errors(i)
             self._tx_state(i, AxisState.CLOSED_LOOP_CONTROL)

@@ -89,7 +89,8 @@ class OdriveSerialDrives(OdriveDrives):
                  status_poll_every: int = DEFAULT_STATUS_POLL_EVERY,
                  bus_error_limit: int = DEFAULT_BUS_ERROR_LIMIT) -> None:
         super().__init__(config.node_ids, config.directions, period_s=period_s,
-                         lockstep=config.lockstep, bus_error_limit=bus_error_limit)
+                         lockstep=config.lockstep, bus_error_limit=bus_error_limit,
+                         watchdog_timeout_s=config.watchdog_timeout_s)
         if any(n not in (0, 1) for n in self.node_ids):
             raise ValueError(f"serial axis numbers must be 0 or 1, got {self.node_ids!r}")
         if status_poll_every < 1:
@@ -141,6 +142,13 @@ class OdriveSerialDrives(OdriveDrives):
 
     def _tx_clear_errors(self, i: int) -> None:
         self._write_lines([ascii_codec.format_clear_errors()])
+
+    def _tx_watchdog(self, i: int, timeout_s: float) -> None:
+        a = self._axis(i)
+        self._write_lines([
+            ascii_codec.format_write(f"axis{a}.config.watchdog_timeout", float(timeout_s)),
+            ascii_codec.format_write(f"axis{a}.config.enable_watchdog", True),
+        ])
 
     def _tx_state(self, i: int, state: int) -> None:
         self._write_lines([ascii_codec.format_write(f"axis{self._axis(i)}.requested_state",

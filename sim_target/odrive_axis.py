@@ -50,6 +50,9 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from enum import IntEnum
 
+from hal import odrive_can_codec as _codec
+from hal.odrive_can_codec import AxisState, ControlMode, InputMode
+
 __all__ = [
     "CALIBRATION_STATES",
     "AxisConfig",
@@ -67,18 +70,9 @@ U32_MASK = 0xFFFF_FFFF
 """Mask of an unsigned 32-bit error word."""
 
 
-class AxisState(IntEnum):
-    """ODrive ``AxisState`` values (``requested_state`` / ``current_state``)."""
-
-    UNDEFINED = 0  #: "no request"; requesting it is a no-op
-    IDLE = 1
-    STARTUP_SEQUENCE = 2
-    FULL_CALIBRATION_SEQUENCE = 3
-    MOTOR_CALIBRATION = 4
-    ENCODER_INDEX_SEARCH = 6
-    ENCODER_OFFSET_CALIBRATION = 7
-    CLOSED_LOOP_CONTROL = 8
-    HOMING = 11
+# AxisState, ControlMode and InputMode are the protocol's enums, defined once in
+# hal.odrive_can_codec and re-exported here (``from sim_target.odrive_axis import AxisState``
+# keeps working). Requesting AxisState.UNDEFINED (0, "no request") is a no-op in this model.
 
 
 CALIBRATION_STATES: frozenset[AxisState] = frozenset(
@@ -92,26 +86,6 @@ CALIBRATION_STATES: frozenset[AxisState] = frozenset(
     }
 )
 """Requests that complete instantly back to IDLE with ``procedure_result`` SUCCESS."""
-
-
-class ControlMode(IntEnum):
-    """ODrive ``controller.config.control_mode`` values."""
-
-    VOLTAGE = 0
-    TORQUE = 1
-    VELOCITY = 2
-    POSITION = 3
-
-
-class InputMode(IntEnum):
-    """ODrive ``controller.config.input_mode`` values."""
-
-    INACTIVE = 0
-    PASSTHROUGH = 1
-    VEL_RAMP = 2
-    POS_FILTER = 3
-    TRAP_TRAJ = 5
-    TORQUE_RAMP = 6
 
 
 class ProcedureResult(IntEnum):
@@ -133,8 +107,8 @@ class AxisError:
     INJECTED_FAULT = 0x0000_0400
     """Test hook: drive error injected by the SIL target (:meth:`OdriveAxis.inject_error`).
     Not an ODrive error; front-ends and hosts should treat it as a generic drive fault."""
-    WATCHDOG_TIMER_EXPIRED = 0x0100_0000
-    ESTOP_REQUESTED = 0x0200_0000
+    WATCHDOG_TIMER_EXPIRED = _codec.WATCHDOG_TIMER_EXPIRED
+    ESTOP_REQUESTED = _codec.ESTOP_REQUESTED
 
 
 class ReadOnlyPropertyError(KeyError):

@@ -8,7 +8,6 @@ short folder of the test (Unix socket paths hold 107 bytes).
 from __future__ import annotations
 
 import contextlib
-import os
 import signal
 import subprocess
 import sys
@@ -33,17 +32,6 @@ REPO = Path(__file__).resolve().parents[1]
 RATE_HZ = 500.0
 DT = 1.0 / RATE_HZ
 SCENARIO = "lemniscate_short"
-
-
-def children_of(pid: int) -> set[int]:
-    """Pids of the live children of ``pid`` (Linux /proc)."""
-    out: set[int] = set()
-    with contextlib.suppress(FileNotFoundError):
-        for task in os.listdir(f"/proc/{pid}/task"):
-            with contextlib.suppress(FileNotFoundError), open(
-                    f"/proc/{pid}/task/{task}/children") as f:
-                out |= {int(x) for x in f.read().split()}
-    return out
 
 
 @dataclass

@@ -6,14 +6,11 @@ from __future__ import annotations
 import gc
 import json
 import os
-import shutil
 import signal
 import subprocess
 import sys
-import tempfile
 import threading
 import time
-from collections.abc import Iterator
 from dataclasses import replace
 from pathlib import Path
 from typing import Any
@@ -67,16 +64,6 @@ class RecordingDrives(InProcessDrives):
     def disarm(self) -> None:
         self.events.append(("disarm", self.cycle, 0.0, 0.0))
         super().disarm()
-
-
-@pytest.fixture
-def short_dir() -> Iterator[Path]:
-    """A short folder for Unix socket paths (sun_path holds 107 bytes), removed after."""
-    d = Path(tempfile.mkdtemp(prefix="rbfd-", dir="/tmp"))
-    try:
-        yield d
-    finally:
-        shutil.rmtree(d, ignore_errors=True)
 
 
 def make_cfg(tmp: Path, **kw: Any) -> DaemonConfig:

@@ -13,11 +13,9 @@ from __future__ import annotations
 
 import math
 import os
-import shutil
 import signal
 import subprocess
 import sys
-import tempfile
 import time
 from collections.abc import Iterator
 from pathlib import Path
@@ -25,7 +23,8 @@ from pathlib import Path
 import can
 import numpy as np
 import pytest
-from sil_daemon_rig import DT, children_of, sil_daemon, torque_cycles
+from rig_common import live_children
+from sil_daemon_rig import DT, sil_daemon, torque_cycles
 
 from firmware_py import weights_file
 from firmware_py.checkpoint_store import CheckpointStore
@@ -38,20 +37,11 @@ T_FAULT_S = 2.0
 COL = {c: i for i, c in enumerate(RUN_LOG_COLUMNS)}
 
 
-@pytest.fixture
-def short_dir() -> Iterator[Path]:
-    d = Path(tempfile.mkdtemp(prefix="rbfs-", dir="/tmp"))
-    try:
-        yield d
-    finally:
-        shutil.rmtree(d, ignore_errors=True)
-
-
 @pytest.fixture(autouse=True)
 def no_leftover_processes() -> Iterator[None]:
-    before = children_of(os.getpid())
+    before = live_children()
     yield
-    assert children_of(os.getpid()) <= before
+    assert live_children() <= before
 
 
 def _pos_err(rows: np.ndarray) -> np.ndarray:
@@ -148,6 +138,8 @@ def test_fault_gives_zero_torque_then_idle(short_dir: Path, fault: str, kind: st
     k = next(i for i, s in enumerate(states) if s != "RUNNING")
     assert set(states[:k]) == {"RUNNING"}
     t_detect = rows[k, COL["t_s"]]
+    print(f"\n{fault}: {kind} detected {1e3 * (t_detect - T_FAULT_S):.0f} ms (plant time) "
+          f"after the injection, in cycle {k}; zero torque and IDLE in that cycle")
     assert T_FAULT_S - 1e-9 <= t_detect <= T_FAULT_S + max_delay_s, t_detect
     # the run log: torque up to the cycle before, zero from the detecting cycle on
     assert np.all(rows[k:, COL["tau_r_nm"]] == 0.0) and np.all(rows[k:, COL["tau_l_nm"]] == 0.0)

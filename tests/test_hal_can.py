@@ -17,10 +17,12 @@ import threading
 import time
 import uuid
 from collections.abc import Callable, Iterator
+from contextlib import closing
 from pathlib import Path
 
 import can
 import pytest
+from rig_common import no_leftovers, stop_thread  # noqa: F401 (autouse fixture)
 
 from hal import odrive_can_codec as codec
 from hal.bus_config import BusConfig, CanSpec
@@ -82,10 +84,7 @@ class FakeDrive:
         return self
 
     def stop(self) -> None:
-        self._stop.set()
-        if self._thread.is_alive():
-            self._thread.join(5.0)
-        assert not self._thread.is_alive()
+        stop_thread(self._stop, self._thread)
 
     def barrier(self, timeout_s: float = 5.0) -> None:
         """Return once the fake has processed every frame sent before this call."""
@@ -176,27 +175,6 @@ class FakeDrive:
                 self._heartbeat(node)
 
 
-
-def _children() -> set[int]:
-    """Pids of this process's live children (Linux /proc)."""
-    out: set[int] = set()
-    for task in os.listdir("/proc/self/task"):
-        try:
-            with open(f"/proc/self/task/{task}/children") as f:
-                out |= {int(x) for x in f.read().split()}
-        except FileNotFoundError:
-            pass
-    return out
-
-
-@pytest.fixture(autouse=True)
-def no_leftovers() -> Iterator[None]:
-    """Every test must end with no extra thread and no child process."""
-    threads, children = set(threading.enumerate()), _children()
-    yield
-    assert set(threading.enumerate()) <= threads
-    assert _children() <= children
-
 def bus_config(channel: str, *, lockstep: bool = True, interface: str = "virtual",
                directions: tuple[int, int] = (1, -1)) -> BusConfig:
     return BusConfig(transport="can", node_ids=NODES, directions=directions, lockstep=lockstep,
@@ -237,11 +215,8 @@ class Rig:
 
 @pytest.fixture
 def rig() -> Iterator[Rig]:
-    r = Rig()
-    try:
+    with closing(Rig()) as r:
         yield r
-    finally:
-        r.close()
 
 
 def armed_pair(rig: Rig, *, lockstep: bool = True) -> tuple[OdriveCanDrives, FakeDrive]:

@@ -14,8 +14,10 @@ import threading
 import time
 import tty
 from collections.abc import Iterator
+from contextlib import closing
 
 import pytest
+from rig_common import no_leftovers, stop_thread  # noqa: F401 (autouse fixture)
 
 from hal import odrive_ascii_codec as a
 from hal.bus_config import BusConfig, SerialSpec
@@ -42,7 +44,8 @@ STATUS = ["r axis0.current_state", "r axis0.active_errors", "r axis1.current_sta
 
 
 def arm_lines(axis: int) -> list[str]:
-    return [f"w axis{axis}.controller.config.control_mode 1",
+    return [f"w axis{axis}.config.watchdog_timeout 0.1", f"w axis{axis}.config.enable_watchdog 1",
+            f"w axis{axis}.controller.config.control_mode 1",
             f"w axis{axis}.controller.config.input_mode 1", "sc",
             f"w axis{axis}.requested_state 8"]
 
@@ -72,10 +75,7 @@ class FakeSerialDrive:
         return self
 
     def stop(self) -> None:
-        self._stop.set()
-        if self._thread.is_alive():
-            self._thread.join(5.0)
-        assert not self._thread.is_alive()
+        stop_thread(self._stop, self._thread)
 
     def texts(self) -> list[str]:
         with self._lock:
@@ -141,27 +141,6 @@ class FakeSerialDrive:
                 self._reply(text, line.checksummed)
 
 
-
-def _children() -> set[int]:
-    """Pids of this process's live children (Linux /proc)."""
-    out: set[int] = set()
-    for task in os.listdir("/proc/self/task"):
-        try:
-            with open(f"/proc/self/task/{task}/children") as f:
-                out |= {int(x) for x in f.read().split()}
-        except FileNotFoundError:
-            pass
-    return out
-
-
-@pytest.fixture(autouse=True)
-def no_leftovers() -> Iterator[None]:
-    """Every test must end with no extra thread and no child process."""
-    threads, children = set(threading.enumerate()), _children()
-    yield
-    assert set(threading.enumerate()) <= threads
-    assert _children() <= children
-
 class PtyRig:
     def __init__(self) -> None:
         self.master, self.slave = os.openpty()
@@ -194,11 +173,8 @@ class PtyRig:
 
 @pytest.fixture
 def rig() -> Iterator[PtyRig]:
-    r = PtyRig()
-    try:
+    with closing(PtyRig()) as r:
         yield r
-    finally:
-        r.close()
 
 
 def armed(rig: PtyRig, **kw: object) -> OdriveSerialDrives:
@@ -227,7 +203,7 @@ def test_arm_sequence_checksummed_lines(rig: PtyRig) -> None:
 def test_lines_without_checksums(rig: PtyRig) -> None:
     d = armed(rig, checksums=False)
     d.send_torques(0.5, 0.5)
-    rig.fake.wait_lines(18)
+    rig.fake.wait_lines(2 * len(STATUS) + len(arm_lines(0)) + len(arm_lines(1)) + 2)
     assert not any(line.checksummed for line in rig.fake.lines)
     assert bytes(rig.fake.raw).endswith(b"c 0 0.5\nc 1 -0.5\n")
 

@@ -4,8 +4,6 @@ from __future__ import annotations
 
 import json
 import math
-import shutil
-import tempfile
 import threading
 import time
 from collections.abc import Iterator
@@ -34,15 +32,6 @@ def text_of(renderable: Any, width: int = 100) -> str:
     console = Console(record=True, width=width, color_system=None)
     console.print(renderable)
     return console.export_text()
-
-
-@pytest.fixture
-def sock_dir() -> Iterator[Path]:
-    d = Path(tempfile.mkdtemp(prefix="rbfm-", dir="/tmp"))
-    try:
-        yield d
-    finally:
-        shutil.rmtree(d, ignore_errors=True)
 
 
 @pytest.fixture(scope="module")
@@ -118,18 +107,18 @@ def test_sparkline_and_torque_bar() -> None:
     assert "?" in torque_bar(None, 2.0).plain
 
 
-def test_once_without_daemon_exits_1(sock_dir: Path, capsys: pytest.CaptureFixture[str]) -> None:
+def test_once_without_daemon_exits_1(short_dir: Path, capsys: pytest.CaptureFixture[str]) -> None:
     t = time.monotonic()
-    assert run_monitor(sock_dir / "t.sock", once=True, timeout_s=0.3) == 1
+    assert run_monitor(short_dir / "t.sock", once=True, timeout_s=0.3) == 1
     assert time.monotonic() - t < 3.0
     err = capsys.readouterr().err
-    assert "no daemon at" in err and str(sock_dir / "t.sock") in err
+    assert "no daemon at" in err and str(short_dir / "t.sock") in err
 
 
-def test_cli_once_without_daemon(sock_dir: Path, capsys: pytest.CaptureFixture[str]) -> None:
+def test_cli_once_without_daemon(short_dir: Path, capsys: pytest.CaptureFixture[str]) -> None:
     from firmware_py.daemon.cli import main
 
-    assert main(["monitor", "--once", "--socket", str(sock_dir / "t.sock"),
+    assert main(["monitor", "--once", "--socket", str(short_dir / "t.sock"),
                  "--timeout", "0.2"]) == 1
     assert "no daemon" in capsys.readouterr().err
 
@@ -141,9 +130,9 @@ def _serve(pub: TelemetryPublisher, snap: dict[str, Any], stop: threading.Event)
 
 
 @pytest.mark.parametrize("as_json", [False, True])
-def test_once_against_a_live_publisher(sock_dir: Path, live_snapshot: dict[str, Any],
+def test_once_against_a_live_publisher(short_dir: Path, live_snapshot: dict[str, Any],
                                        as_json: bool) -> None:
-    path = sock_dir / "t.sock"
+    path = short_dir / "t.sock"
     pub = TelemetryPublisher(path)
     pub.open()
     stop = threading.Event()
@@ -175,8 +164,8 @@ def _next_where(events: Iterator[tuple[Any, str]], pred: Any, timeout_s: float =
     raise AssertionError("no such event in time")
 
 
-def test_follow_waits_and_reattaches_when_the_daemon_restarts(sock_dir: Path) -> None:
-    path = sock_dir / "t.sock"
+def test_follow_waits_and_reattaches_when_the_daemon_restarts(short_dir: Path) -> None:
+    path = short_dir / "t.sock"
     events = follow_snapshots(path, silence_s=0.5, retry_s=0.05)
     snap, msg = next(events)
     assert snap is None and "no daemon at" in msg

@@ -13,13 +13,13 @@ import shlex
 import shutil
 import subprocess
 import sys
-import tempfile
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Callable
 from pathlib import Path
 
 import pytest
-from sil_daemon_rig import REPO, children_of, sil_daemon
+from rig_common import live_children
+from sil_daemon_rig import REPO, sil_daemon
 
 pytestmark = pytest.mark.skipif(shutil.which("tmux") is None, reason="tmux is not installed")
 
@@ -53,17 +53,8 @@ class Tmux:
                        timeout=10.0)
 
 
-@pytest.fixture
-def short_dir() -> Iterator[Path]:
-    d = Path(tempfile.mkdtemp(prefix="rbft-", dir="/tmp"))
-    try:
-        yield d
-    finally:
-        shutil.rmtree(d, ignore_errors=True)
-
-
 def test_monitor_in_tmux_follows_and_reattaches(short_dir: Path) -> None:
-    before = children_of(os.getpid())
+    before = live_children()
     sockets = {"telemetry_socket": str(short_dir / "t.sock"),
                "command_socket": str(short_dir / "c.sock")}
     # without COLUMNS/LINES from the environment, which rich would obey over the pane size
@@ -89,4 +80,4 @@ def test_monitor_in_tmux_follows_and_reattaches(short_dir: Path) -> None:
             assert run.stop() == 0
     finally:
         tmux.close()
-    assert children_of(os.getpid()) <= before
+    assert live_children() <= before
