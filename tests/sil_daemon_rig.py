@@ -130,17 +130,18 @@ def write_bus_file(folder: Path, channel: str, tag: str) -> Path:
 @contextlib.contextmanager
 def sil_daemon(folder: Path, *, tag: str = "a", timing: str = "lockstep",
                clock: str = "simulated", faults: tuple[str, ...] = (),
-               scenario: str = SCENARIO, **extra: Any) -> Iterator[DaemonRun]:
-    """Bus server + SIL target (at RATE_HZ) + daemon, started in that order; on exit the
+               scenario: str = SCENARIO, rate_hz: float = RATE_HZ,
+               **extra: Any) -> Iterator[DaemonRun]:
+    """Bus server + SIL target (at ``rate_hz``) + daemon, started in that order; on exit the
     daemon, then the target, then the server are stopped and reaped."""
     bus_path = str(resolve("can_remote", "bus"))
     work = folder / f"target-{tag}"
     work.mkdir()
     with sil_target(load_bus(bus_path), bus_path, scenario, work,
-                    realtime=timing == "realtime", faults=faults, rate_hz=RATE_HZ) as tgt:
+                    realtime=timing == "realtime", faults=faults, rate_hz=rate_hz) as tgt:
         assert tgt.channel is not None
         cfg: dict[str, Any] = {
-            "scenario": scenario, "rate_hz": RATE_HZ,
+            "scenario": scenario, "rate_hz": rate_hz,
             "bus": str(write_bus_file(folder, tgt.channel, tag)),
             "timing": timing, "lockstep_clock": clock,
             "weights_dir": str(folder / "weights"),

@@ -63,8 +63,14 @@ def _zero_then_idle_at(cycles: list[dict], j: int) -> None:
 
 def test_lockstep_tracks_then_stops_cleanly(short_dir: Path) -> None:
     with sil_daemon(short_dir) as run:
-        snap = run.wait_for(lambda s: s["state"] == "RUNNING", "RUNNING")
+        snap = run.wait_for(lambda s: s["state"] == "RUNNING"
+                            and s["bus"]["frames_per_s"] is not None, "RUNNING")
         assert snap["lockstep"] is True and snap["torque_law"] == "rbf"
+        # 2 torques + SYNC out, 2 estimates in per cycle, plus heartbeats
+        bus = snap["bus"]
+        per_cycle = bus["frames_per_s"] / snap["loop"]["measured_rate_hz"]
+        assert 5.0 <= per_cycle <= 5.5, bus
+        assert bus["load_pct_max"] == pytest.approx(bus["frames_per_s"] * 135 / 1e6 * 100)
         run.wait_rows(int(15.0 / DT))
         assert run.stop() == 0, run.log()
     log = run.log()
@@ -90,21 +96,37 @@ def test_lockstep_tracks_then_stops_cleanly(short_dir: Path) -> None:
     assert len(gens) == 1
 
 
-def test_realtime_tracks(short_dir: Path) -> None:
-    with sil_daemon(short_dir, timing="realtime", clock="wall", run_for_s=13) as run:
+@pytest.mark.parametrize("rate_hz", [500.0, 1000.0])
+def test_realtime_tracks(short_dir: Path, rate_hz: float) -> None:
+    """Real time at the default 500 Hz and at 1 kHz. Three Python processes (target, bus
+    server, daemon) share two cores here without real-time scheduling: the feedback path
+    has gaps (measured up to 24 ms) and runs of slow cycles, so the stale-feedback and the
+    consecutive-overrun limits are 50 ms rather than the default 5 periods (the safety
+    supervisor did its job when they were shorter: it stopped the robot). Everything else
+    is the default configuration."""
+    dt = 1.0 / rate_hz
+    with sil_daemon(short_dir, timing="realtime", clock="wall", run_for_s=13,
+                    rate_hz=rate_hz, can_log="",
+                    safety={"feedback_stale_periods": round(0.05 * rate_hz),
+                            "max_consecutive_overruns": round(0.05 * rate_hz)}) as run:
         run.wait_for(lambda s: s["state"] == "RUNNING", "RUNNING", timeout_s=30.0)
         assert run.proc.wait(60.0) == 0, run.log()
-    assert "run_for_s=13 s elapsed" in run.log()
+    log = run.log()
+    assert "run_for_s=13 s elapsed" in log and "FAULT" not in log, log
     _, rows = run.run_log()
     states = run.states()
     k_stop = states.index("SAFE_STOP")
     assert set(states[:k_stop]) == {"RUNNING"}
     period = rows[1:k_stop, COL["period_s"]]
-    # absolute deadlines: the measured period averages the nominal one
-    assert float(np.mean(period)) == pytest.approx(DT, rel=0.02)
+    # absolute deadlines: the measured period averages the nominal one, up to the cycles
+    # skipped after overruns, of which there are at most 5 % (README: 0.2-2 % measured)
+    assert float(np.mean(period)) == pytest.approx(dt, rel=0.05)
+    assert k_stop >= 0.95 * rows[k_stop - 1, COL["t_s"]] / dt
+    print(f"\n{rate_hz:g} Hz real time: period mean {1e3 * np.mean(period):.3f} ms, std "
+          f"{1e3 * np.std(period):.3f} ms, max {1e3 * np.max(period):.2f} ms")
     t = rows[:, COL["t_s"]]
     settled = (t >= 10.0) & (np.arange(len(rows)) < k_stop)
-    assert settled.sum() > 1.0 / DT
+    assert settled.sum() > 1.0 / dt
     assert math.sqrt(np.mean(_pos_err(rows[settled]) ** 2)) < 0.02
     assert np.max(np.abs(rows[:k_stop, COL["tau_r_nm"]:COL["tau_l_nm"] + 1])) <= 1.0
 

@@ -70,6 +70,16 @@ def test_render_live_snapshot(live_snapshot: dict[str, Any]) -> None:
     assert "sinusoid_push" in text
 
 
+def test_render_bus_load(live_snapshot: dict[str, Any]) -> None:
+    snap = json.loads(json.dumps(live_snapshot))
+    snap["bus"].update(frames_per_s=4012.4, load_pct_max=54.17)
+    text = text_of(render(snap), width=140)
+    assert "4012 frames/s (load <= 54.2 %)" in text
+    snap["bus"].update(load_pct_max=None)  # not CAN: no load figure
+    text = text_of(render(snap), width=140)
+    assert "4012 frames/s  sent" in text and "load" not in text
+
+
 def test_render_fault_snapshot(live_snapshot: dict[str, Any]) -> None:
     snap = json.loads(json.dumps(live_snapshot))
     snap["state"] = "FAULT"

@@ -118,7 +118,8 @@ def run_daemon(cfg: DaemonConfig, factory: DrivesFactory | None = None,
         report = apply_realtime(cfg.realtime)
         daemon = ControlDaemon(cfg, drives, res, clock, lockstep=lockstep,
                                connect_timeout_s=bus.connect_timeout_s,
-                               arm_timeout_s=bus.arm_timeout_s, truth=truth)
+                               arm_timeout_s=bus.arm_timeout_s, truth=truth,
+                               bus_bitrate=bus.can.bitrate if bus.transport == "can" else None)
         daemon.realtime_report = report.as_dict()
         previous: dict[int, Any] = {}
 
@@ -130,13 +131,15 @@ def run_daemon(cfg: DaemonConfig, factory: DrivesFactory | None = None,
                 previous[sig] = signal.signal(sig, on_signal)
         frozen = False
         try:
-            if not daemon.start() and not daemon.started:
-                return daemon.exit_code
             if cfg.realtime.gc_freeze:
+                # Before arming: the full collection of freeze_gc takes tens of ms, which
+                # between RUNNING and the first cycle would age the feedback into a fault.
                 freeze_gc()
                 frozen = True
                 daemon.gc = GcInSlack(cfg.realtime.gc_slack_us * 1e-6)
                 log.info("gc frozen; young-generation collections only in slack")
+            if not daemon.start() and not daemon.started:
+                return daemon.exit_code
             while not daemon.done:
                 daemon.cycle()
         finally:

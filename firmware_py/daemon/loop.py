@@ -82,6 +82,8 @@ STATE_CODES = tuple(s.value for s in SafetyState)
 #: After a second stop request the process exits within this long even if the zero-torque
 #: write hangs, s.
 EMERGENCY_EXIT_S = 0.5
+#: Bits of a classic CAN frame with 8 data bytes and worst-case stuffing (PROTOCOL.md).
+CAN_FRAME_BITS_MAX = 135
 _WHEELS = ("right", "left")
 
 
@@ -251,6 +253,7 @@ class ControlDaemon:
         truth: optional callable giving the true pose (x m, y m, theta rad) for telemetry.
         exit_hook: called with the exit status by the second :meth:`request_stop`
             (default :func:`os._exit`).
+        bus_bitrate: CAN bitrate, bit/s, for the bus load in the snapshots (None: not CAN).
     """
 
     def __init__(self, cfg: DaemonConfig, drives: WheelDrives, res: Resolved,
@@ -258,7 +261,8 @@ class ControlDaemon:
                  connect_timeout_s: float = 3.0, arm_timeout_s: float = 2.0,
                  sockets: bool = True, checkpoint_thread: bool = True,
                  truth: Callable[[], tuple[float, float, float]] | None = None,
-                 exit_hook: Callable[[int], Any] | None = None) -> None:
+                 exit_hook: Callable[[int], Any] | None = None,
+                 bus_bitrate: float | None = None) -> None:
         self.cfg = cfg
         self.drives = drives
         self.res = res = resolve_for_daemon(cfg, res)
@@ -268,6 +272,8 @@ class ControlDaemon:
         self.arm_timeout_s = arm_timeout_s
         self.truth = truth
         self.exit_hook = exit_hook or os._exit
+        self.bus_bitrate = bus_bitrate
+        self._bus_prev = (math.nan, 0)
         self.period_s = res.period_s
         ctrl = res.controller
         self.stack = ControlStack(ctrl, res.nominal, res.true_robot,
@@ -685,6 +691,21 @@ class ControlDaemon:
 
     # ------------------------------------------------------------------ telemetry
 
+    def _bus_load(self, now: float) -> dict[str, float | None]:
+        """Frames per second (sent + received) since the previous snapshot and, on CAN with
+        a known bitrate, the bus load it means at most: :data:`CAN_FRAME_BITS_MAX` bits per
+        frame (an 8-byte classic frame with worst-case bit stuffing), in percent."""
+        st = self.drives.state.stats
+        frames = st.sent + st.received
+        t_prev, f_prev = self._bus_prev
+        self._bus_prev = (now, frames)
+        if not math.isfinite(t_prev) or now <= t_prev:
+            return {"frames_per_s": None, "load_pct_max": None}
+        rate = (frames - f_prev) / (now - t_prev)
+        load = (100.0 * rate * CAN_FRAME_BITS_MAX / self.bus_bitrate
+                if self.bus_bitrate else None)
+        return {"frames_per_s": rate, "load_pct_max": load}
+
     @property
     def weight_norm(self) -> float:
         return self.stack.rbf.weight_norm if self.stack.rbf is not None else 0.0
@@ -719,7 +740,7 @@ class ControlDaemon:
                      "period_s": per, "exec_s": exe, "jitter_s": per["std"],
                      "cycles": st.cycles, "overruns": st.overruns, "missed": st.missed,
                      "consecutive_overruns": st.consecutive_overruns},
-            "drives": drives, "bus": ds.stats.as_dict(),
+            "drives": drives, "bus": {**ds.stats.as_dict(), **self._bus_load(now)},
             "pose": {"x_m": odo.x, "y_m": odo.y, "theta_rad": odo.theta},
             "reference": {"x_m": rs.x, "y_m": rs.y, "theta_rad": rs.heading,
                           "v_m_s": rs.speed, "w_rad_s": rs.turn_rate},

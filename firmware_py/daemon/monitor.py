@@ -165,8 +165,12 @@ def render(snap: dict[str, Any]) -> RenderableType:
                          style="bold red" if err else "green"),
                     _fmt(d.get("heartbeat_age_s"), ".3f", " s"),
                     _fmt(d.get("feedback_age_s"), ".4f", " s"), _fmt(d.get("vel_turns_s")))
-    bus = snap.get("bus") or {}
+    bus = dict(snap.get("bus") or {})
+    rate, load = bus.pop("frames_per_s", None), bus.pop("load_pct_max", None)
     bus_text = "  ".join(f"{k} {v}" for k, v in bus.items())
+    if rate is not None:
+        bus_text = f"{rate:.0f} frames/s" + (f" (load <= {load:.1f} %)" if load is not None
+                                             else "") + "  " + bus_text
 
     pose = snap.get("pose") or {}
     ref = snap.get("reference") or {}

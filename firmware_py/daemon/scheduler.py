@@ -50,6 +50,17 @@ class CycleInfo:
     late_s: float = 0.0
 
 
+def _p99(v: np.ndarray) -> float:
+    """The 99th percentile of ``v`` as ``np.percentile`` computes it (linear interpolation
+    between the two nearest order statistics), by a partial sort: about 5x faster, which
+    matters in a snapshot built inside a 1 ms cycle."""
+    pos = 0.99 * (v.shape[0] - 1)
+    lo = math.floor(pos)
+    hi = min(lo + 1, v.shape[0] - 1)
+    part = np.partition(v, (lo, hi))
+    return float(part[lo] + (pos - lo) * (part[hi] - part[lo]))
+
+
 class RingStats:
     """Last ``n`` values of one figure in a preallocated float64 ring buffer."""
 
@@ -91,9 +102,8 @@ class RingStats:
             nan = math.nan
             return {"mean": nan, "std": nan, "p99": nan, "max": nan, "min": nan}
         v = self.values()
-        return {"mean": float(v.mean()), "std": float(v.std()),
-                "p99": float(np.percentile(v, 99.0)), "max": float(v.max()),
-                "min": float(v.min())}
+        return {"mean": float(v.mean()), "std": float(v.std()), "p99": _p99(v),
+                "max": float(v.max()), "min": float(v.min())}
 
 
 class LoopStats:

@@ -61,9 +61,14 @@ def jsonable(obj: Any) -> Any:
 
 
 def encode_line(snapshot: dict[str, Any]) -> bytes:
-    """One snapshot as a compact JSON line (bytes, ending in ``\\n``)."""
-    return (json.dumps(jsonable(snapshot), separators=(",", ":"), allow_nan=False)
-            + "\n").encode("utf-8")
+    """One snapshot as a compact JSON line (bytes, ending in ``\\n``). Plain data goes
+    straight to ``json``; only a snapshot holding non-finite floats or numpy values takes
+    the slower :func:`jsonable` pass."""
+    try:
+        text = json.dumps(snapshot, separators=(",", ":"), allow_nan=False)
+    except (ValueError, TypeError):
+        text = json.dumps(jsonable(snapshot), separators=(",", ":"), allow_nan=False)
+    return (text + "\n").encode("utf-8")
 
 
 def _is_socket(path: Path) -> bool:
