@@ -21,6 +21,7 @@ test: $(STAMP)
 
 bench: $(STAMP)
 	$(BIN)/python -m firmware_py.bench
+	$(BIN)/python -m firmware_py.bench_daemon
 
 clean:
 	rm -rf out .pytest_cache

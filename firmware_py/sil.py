@@ -21,6 +21,8 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
+import yaml
+
 from firmware_py.config import resolve
 from firmware_py.runner import RunResult, run_scenario
 from firmware_py.scenario import Resolved, load_scenario
@@ -149,6 +151,77 @@ def sil_target(bus: BusConfig, bus_path: str, scenario_arg: str, workdir: Path, 
             yield SilTarget(proc, bus, log_path, serial_port=port)
         else:
             raise ValueError(f"a SIL target needs a can or serial bus, not {bus.transport!r}")
+
+
+def write_bus_file(path: Path, bus_path: str, channel: str) -> Path:
+    """A copy of the bus file ``bus_path`` at ``path`` with ``can.channel`` set (the URL of
+    this run's bus server); returns ``path``."""
+    doc = yaml.safe_load(Path(bus_path).read_text())
+    doc.setdefault("can", {})["channel"] = channel
+    path.write_text(yaml.safe_dump(doc))
+    return path
+
+
+@dataclasses.dataclass(frozen=True, slots=True)
+class SilDaemon:
+    """A control daemon process (`rbfbot run`) against a :class:`SilTarget`.
+
+    Attributes:
+        proc: the daemon process; output in ``log_path``.
+        target: the SIL target it drives.
+        cfg: the daemon configuration written to ``cfg_path`` (plain YAML data).
+    """
+
+    proc: subprocess.Popen
+    target: SilTarget
+    cfg: dict[str, Any]
+    cfg_path: Path
+    log_path: Path
+
+
+@contextlib.contextmanager
+def sil_daemon(folder: Path, *, tag: str = "a", scenario: str = "lemniscate_short",
+               rate_hz: float = 500.0, timing: str = "lockstep", clock: str = "simulated",
+               faults: tuple[str, ...] = (), bus_name: str = "can_remote",
+               **overrides: Any) -> Iterator[SilDaemon]:
+    """Bus server, SIL target at ``rate_hz`` and a daemon process over the CAN bus
+    ``bus_name``, started in that order and stopped (and reaped) in the reverse order.
+
+    Every file (configs, logs, sockets, weights, run and CAN logs) goes into ``folder``,
+    which should have a short path (Unix sockets). ``timing`` is the daemon's (``lockstep``
+    or ``realtime``, the target follows), ``clock`` its ``lockstep_clock``; ``overrides``
+    replace keys of the daemon file (nested dicts are merged).
+    """
+    bus_path = str(resolve(bus_name, "bus"))
+    work = folder / f"target-{tag}"
+    work.mkdir(exist_ok=True)
+    with sil_target(load_bus(bus_path), bus_path, scenario, work,
+                    realtime=timing == "realtime", faults=faults, rate_hz=rate_hz) as tgt:
+        bus_file = (write_bus_file(folder / f"bus-{tag}.yaml", bus_path, tgt.channel)
+                    if tgt.channel else Path(bus_path))
+        cfg: dict[str, Any] = {
+            "scenario": scenario, "rate_hz": rate_hz, "bus": str(bus_file),
+            "timing": timing, "lockstep_clock": clock,
+            "weights_dir": str(folder / "weights"),
+            "command_socket": str(folder / f"c{tag}.sock"),
+            "telemetry_socket": str(folder / f"t{tag}.sock"),
+            "run_log": str(folder / f"run-{tag}.f64"),
+            "can_log": str(folder / f"can-{tag}.log"),
+            "checkpoint_interval_s": 0, "lockstep_timeout_s": 0.2,
+            "run_for_s": 600,  # bounded even if the caller breaks
+            "realtime": {"spin_us": 0, "gc_freeze": True},
+        }
+        for key, value in overrides.items():
+            if isinstance(value, dict) and isinstance(cfg.get(key), dict):
+                cfg[key] = {**cfg[key], **value}
+            else:
+                cfg[key] = value
+        cfg_path = folder / f"daemon-{tag}.yaml"
+        cfg_path.write_text(yaml.safe_dump(cfg))
+        log_path = folder / f"daemon-{tag}.log"
+        cmd = [sys.executable, "-m", "firmware_py.daemon.cli", "run", "--config", str(cfg_path)]
+        with child_process(cmd, log_path) as proc:
+            yield SilDaemon(proc, tgt, cfg, cfg_path, log_path)
 
 
 def run_sil(res: Resolved, scenario_arg: str, bus: BusConfig, bus_path: str, *,

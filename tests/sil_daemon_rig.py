@@ -10,7 +10,6 @@ from __future__ import annotations
 import contextlib
 import signal
 import subprocess
-import sys
 import time
 from collections.abc import Iterator
 from dataclasses import dataclass, field
@@ -19,14 +18,12 @@ from typing import Any
 
 import can
 import numpy as np
-import yaml
 
-from firmware_py.config import resolve
+from firmware_py import sil
 from firmware_py.daemon.loop import STATE_CODES, read_run_log
 from firmware_py.daemon.monitor import fetch_snapshot
-from firmware_py.sil import child_process, log_tail, sil_target
+from firmware_py.sil import log_tail
 from hal import odrive_can_codec as codec
-from hal.bus_config import load_bus
 
 REPO = Path(__file__).resolve().parents[1]
 RATE_HZ = 500.0
@@ -118,51 +115,15 @@ class DaemonRun:
         return out
 
 
-def write_bus_file(folder: Path, channel: str, tag: str) -> Path:
-    """config/bus/can_remote.yaml with the channel of this run's server."""
-    doc = yaml.safe_load(resolve("can_remote", "bus").read_text())
-    doc["can"]["channel"] = channel
-    path = folder / f"bus-{tag}.yaml"
-    path.write_text(yaml.safe_dump(doc))
-    return path
-
-
 @contextlib.contextmanager
 def sil_daemon(folder: Path, *, tag: str = "a", timing: str = "lockstep",
                clock: str = "simulated", faults: tuple[str, ...] = (),
                scenario: str = SCENARIO, rate_hz: float = RATE_HZ,
                **extra: Any) -> Iterator[DaemonRun]:
-    """Bus server + SIL target (at ``rate_hz``) + daemon, started in that order; on exit the
-    daemon, then the target, then the server are stopped and reaped."""
-    bus_path = str(resolve("can_remote", "bus"))
-    work = folder / f"target-{tag}"
-    work.mkdir()
-    with sil_target(load_bus(bus_path), bus_path, scenario, work,
-                    realtime=timing == "realtime", faults=faults, rate_hz=rate_hz) as tgt:
-        assert tgt.channel is not None
-        cfg: dict[str, Any] = {
-            "scenario": scenario, "rate_hz": rate_hz,
-            "bus": str(write_bus_file(folder, tgt.channel, tag)),
-            "timing": timing, "lockstep_clock": clock,
-            "weights_dir": str(folder / "weights"),
-            "command_socket": str(folder / f"c{tag}.sock"),
-            "telemetry_socket": str(folder / f"t{tag}.sock"),
-            "run_log": str(folder / f"run-{tag}.f64"),
-            "can_log": str(folder / f"can-{tag}.log"),
-            "checkpoint_interval_s": 0, "lockstep_timeout_s": 0.2,
-            "run_for_s": 600,  # bounded even if a test breaks
-            "realtime": {"spin_us": 0, "gc_freeze": True},
-        }
-        for key, value in extra.items():
-            if isinstance(value, dict) and isinstance(cfg.get(key), dict):
-                cfg[key] = {**cfg[key], **value}
-            else:
-                cfg[key] = value
-        cfg_path = folder / f"daemon-{tag}.yaml"
-        cfg_path.write_text(yaml.safe_dump(cfg))
-        cmd = [sys.executable, "-m", "firmware_py.daemon.cli", "run", "--config", str(cfg_path)]
-        with child_process(cmd, folder / f"daemon-{tag}.log") as proc:
-            yield DaemonRun(folder, tag, proc, tgt, cfg)
+    """:func:`firmware_py.sil.sil_daemon` with the test's helpers around it."""
+    with sil.sil_daemon(folder, tag=tag, scenario=scenario, rate_hz=rate_hz, timing=timing,
+                        clock=clock, faults=faults, **extra) as d:
+        yield DaemonRun(folder, tag, d.proc, d.target, d.cfg)
 
 
 def torque_cycles(frames: list[tuple[can.Message, int, object]], node_ids: tuple[int, int]
