@@ -68,6 +68,7 @@ def test_render_live_snapshot(live_snapshot: dict[str, Any]) -> None:
     assert any(ch in text for ch in "▁▂▃▄▅▆▇█")  # the RMS sparkline
     assert "sent" in text and "bus_errors" in text
     assert "sinusoid_push" in text
+    assert f"up {live_snapshot['uptime_s']:.1f} s" in text
 
 
 def test_render_bus_load(live_snapshot: dict[str, Any]) -> None:

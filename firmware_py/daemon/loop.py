@@ -730,7 +730,8 @@ class ControlDaemon:
         rbf = self.stack.rbf
         last = sup.last_fault
         snap: dict[str, Any] = {
-            "v": 1, "t_s": now, "wall_unix_s": time.time(), "pid": os.getpid(),
+            "v": 1, "t_s": now, "uptime_s": now - self._t_start, "wall_unix_s": time.time(),
+            "pid": os.getpid(),
             "state": sup.state.value, "mode": self.mode, "target": self.target,
             "scenario": self.res.scenario.name, "torque_law": self.res.controller.torque,
             "kinematic_law": self.law,

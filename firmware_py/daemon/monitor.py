@@ -132,7 +132,7 @@ def render(snap: dict[str, Any]) -> RenderableType:
     head.append(f"  {snap.get('mode', '?')}: {snap.get('target', '?')}")
     head.append(f"  scenario {snap.get('scenario', '?')}  "
                 f"{snap.get('kinematic_law', '?')}/{snap.get('torque_law', '?')}")
-    head.append(f"  t={_fmt(snap.get('t_s'), '.1f', ' s')}  pid {snap.get('pid', '?')}",
+    head.append(f"  up {_fmt(snap.get('uptime_s'), '.1f', ' s')}  pid {snap.get('pid', '?')}",
                 style="dim")
 
     lp = snap.get("loop") or {}
