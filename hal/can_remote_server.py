@@ -23,7 +23,7 @@ import tempfile
 import time
 from typing import IO, Final
 
-__all__ = ["RemoteBusServer", "RemoteServerError", "free_port"]
+__all__ = ["RemoteBusServer", "RemoteServerError", "free_port", "port_is_free"]
 
 HOST: Final = "127.0.0.1"
 #: Attempts when the port is chosen here (another process may grab a free port in between).
@@ -33,6 +33,18 @@ _CONNECT_RETRY_S: Final = 0.02
 
 class RemoteServerError(RuntimeError):
     """The server process did not start (its stderr tail is in the message)."""
+
+
+def port_is_free(port: int) -> bool:
+    """True if nothing listens on TCP ``port`` of 127.0.0.1 right now (a port left in
+    TIME_WAIT by a server that just stopped counts as free, as the server reuses it)."""
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        try:
+            s.bind((HOST, port))
+        except OSError:
+            return False
+    return True
 
 
 def free_port() -> int:
@@ -100,6 +112,10 @@ class RemoteBusServer:
         last: RemoteServerError | None = None
         for _ in range(attempts):
             port = self.requested_port or free_port()
+            if not port_is_free(port):
+                last = RemoteServerError(f"port {port} on {HOST} is in use (another bus "
+                                         "server, e.g. a second rbfbot sim --start-bus-server?)")
+                continue
             try:
                 self._spawn(port)
                 self._wait_accepting(port)

@@ -12,6 +12,7 @@ from __future__ import annotations
 import itertools
 import math
 import os
+import socket
 import struct
 import threading
 import time
@@ -26,7 +27,7 @@ from rig_common import no_leftovers, stop_thread  # noqa: F401 (autouse fixture)
 
 from hal import odrive_can_codec as codec
 from hal.bus_config import BusConfig, CanSpec
-from hal.can_remote_server import RemoteBusServer
+from hal.can_remote_server import RemoteBusServer, RemoteServerError, port_is_free
 from hal.errors import BusError, DriveArmError, DriveConnectError
 from hal.factory import open_drives
 from hal.odrive_can import OdriveCanDrives
@@ -588,6 +589,19 @@ def test_can_log_round_trip(rig: Rig, tmp_path: Path, suffix: str) -> None:
 
 
 # --------------------------------------------------------------------------- remote server
+
+
+def test_remote_server_refuses_a_port_in_use() -> None:
+    """A second server on a busy port fails clearly instead of silently joining the bus of
+    whatever listens there."""
+    with socket.socket() as holder:
+        holder.bind(("127.0.0.1", 0))
+        holder.listen()
+        port = holder.getsockname()[1]
+        assert not port_is_free(port)
+        with pytest.raises(RemoteServerError, match=f"port {port} .* in use"):
+            RemoteBusServer("x", port).start()
+    assert port_is_free(port)
 
 
 def test_remote_server_child_process_exchange_and_reaped() -> None:
