@@ -6,7 +6,10 @@ law's full stack step, so figures compare across machines. Run: ``python -m firm
 
 from __future__ import annotations
 
+import logging
+import tempfile
 import timeit
+from pathlib import Path
 
 from firmware_py.controller import ControlStack
 from firmware_py.references import Reference, RefSample
@@ -17,6 +20,34 @@ from sim_target.plant import Plant
 
 def _per_call_us(fn, n: int = 20000) -> float:
     return min(timeit.repeat(fn, number=n, repeat=5)) / n * 1e6
+
+
+def _daemon_rows() -> list[tuple[str, float]]:
+    """A daemon cycle in-process (plant included, simulated clock, no sockets) and a
+    telemetry snapshot (build + JSON line), which runs in a cycle's slack."""
+    from firmware_py.daemon.clock import SimClock
+    from firmware_py.daemon.daemon_config import DaemonConfig
+    from firmware_py.daemon.loop import ControlDaemon, resolve_for_daemon
+    from firmware_py.daemon.telemetry import encode_line
+    from firmware_py.runner import make_inprocess
+
+    logging.getLogger("rbfbot").setLevel(logging.ERROR)  # the cold-start warning
+    with tempfile.TemporaryDirectory() as tmp:
+        cfg = DaemonConfig(scenario="lemniscate", transport="inprocess", bus="",
+                           rate_hz=1000.0, weights_dir=str(Path(tmp) / "w"),
+                           checkpoint_interval_s=0.0)
+        res = resolve_for_daemon(cfg)
+        _, drives = make_inprocess(res)
+        d = ControlDaemon(cfg, drives, res, SimClock(), lockstep=True, sockets=False,
+                          checkpoint_thread=False)
+        d.start()
+        for _ in range(4096):  # fill the statistics windows
+            d.cycle()
+        rows = [("daemon cycle, in-process (plant included)", _per_call_us(d.cycle, 2000)),
+                ("telemetry snapshot + JSON line", _per_call_us(
+                    lambda: encode_line(d.snapshot()), 500))]
+        d.shutdown()
+    return rows
 
 
 def main() -> int:
@@ -40,6 +71,7 @@ def main() -> int:
     rows.append(("CAN encode Set_Input_Torque", _per_call_us(lambda: codec.encode(1, msg))))
     arb, data = codec.encode(1, codec.EncoderEstimates(1.5, 0.25))
     rows.append(("CAN decode Encoder_Estimates", _per_call_us(lambda: codec.decode(arb, data))))
+    rows += _daemon_rows()
     base = rows[0][1]
     print(f"{'what':48s} {'us/call':>9s} {'x pd step':>10s}")
     for name, us in rows:

@@ -100,15 +100,16 @@ def test_lockstep_tracks_then_stops_cleanly(short_dir: Path) -> None:
 def test_realtime_tracks(short_dir: Path, rate_hz: float) -> None:
     """Real time at the default 500 Hz and at 1 kHz. Three Python processes (target, bus
     server, daemon) share two cores here without real-time scheduling: the feedback path
-    has gaps (measured up to 24 ms) and runs of slow cycles, so the stale-feedback and the
-    consecutive-overrun limits are 50 ms rather than the default 5 periods (the safety
-    supervisor did its job when they were shorter: it stopped the robot). Everything else
-    is the default configuration."""
+    stalls now and then (measured: up to 24 ms in quiet runs, 68 ms once in a full test
+    run) and slow cycles come in runs, so the stale-feedback and consecutive-overrun limits
+    are 250 ms (the heartbeat timeout) rather than the default 5 periods: with shorter ones
+    the supervisor did its job and stopped the robot. Everything else is the default
+    configuration."""
     dt = 1.0 / rate_hz
     with sil_daemon(short_dir, timing="realtime", clock="wall", run_for_s=13,
                     rate_hz=rate_hz, can_log="",
-                    safety={"feedback_stale_periods": round(0.05 * rate_hz),
-                            "max_consecutive_overruns": round(0.05 * rate_hz)}) as run:
+                    safety={"feedback_stale_periods": round(0.25 * rate_hz),
+                            "max_consecutive_overruns": round(0.25 * rate_hz)}) as run:
         run.wait_for(lambda s: s["state"] == "RUNNING", "RUNNING", timeout_s=30.0)
         assert run.proc.wait(60.0) == 0, run.log()
     log = run.log()
@@ -267,7 +268,9 @@ def test_second_signal_exits_at_once_after_zero_torque(short_dir: Path) -> None:
             while "Connected to" not in (short_dir / "logger.out").read_text():
                 assert logger.poll() is None and time.monotonic() < deadline
                 time.sleep(0.05)
-            time.sleep(0.3)  # some cycles of traffic
+            time.sleep(1.0)  # some cycles of traffic (the logger subscribes after connecting)
+            snap = run.snapshot()
+            assert abs(snap["torque"]["r_nm"]) + abs(snap["torque"]["l_nm"]) > 1e-4  # driving
             os.kill(run.proc.pid, signal.SIGINT)
             os.kill(run.proc.pid, signal.SIGTERM)
             assert run.proc.wait(10.0) == 1, run.log()
@@ -278,8 +281,7 @@ def test_second_signal_exits_at_once_after_zero_torque(short_dir: Path) -> None:
               for m in can.LogReader(str(bus_log))]
     host = [(node, msg) for _, node, msg in frames
             if isinstance(msg, codec.SetInputTorque | codec.SetAxisState)]
-    assert any(isinstance(msg, codec.SetInputTorque) and abs(msg.torque_nm) > 1e-4
-               for _, msg in host)  # it was driving
+    assert sum(isinstance(msg, codec.SetInputTorque) for _, msg in host) > 10, host
     idle = [i for i, (_, msg) in enumerate(host) if isinstance(msg, codec.SetAxisState)]
     assert idle and {host[i][0] for i in idle} == set(NODES)
     assert all(host[i][1].requested_state == codec.AxisState.IDLE for i in idle)
