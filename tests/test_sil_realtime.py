@@ -45,8 +45,9 @@ def test_realtime_lemniscate_meets_the_bars(bus_name: str) -> None:
     assert s["realtime"] is True
     assert s["overruns"] <= 0.05 * cycles, s["period_ms"]
     assert r.data.shape[0] >= 0.95 * cycles - s["overruns"]
-    # the measured period is the configured one on average (absolute deadlines, phase kept)
-    assert s["period_ms"]["mean"] == pytest.approx(res.period_s * 1e3, rel=0.02)
+    # the measured period is the configured one on average (absolute deadlines, phase kept),
+    # up to the skipped cycles (at most 5 %, above)
+    assert s["period_ms"]["mean"] == pytest.approx(res.period_s * 1e3, rel=0.05)
     stats = s["drive_stats"]
     assert stats["malformed"] == 0 and stats["bus_errors"] == 0
     assert stats["received"] >= 2 * 0.9 * cycles  # two encoder estimates per period
