@@ -6,6 +6,7 @@ import argparse
 import logging
 import sys
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from rich.console import Console
 from rich.table import Table
@@ -16,6 +17,9 @@ from firmware_py.sil import add_sil_subparser
 from firmware_py.weights_cli import add_weights_subparser
 from hal.errors import HalError
 from sim_target.main import add_sim_subparser
+
+if TYPE_CHECKING:
+    from firmware_py.runner import RunResult
 
 
 def _scenario_table(summary: dict) -> Table:
@@ -70,13 +74,18 @@ def cmd_scenario(args: argparse.Namespace) -> int:
         weights_file.save(Path(args.save_weights), r.weights())
         print(f"weights: {args.save_weights}")
     if args.plot:
-        try:
-            from firmware_py import plots
-        except ImportError as exc:
-            print(f"no plot: {exc} (pip install 'rbfbot[plot]')", file=sys.stderr)
-        else:
-            print(f"figure: {plots.scenario_figure(r, out)}")
+        write_overview(r, out)
     return 0
+
+
+def write_overview(r: RunResult, out: Path) -> None:
+    """``--plot``: the overview figure of a run (matplotlib is an optional extra)."""
+    try:
+        from firmware_py import plots
+    except ImportError as exc:
+        print(f"no plot: {exc} (pip install 'rbfbot[plot]')", file=sys.stderr)
+    else:
+        print(f"figure: {plots.scenario_figure(r, out)}")
 
 
 def cmd_paper(args: argparse.Namespace) -> int:

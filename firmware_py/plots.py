@@ -6,6 +6,7 @@ from pathlib import Path
 from typing import Any
 
 import matplotlib
+import numpy as np
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
@@ -138,8 +139,10 @@ def paper_figures(runs: dict[str, Any], out: Path) -> list[Path]:
 
 
 def scenario_figure(r: RunResult, out: Path) -> Path:
-    """One overview figure for `rbfbot scenario --plot`: path, errors, torques."""
-    fig, axs = plt.subplots(1, 3, figsize=(14, 4))
+    """One overview figure for `rbfbot scenario/sil --plot`: path, errors, torques, and for
+    a real-time run the measured control periods."""
+    realtime = bool(r.summary.get("realtime"))
+    fig, axs = plt.subplots(1, 4 if realtime else 3, figsize=(18 if realtime else 14, 4))
     axs[0].plot(r.col("x_ref_m"), r.col("y_ref_m"), "k--", lw=1, label="reference")
     axs[0].plot(r.col("x_m"), r.col("y_m"), lw=1.2, label=r.torque_law)
     axs[0].set(xlabel="x [m]", ylabel="y [m]", aspect="equal", title=r.resolved.scenario.name)
@@ -150,6 +153,14 @@ def scenario_figure(r: RunResult, out: Path) -> Path:
     axs[2].plot(r.col("t_s"), r.col("tau_l_nm"), lw=0.8, label="tau_L")
     axs[2].set(xlabel="t [s]", ylabel="torque [Nm]")
     axs[2].legend(fontsize=8)
+    if realtime:
+        period_ms = np.diff(r.col("t_s")) * 1e3
+        axs[3].hist(period_ms, bins=100, log=True)
+        nominal = 1e3 / r.resolved.scenario.control_rate_hz
+        axs[3].axvline(nominal, color="k", ls="--", lw=1, label=f"nominal {nominal:g} ms")
+        axs[3].set(xlabel="measured period [ms]", ylabel="cycles",
+                   title=f"{r.summary.get('overruns', 0)} overruns")
+        axs[3].legend(fontsize=8)
     for a in axs:
         a.grid(True, alpha=0.3)
     return _save(fig, out / "overview.png")

@@ -259,6 +259,8 @@ def add_sil_subparser(sub: Any) -> None:
     p.add_argument("--controller", choices=("rbf", "pd", "ct"), default=None)
     p.add_argument("--realtime", action="store_true", help="wall-clock time instead of lockstep")
     p.add_argument("--out", default=None)
+    p.add_argument("--plot", action="store_true",
+                   help="write overview.png (path, error, torques; real time: the periods)")
     p.add_argument("--can-log", default=None, help="record CAN traffic (.asc or .log)")
     p.add_argument("--fault", action="append", default=[], help="passed to the SIL target")
     p.set_defaults(func=cmd_sil)
@@ -267,7 +269,7 @@ def add_sil_subparser(sub: Any) -> None:
 def cmd_sil(args: argparse.Namespace) -> int:
     from rich.console import Console
 
-    from firmware_py.cli import _scenario_table
+    from firmware_py.cli import _scenario_table, write_overview
 
     bus_path = str(resolve(args.bus_config or ("can_remote" if args.bus == "can"
                                                else "serial_pty"), "bus"))
@@ -284,4 +286,6 @@ def cmd_sil(args: argparse.Namespace) -> int:
                       "overruns": r.summary["overruns"], "period_ms": r.summary.get("period_ms"),
                       "drive_stats": r.summary["drive_stats"]}))
     print(f"summary: {out / 'summary.json'}")
+    if args.plot:
+        write_overview(r, out)
     return 0

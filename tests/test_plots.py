@@ -1,0 +1,35 @@
+"""The overview figure of `rbfbot scenario/sil --plot` (matplotlib, the optional extra)."""
+
+from __future__ import annotations
+
+import dataclasses
+import struct
+from pathlib import Path
+
+import pytest
+
+pytest.importorskip("matplotlib")
+
+from firmware_py import plots  # noqa: E402
+from firmware_py.runner import run_scenario  # noqa: E402
+from firmware_py.scenario import load_scenario  # noqa: E402
+
+
+def _png_size(path: Path) -> tuple[int, int]:
+    data = path.read_bytes()
+    assert data[:8] == b"\x89PNG\r\n\x1a\n"
+    return struct.unpack(">II", data[16:24])
+
+
+@pytest.mark.parametrize("realtime", [False, True])
+def test_overview_figure(tmp_path: Path, realtime: bool) -> None:
+    res = load_scenario("lemniscate_short")
+    res = dataclasses.replace(res, scenario=dataclasses.replace(res.scenario, duration_s=2.0))
+    r = run_scenario(res)
+    r.summary["realtime"] = realtime  # a real-time run adds the panel of measured periods
+    r.summary["overruns"] = 3
+    path = plots.scenario_figure(r, tmp_path)
+    assert path == tmp_path / "overview.png"
+    width, height = _png_size(path)
+    assert height == pytest.approx(4 * 110, abs=2)
+    assert width == pytest.approx((18 if realtime else 14) * 110, abs=2)
