@@ -120,9 +120,10 @@ def test_realtime_tracks(short_dir: Path, rate_hz: float) -> None:
     assert set(states[:k_stop]) == {"RUNNING"}
     period = rows[1:k_stop, COL["period_s"]]
     # absolute deadlines: the measured period averages the nominal one, up to the cycles
-    # skipped after overruns, of which there are at most 5 % (README: 0.2-2 % measured)
-    assert float(np.mean(period)) == pytest.approx(dt, rel=0.05)
-    assert k_stop >= 0.95 * rows[k_stop - 1, COL["t_s"]] / dt
+    # skipped after overruns: at most 10 % (README: 0.1-1.7 % measured on a quiet machine;
+    # 6 % at 1 kHz with a CPU hog on one of the two cores)
+    assert float(np.mean(period)) == pytest.approx(dt, rel=0.10)
+    assert k_stop >= 0.90 * rows[k_stop - 1, COL["t_s"]] / dt
     print(f"\n{rate_hz:g} Hz real time: period mean {1e3 * np.mean(period):.3f} ms, std "
           f"{1e3 * np.std(period):.3f} ms, max {1e3 * np.max(period):.2f} ms")
     t = rows[:, COL["t_s"]]
