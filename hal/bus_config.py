@@ -13,7 +13,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from firmware_py.config import ConfigError, choice, load, resolve, rng
-from sim_target.target_core import TargetSpec
+from hal.odrive_can_codec import MAX_NODE_ID
 
 
 @dataclass(frozen=True, slots=True)
@@ -41,6 +41,22 @@ class SerialSpec:
 
 
 @dataclass(frozen=True, slots=True)
+class TargetSpec:
+    """How the SIL target's emulated drives behave (section ``target`` of a bus file; real
+    drives ignore it)."""
+
+    watchdog_timeout_s: float = field(default=0.1, metadata=rng(0.0, 10.0))
+    watchdog_enabled: bool = True
+    heartbeat_period_s: float = field(default=0.1, metadata=rng(0.0, 10.0))
+    #: CAN, real time: cyclic encoder estimates every this many s; 0 = one per control
+    #: period. Lockstep always sends one per SYNC; ASCII answers ``f`` queries only.
+    encoder_period_s: float = field(default=0.0, metadata=rng(0.0, 10.0))
+    transport_delay_s: float = field(default=0.0, metadata=rng(0.0, 1.0))
+    vel_gain_nm_per_turn_s: float = field(default=0.5, metadata=rng(0.0, 100.0))
+    vel_integrator_gain_nm_per_turn: float = field(default=2.0, metadata=rng(0.0, 1000.0))
+
+
+@dataclass(frozen=True, slots=True)
 class BusConfig:
     transport: str = field(default="can", metadata=choice("can", "serial", "inprocess"))
     #: CAN node ID (or serial axis number) of the right and the left wheel drive.
@@ -62,8 +78,9 @@ class BusConfig:
             if d not in (1, -1):
                 raise ConfigError(source, f"directions[{i}]", f"{d} is not allowed; use 1 or -1")
         for i, n in enumerate(self.node_ids):
-            if not 0 <= n <= 63:
-                raise ConfigError(source, f"node_ids[{i}]", f"{n} is out of range; allowed [0, 63]")
+            if not 0 <= n <= MAX_NODE_ID:
+                raise ConfigError(source, f"node_ids[{i}]",
+                                  f"{n} is out of range; allowed [0, {MAX_NODE_ID}]")
         if self.node_ids[0] == self.node_ids[1]:
             raise ConfigError(source, "node_ids", "the two drives need different node IDs")
 

@@ -44,6 +44,7 @@ ASC, ``.log`` candump; python-can's other formats work too) and records every fr
 
 from __future__ import annotations
 
+import contextlib
 import math
 import os
 import time
@@ -115,7 +116,7 @@ class OdriveCanDrives(OdriveDrives):
                           is_rx=False)
         try:
             self.bus.send(msg)
-        except can.CanError as exc:
+        except Exception as exc:  # can.CanError, or an interface's own (OSError, websocket)
             self._tx_failed(exc)
             return
         self._tx_ok()
@@ -177,7 +178,7 @@ class OdriveCanDrives(OdriveDrives):
     def _rx_once(self, timeout_s: float) -> bool:
         try:
             msg = self.bus.recv(timeout_s)
-        except can.CanError as exc:
+        except Exception as exc:  # can.CanError, or an interface's own (OSError, websocket)
             self._rx_failed(exc)
             if timeout_s > 0.0:
                 time.sleep(min(timeout_s, _RX_ERROR_BACKOFF_S))
@@ -222,6 +223,10 @@ class OdriveCanDrives(OdriveDrives):
     def _close_transport(self) -> None:
         try:
             self.bus.shutdown()
+        except Exception as exc:  # a transport already gone must not fail the exit path
+            self._tx_failed(exc)
+            with contextlib.suppress(Exception):  # mark it shut down (no retry in __del__)
+                can.BusABC.shutdown(self.bus)
         finally:
             if self._log is not None:
                 self._log.stop()

@@ -58,7 +58,6 @@ from sim_target.target_core import TargetCore
 
 __all__ = [
     "AXIS_NAMES",
-    "BUS_VOLTAGE_V",
     "FAULT_KINDS",
     "STOP_HOST_DISCONNECTED",
     "STOP_MAX_SECONDS",
@@ -74,9 +73,6 @@ __all__ = [
 
 log = logging.getLogger(__name__)
 _fault_log = logging.getLogger("sim_target.faults")
-
-BUS_VOLTAGE_V = 24.0
-"""Fixed DC bus voltage [V] the emulated drives report."""
 
 AXIS_NAMES = ("right", "left")
 """Names of the two axes, in the order of ``node_ids`` / :attr:`TargetCore.axes`."""
@@ -314,7 +310,8 @@ class TargetFrontEnd:
                     bits, AXIS_NAMES[i], self.core.t_s)
 
     def stop_heartbeats(self, axis: int | str) -> None:
-        """Stop sending heartbeats for ``axis`` (the drive still answers and moves)."""
+        """Stop sending heartbeats for ``axis``, cyclic and requested (the drive still answers
+        other requests and moves)."""
         i = axis_number(axis)
         self._heartbeats_on[i] = False
         _fault_log.warning("fault: heartbeats of the %s axis stopped at t=%.4f s",
@@ -417,8 +414,7 @@ class CanTarget(TargetFrontEnd):
     """
 
     def __init__(self, core: TargetCore, bus: can.BusABC, period_s: float,
-                 lockstep: bool = True, *, bus_voltage_v: float = BUS_VOLTAGE_V,
-                 clock: Callable[[], float] = time.monotonic) -> None:
+                 lockstep: bool = True, *, clock: Callable[[], float] = time.monotonic) -> None:
         """Serve ``core``'s two nodes on ``bus``.
 
         Args:
@@ -426,13 +422,11 @@ class CanTarget(TargetFrontEnd):
             bus: Any python-can bus; :meth:`close` shuts it down.
             period_s: Control period [s] (one SYNC in lockstep, one deadline in real time).
             lockstep: True: time moves only on SYNC; False: on ``clock``.
-            bus_voltage_v: DC bus voltage [V] reported by Get_Bus_Voltage_Current.
             clock: Wall clock [s] for the real-time mode (tests may pass a fake one).
         """
         super().__init__(core, period_s, lockstep)
         self.bus = bus
         self.node_ids = core.node_ids
-        self.bus_voltage_v = float(bus_voltage_v)
         self._clock = clock
         spec = core.spec
         self._hb = _Every(spec.heartbeat_period_s)
@@ -537,6 +531,8 @@ class CanTarget(TargetFrontEnd):
         ax = self.core.axes[idx]
         reply: codec.CanMessage
         if cmd == codec.Cmd.HEARTBEAT:  # the host asks while lockstep time stands still
+            if not self._heartbeats_on[idx]:
+                return
             reply = codec.Heartbeat(*ax.heartbeat())
         elif cmd == codec.Cmd.GET_ENCODER_ESTIMATES:
             if not self._feedback_on[idx]:
@@ -548,20 +544,10 @@ class CanTarget(TargetFrontEnd):
             iq = ax.iq_setpoint_a
             reply = codec.Iq(iq, iq)
         elif cmd == codec.Cmd.GET_BUS_VOLTAGE_CURRENT:
-            reply = codec.BusVoltageCurrent(self.bus_voltage_v, self.bus_current_a(idx))
+            reply = codec.BusVoltageCurrent(self.core.bus_voltage_v, self.core.bus_current_a(idx))
         else:  # GET_TORQUES: the only other requestable command
             reply = codec.Torques(ax.torque_setpoint_nm, ax.torque_output_nm)
         self._send(self.node_ids[idx], reply)
-
-    def bus_current_a(self, idx: int) -> float:
-        """DC bus current [A] of axis index ``idx``: mechanical power / bus voltage.
-
-        ``torque_output * 2 pi * velocity / V`` from the applied motor torque [Nm] and the
-        drive-frame velocity [turns/s]; lossless, negative when braking (regeneration).
-        """
-        vel = self.core.encoders[idx][1]
-        power_w = self.core.axes[idx].torque_output_nm * 2.0 * math.pi * vel
-        return power_w / self.bus_voltage_v
 
     # ----------------------------------------------------------------- time
 

@@ -49,7 +49,6 @@ from __future__ import annotations
 
 import errno
 import logging
-import math
 import os
 import re
 import select
@@ -62,7 +61,6 @@ from pathlib import Path
 
 from hal import odrive_ascii_codec as ascii_codec
 from sim_target.can_target import (
-    BUS_VOLTAGE_V,
     STOP_HOST_DISCONNECTED,
     STOP_MAX_SECONDS,
     STOP_REQUESTED,
@@ -311,15 +309,11 @@ class SerialTarget(TargetFrontEnd):
 
     def _read_top_level(self, name: str) -> str:
         if name == "vbus_voltage":
-            return ascii_codec.format_property_reply(BUS_VOLTAGE_V)
+            return ascii_codec.format_property_reply(self.core.bus_voltage_v)
         if name == "ibus":
-            return ascii_codec.format_property_reply(sum(self.bus_current_a(i) for i in (0, 1)))
+            return ascii_codec.format_property_reply(
+                sum(self.core.bus_current_a(i) for i in (0, 1)))
         raise KeyError(name)
-
-    def bus_current_a(self, idx: int) -> float:
-        """DC bus current [A] of axis index ``idx``: torque * 2 pi * velocity / bus voltage."""
-        vel = self.core.encoders[idx][1]
-        return self.core.axes[idx].torque_output_nm * 2.0 * math.pi * vel / BUS_VOLTAGE_V
 
     def _write_property(self, name: str, value: str) -> str | None:
         """Write; return the error reply text, or None on success (or when delayed)."""

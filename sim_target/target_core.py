@@ -8,34 +8,23 @@ machine, watchdog, control mode and torque limit), the plant integrates, the enc
 sampled.
 
 Time modes: in lockstep the front-end calls ``advance(period)`` once per sync message; in
-real time it calls ``advance`` with the wall-clock time elapsed.
+real time once per wall-clock deadline of the period (catching up after a late wake-up).
 """
 
 from __future__ import annotations
 
 import heapq
 import itertools
+import math
 from collections.abc import Callable
-from dataclasses import dataclass, field
 
-from firmware_py.config import rng
 from firmware_py.scenario import Resolved
+from hal.bus_config import TargetSpec
 from sim_target.odrive_axis import AxisConfig, OdriveAxis
 from sim_target.plant import Plant
 
-
-@dataclass(frozen=True, slots=True)
-class TargetSpec:
-    """How the emulated drives behave (config/bus/*.yaml, section ``target``)."""
-
-    watchdog_timeout_s: float = field(default=0.1, metadata=rng(0.0, 10.0))
-    watchdog_enabled: bool = True
-    heartbeat_period_s: float = field(default=0.1, metadata=rng(0.0, 10.0))
-    #: Cyclic encoder estimates; 0 = one per control period (lockstep) / on request only.
-    encoder_period_s: float = field(default=0.0, metadata=rng(0.0, 10.0))
-    transport_delay_s: float = field(default=0.0, metadata=rng(0.0, 1.0))
-    vel_gain_nm_per_turn_s: float = field(default=0.5, metadata=rng(0.0, 100.0))
-    vel_integrator_gain_nm_per_turn: float = field(default=2.0, metadata=rng(0.0, 1000.0))
+BUS_VOLTAGE_V = 24.0
+"""Fixed DC bus voltage [V] the emulated drives report."""
 
 
 class TargetCore:
@@ -61,6 +50,18 @@ class TargetCore:
         self._seq = itertools.count()
         self.encoders = self.plant.read_encoders(0.0)
         self.steps = 0
+        #: DC bus voltage [V] the drives report (Get_Bus_Voltage_Current, ``vbus_voltage``).
+        self.bus_voltage_v = BUS_VOLTAGE_V
+
+    def bus_current_a(self, idx: int) -> float:
+        """DC bus current [A] of axis index ``idx``: mechanical power / bus voltage.
+
+        ``torque_output * 2 pi * velocity / V`` from the applied motor torque [Nm] and the
+        drive-frame velocity [turns/s]; lossless, negative when braking (regeneration).
+        """
+        vel = self.encoders[idx][1]
+        power_w = self.axes[idx].torque_output_nm * 2.0 * math.pi * vel
+        return power_w / self.bus_voltage_v
 
     def axis_index(self, node_id: int) -> int | None:
         ids = self.node_ids

@@ -543,6 +543,10 @@ def test_cli_config_error_exit_2(tmp_path: Path, capsys: Any) -> None:
     assert main(["run", "--config", str(bad)]) == 2
     err = capsys.readouterr().err
     assert str(bad) in err and "unknown_key" in err
+    bad.write_text("transport: inprocess\nbus: ''\nsocket_group: no_such_group_rbfbot\n")
+    assert main(["run", "--config", str(bad)]) == 2
+    err = capsys.readouterr().err
+    assert str(bad) in err and "socket_group" in err and "no such group" in err
     start = time.monotonic()
     assert main(["ctl", "--socket", str(tmp_path / "none.sock"), "status"]) == 1
     assert "no daemon" in capsys.readouterr().err

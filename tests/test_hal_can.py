@@ -30,6 +30,7 @@ from hal.bus_config import BusConfig, CanSpec
 from hal.can_remote_server import RemoteBusServer, RemoteServerError, port_is_free
 from hal.errors import BusError, DriveArmError, DriveConnectError
 from hal.factory import open_drives
+from hal.odrive_base import DEFAULT_BUS_ERROR_LIMIT
 from hal.odrive_can import OdriveCanDrives
 
 DT = 0.01
@@ -633,6 +634,26 @@ def test_remote_server_child_process_exchange_and_reaped() -> None:
     assert server.process is None and server.returncode is not None
     with pytest.raises(ProcessLookupError):
         os.kill(pid, 0)  # reaped, not a zombie
+
+
+def test_bus_server_gone_under_a_live_hal() -> None:
+    """The interface's own exceptions (python-can-remote: a closed websocket, a broken pipe)
+    are transport failures like can.CanError: counted, BusError after the limit, close()
+    quiet - never an exception the loop does not expect."""
+    server = RemoteBusServer(f"hal-gone-{uuid.uuid4().hex}").start()
+    try:
+        d = OdriveCanDrives(bus_config(server.url, lockstep=False, interface="remote"), DT)
+    finally:
+        server.stop()
+    try:
+        d.poll(0.0)  # receive fails: counted
+        with pytest.raises(BusError, match="consecutive transport failures"):
+            for _ in range(10):
+                d.send_torques(0.1, 0.1)
+        assert d.state.stats.bus_errors >= DEFAULT_BUS_ERROR_LIMIT
+        assert d.last_io_error is not None
+    finally:
+        d.close()  # does not raise either
 
 
 def test_drives_over_remote_server(rig: Rig) -> None:

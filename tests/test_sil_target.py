@@ -320,6 +320,9 @@ def test_fault_injection_methods(rig: tuple[Host, CanTarget]) -> None:
     assert not target.heartbeats_enabled("left")
     hbs = host.until_heartbeat(0.5, -0.5)
     assert set(hbs) == {RIGHT}
+    host.request(LEFT, codec.Cmd.HEARTBEAT)  # requested heartbeats stop too
+    assert host.drain() == []
+    assert isinstance(host.ask(RIGHT, codec.Cmd.HEARTBEAT), codec.Heartbeat)
 
     target.inject_error("right")
     hbs = host.until_heartbeat(0.5, -0.5)

@@ -16,6 +16,7 @@ from pathlib import Path
 from firmware_py import config as cfgmod
 from firmware_py.config import ConfigError, choice, rng
 from firmware_py.daemon.safety import SafetyConfig
+from firmware_py.daemon.telemetry import group_id
 from firmware_py.references import ReferenceSpec
 
 __all__ = ["DaemonConfig", "RealtimeOptions", "default_socket_dir", "load_daemon_config",
@@ -119,6 +120,12 @@ class DaemonConfig:
             raise ConfigError(source, "bus", "a bus file is needed unless transport: inprocess")
         if self.transport == "inprocess" and self.timing == "realtime":
             raise ConfigError(source, "timing", "transport inprocess is always lockstep")
+        if self.socket_group:
+            try:
+                group_id(self.socket_group)
+            except ValueError as exc:
+                raise ConfigError(source, "socket_group",
+                                  f"{exc}; give an existing group, or '' for owner only") from None
         for key in ("command_socket", "telemetry_socket"):
             path = getattr(self, key)
             if len(os.fsencode(path)) > MAX_SOCKET_PATH:

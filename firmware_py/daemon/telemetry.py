@@ -85,7 +85,8 @@ def remove_socket_file(path: Path) -> None:
             os.unlink(path)
 
 
-def _group_id(group: str) -> int:
+def group_id(group: str) -> int:
+    """The gid of group ``group`` (a name, or a number); ValueError if there is none."""
     try:
         return grp.getgrnam(group).gr_gid
     except KeyError:
@@ -120,7 +121,7 @@ def bind_unix_listener(path: Path, group: str = "", backlog: int = 16) -> socket
         ValueError: the group does not exist.
     """
     path = Path(path)
-    gid = _group_id(group) if group else -1
+    gid = group_id(group) if group else -1
     parent = path.parent
     if not parent.exists():
         parent.mkdir(parents=True, mode=0o700, exist_ok=True)
