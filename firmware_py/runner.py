@@ -19,6 +19,8 @@ import numpy as np
 
 from firmware_py import weights_file
 from firmware_py.controller import ControlStack
+from firmware_py.daemon.clock import MonotonicClock
+from firmware_py.daemon.scheduler import FixedRateScheduler
 from firmware_py.metrics import summarise
 from firmware_py.odometry import Odometry
 from firmware_py.positioning_pd import PositioningPd
@@ -95,13 +97,15 @@ def make_inprocess(res: Resolved) -> tuple[Plant, InProcessDrives]:
 def run_loop(res: Resolved, drives: WheelDrives, stack: ControlStack,
              truth: Callable[[], tuple[float, float, float]] | None = None,
              on_step: Callable[[int], None] | None = None, realtime: bool = False,
-             timing: dict[str, float] | None = None) -> np.ndarray:
+             timing: dict[str, Any] | None = None) -> np.ndarray:
     """The fixed-period loop; returns the full-rate record.
 
     Lockstep (default): time is k dt, each cycle waits for the feedback of the previous
-    sync. Real time: absolute deadlines t0 + k dt on the monotonic clock, feedback is polled
-    without blocking, and the control step gets the measured period; an overrun is counted
-    in ``timing`` and its missed deadlines are skipped (phase kept).
+    sync and the control step gets the nominal dt. Real time: the daemon's
+    :class:`~firmware_py.daemon.scheduler.FixedRateScheduler` on the monotonic clock
+    (absolute deadlines, an overrun counted and its missed deadlines skipped, phase kept),
+    feedback polled without blocking, and the control step gets the measured period;
+    ``timing`` receives the scheduler's counts and period statistics.
     """
     sc = res.scenario
     dt = res.period_s
@@ -113,28 +117,22 @@ def run_loop(res: Resolved, drives: WheelDrives, stack: ControlStack,
     kin = stack.kinematic
     rbf = stack.rbf
     fb = drives.state.feedback
+    sched = FixedRateScheduler(dt, MonotonicClock(0.0), max(16, n)) if realtime else None
     t0 = time.monotonic()
-    t_prev = -dt
-    overruns = 0
-    next_k = 0
-    for k in range(n):
-        if realtime:
-            if k < next_k:
-                continue
-            deadline = t0 + k * dt
-            slack = deadline - time.monotonic()
-            if slack > 0:
-                time.sleep(slack)
-            t = time.monotonic() - t0
-            if t > (k + 1) * dt:  # overran: skip the missed deadlines, keep the phase
-                overruns += 1
-                next_k = int(t / dt) + 1
+    k = 0
+    while k < n:
+        if sched is not None:
+            info = sched.wait_next()
+            k = info.k
+            if k >= n:
+                break
+            t = info.now_s - sched.t0_s
+            step_dt = info.measured_period_s
             drives.poll(t)
         else:
             t = k * dt
+            step_dt = dt
             drives.wait_feedback(t, k, 1.0)
-        step_dt = t - t_prev
-        t_prev = t
         odo.update(fb[RIGHT].pos_turns, fb[LEFT].pos_turns, fb[RIGHT].vel_turns_s,
                    fb[LEFT].vel_turns_s)
         ref.sample(t, rs)
@@ -150,24 +148,21 @@ def run_loop(res: Resolved, drives: WheelDrives, stack: ControlStack,
         row[16] = rbf.weight_norm if rbf is not None else 0.0
         if truth is not None:
             row[17:20] = truth()
-        if not realtime:
+        if sched is None:
             drives.sync(k)
         if on_step is not None:
             on_step(k)
+        k += 1
     if timing is not None:
-        timing["overruns"] = overruns
         timing["wall_s"] = time.monotonic() - t0
+        if sched is not None:
+            st = sched.stats
+            timing["overruns"] = st.overruns
+            timing["missed"] = st.missed
+            timing["period_ms"] = {key: v * 1e3 for key, v in st.period.summary().items()}
     if realtime:  # rows of skipped cycles stay NaN: drop them
         rec = rec[~np.isnan(rec[:, 0])]
     return rec
-
-
-def period_stats_ms(t_s: np.ndarray) -> dict[str, float]:
-    """Mean, std, p99 and max [ms] of the measured periods between the cycle times ``t_s``
-    (an overrun shows as one long period: the missed cycles are skipped, not run)."""
-    d = np.diff(t_s) * 1e3
-    return {"mean": float(d.mean()), "std": float(d.std()),
-            "p99": float(np.percentile(d, 99)), "max": float(d.max())}
 
 
 def run_scenario(res: Resolved, torque: str | None = None, kinematic: str | None = None,
@@ -195,7 +190,7 @@ def run_scenario(res: Resolved, torque: str | None = None, kinematic: str | None
             return plant.pose
 
     t0 = time.perf_counter()
-    timing: dict[str, float] = {}
+    timing: dict[str, Any] = {}
     rec = run_loop(res, drives, stack, truth, realtime=realtime, timing=timing)
     wall = time.perf_counter() - t0
     has_truth = truth is not None
@@ -210,8 +205,9 @@ def run_scenario(res: Resolved, torque: str | None = None, kinematic: str | None
                "drive_stats": drives.state.stats.as_dict(),
                **summary, "wall_s": wall,
                "step_cost_us": wall / max(1, rec.shape[0]) * 1e6}
-    if realtime and rec.shape[0] > 1:
-        summary["period_ms"] = period_stats_ms(rec[:, 0])
+    if realtime:
+        summary["missed_cycles"] = int(timing.get("missed", 0))
+        summary["period_ms"] = timing.get("period_ms")
     if stack.rbf is not None:
         summary["final_weight_norm"] = stack.rbf.weight_norm
         summary["update_count"] = stack.rbf.update_count

@@ -24,7 +24,8 @@ also sends 0 Nm every :data:`_ARM_FEED_S` while it waits for the heartbeat that 
 CLOSED_LOOP_CONTROL: heartbeats come every 100 ms on an ODrive's defaults, so a drive armed
 with a 100 ms watchdog would otherwise trip before the loop's first setpoint reaches it.
 Receiving or waiting for feedback never sends anything that could feed a drive's watchdog
-(CAN: nothing at all; serial: ``f``/``r`` queries, which do not feed it).
+(CAN: only the RTR requests of lockstep connect/arm and cycle 0, which the SIL target does
+not count as feeds; serial: ``f``/``r`` queries, which do not feed it).
 
 Lockstep. ``sync(seq)`` sends the transport's SYNC (lockstep mode only) and takes a *mark* of
 the feedback received so far; ``wait_feedback`` then blocks until BOTH wheels have feedback

@@ -20,7 +20,7 @@ import can
 import numpy as np
 
 from firmware_py import sil
-from firmware_py.daemon.loop import STATE_CODES, read_run_log
+from firmware_py.daemon.loop import RUN_LOG_COLUMNS, STATE_CODES, read_run_log
 from firmware_py.daemon.monitor import fetch_snapshot
 from firmware_py.sil import log_tail
 from hal import odrive_can_codec as codec
@@ -83,7 +83,7 @@ class DaemonRun:
         if b"\n" not in data:
             return 0
         body = len(data) - data.index(b"\n") - 1
-        return body // (8 * 16)
+        return body // (8 * len(RUN_LOG_COLUMNS))
 
     def wait_rows(self, rows: int, timeout_s: float = 120.0) -> None:
         deadline = time.monotonic() + timeout_s

@@ -33,6 +33,7 @@ from firmware_py.daemon.loop import ControlDaemon, read_run_log, resolve_for_dae
 from firmware_py.daemon.monitor import fetch_snapshot
 from firmware_py.daemon.realtime import GcInSlack, apply_realtime, set_affinity
 from firmware_py.daemon.safety import FaultKind, SafetyConfig, SafetyState
+from firmware_py.daemon.telemetry import encode_line
 from firmware_py.runner import make_inprocess
 from hal.inprocess import AXIS_CLOSED_LOOP, AXIS_IDLE, InProcessDrives
 from sim_target.plant import Plant
@@ -114,10 +115,13 @@ def test_tracks_a_scenario_in_running_state(tmp_path: Path) -> None:
     assert abs(snap["pose"]["x_m"] - x) < 0.01 and abs(snap["pose"]["y_m"] - y) < 0.01
     assert x > 0.7
     assert snap["rbf"]["update_count"] == int(4.0 * RATE)
-    json.dumps(snap, allow_nan=True)
-    # one write per cycle, all non-zero torque while running
+    json.loads(encode_line(snap))  # valid JSON as published (no NaN)
+    # one write per cycle (the arm sequence writes one more 0 Nm first), non-zero torque
+    # while running
     sends = [e for e in drives.events if e[0] == "send"]
     assert len(sends) >= int(4.0 * RATE)
+    running = sends[-int(4.0 * RATE):]
+    assert sum(abs(e[2]) + abs(e[3]) > 0.0 for e in running) >= 0.99 * len(running)
     d.shutdown()
 
 

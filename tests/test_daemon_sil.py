@@ -189,6 +189,7 @@ def test_target_killed(short_dir: Path) -> None:
     idle = next(i for i, (m, _, msg) in enumerate(frames) if not m.is_rx
                 and isinstance(msg, codec.SetAxisState)
                 and msg.requested_state == codec.AxisState.IDLE)
+    assert last_rx < idle
     between = frames[last_rx:idle]
     # after the last feedback: at most the SYNC of that cycle, then the timed-out cycle
     # writes 0 Nm and IDLE

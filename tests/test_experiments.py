@@ -81,6 +81,7 @@ def test_disturbance_rbf_beats_stable_pd(disturbance):
     for d in rbf["disturbances"]:
         assert d["recovery_s"] is not None and d["recovery_s"] <= 10.0
     # PD's recovery is reported beside it (None = never back inside the band).
+    assert len(pd["disturbances"]) == 2
     assert all("recovery_s" in d for d in pd["disturbances"])
 
 

@@ -70,6 +70,7 @@ class FakeDrive:
         self.answer_sync = True
         self.host: list[tuple[int, object]] = []  # decoded host frames (node, message)
         self.host_raw: list[tuple[int, bytes]] = []
+        self.host_t: list[float] = []  # time.monotonic() at which each host frame arrived
         self.sent_raw: list[tuple[int, bytes]] = []
         self.markers: set[int] = set()
         self._marker_seq = itertools.count(1)
@@ -144,6 +145,7 @@ class FakeDrive:
             with self._lock:
                 self.host.append((node, m))
                 self.host_raw.append((msg.arbitration_id, bytes(msg.data)))
+                self.host_t.append(time.monotonic())
             self._react(node, m)
 
     def _react(self, node: int, m: object) -> None:
@@ -266,19 +268,21 @@ def test_realtime_arm_feeds_the_watchdog_until_confirmed(rig: Rig) -> None:
     rig.fakes.append(fake)
     fake.start()
     drives.connect(2.0)
-    t0 = time.monotonic()
     drives.arm(2.0)
-    waited = time.monotonic() - t0
+    t_armed = time.monotonic()
     fake.barrier()
-    cmds = fake.commands()
-    last_state = max(i for i, (_, m) in enumerate(cmds) if isinstance(m, codec.SetAxisState))
-    feeds = [(n, m) for n, m in cmds[last_state + 1:] if isinstance(m, codec.SetInputTorque)]
+    frames = list(zip(fake.host_frames(), fake.host_t))
+    t_state = max(t for (_, m), t in frames if isinstance(m, codec.SetAxisState))
     assert drives.armed
-    assert {n for n, _ in feeds} == set(NODES)
-    assert all(m.torque_nm == 0.0 for _, m in feeds)
-    # at least one feed per 10 ms of waiting, per node (a 100 ms watchdog never starves)
-    assert len(feeds) >= 2 * int(waited / 0.01) - 2
     assert fake.requests() == []  # real drives: cyclic heartbeats, nothing is requested
+    for node in NODES:
+        feeds = [(m, t) for (n, m), t in frames
+                 if n == node and isinstance(m, codec.SetInputTorque) and t >= t_state]
+        assert feeds and all(m.torque_nm == 0.0 for m, _ in feeds)
+        # from the closed-loop request to the confirmation, the watchdog (100 ms) is fed
+        # at least every 50 ms (the HAL feeds every 10 ms; the rest is slack for load)
+        stamps = [t_state] + [t for _, t in feeds] + [t_armed]
+        assert max(b - a for a, b in zip(stamps, stamps[1:])) < 0.05, node
 
 
 def test_lockstep_connect_and_arm_ask_for_heartbeats(rig: Rig) -> None:

@@ -408,7 +408,7 @@ def test_realtime_mode_with_a_fake_clock(scenario: Resolved) -> None:
             frames.append(codec.decode(msg.arbitration_id, bytes(msg.data)))
     assert core.steps == 20 and target.ignored_syncs == 1
     n_enc = sum(isinstance(m, codec.EncoderEstimates) for _, m in frames)
-    assert 2 <= n_enc <= 40 and n_enc % 2 == 0
+    assert n_enc == 2 * core.steps  # the fake clock wakes the target once per period
     assert sum(isinstance(m, codec.Heartbeat) for _, m in frames) == 2  # at t = 0.001 s only
 
 

@@ -64,7 +64,7 @@ from firmware_py.odometry import Odometry
 from firmware_py.positioning_pd import PositioningPd
 from firmware_py.references import Reference, ReferenceSpec, RefSample
 from firmware_py.scenario import Resolved, load_scenario
-from firmware_py.weights_file import RbfWeights, WeightsError
+from firmware_py.weights_file import RbfWeights
 from hal.errors import HalError
 from hal.interface import LEFT, RIGHT, WheelDrives
 
@@ -152,7 +152,8 @@ def read_run_log(path: Path | str) -> tuple[dict[str, Any], np.ndarray]:
 class _CheckpointWriter:
     """Saves weight generations in a worker thread, so fsync never stalls the loop.
 
-    ``submit`` hands one snapshot over (skipped while a save is still running);
+    ``submit`` hands one snapshot over (one save runs and one more may wait; a snapshot
+    beyond that is skipped and counted);
     ``save_now`` waits for the worker and saves in the calling thread.
     """
 
@@ -172,7 +173,7 @@ class _CheckpointWriter:
         with self._lock:
             try:
                 path = self.store.save(w)
-            except (OSError, WeightsError) as exc:
+            except Exception as exc:  # OSError, WeightsError, or a bug: the worker survives
                 self.errors += 1
                 self.last_error = str(exc)
                 log.error("checkpoint failed: %s", exc)
@@ -309,6 +310,8 @@ class ControlDaemon:
         self.started = False
         self.stop_reason = ""
         self._stop_requests = 0
+        #: Longest feedback age [s] seen in a RUNNING cycle, per wheel.
+        self.feedback_age_max_s = [0.0, 0.0]
         self._exit_thread: threading.Thread | None = None
         self._write_lock = threading.Lock()
         self._exiting = False
@@ -596,6 +599,11 @@ class ControlDaemon:
         self._figures.last_tau_nm = self.tau
         allowed = sup.check(now, drives.state, (odo.x, odo.y, odo.theta, odo.v, odo.w),
                             self._figures)
+        if allowed:  # the longest feedback gap seen while RUNNING, per wheel (telemetry)
+            for i in (0, 1):
+                age = now - max(fb[i].stamp_s, sup.running_since_s)
+                if age > self.feedback_age_max_s[i]:
+                    self.feedback_age_max_s[i] = age
         o = self.stack.out
         if allowed:
             o = self.stack.step(odo.x, odo.y, odo.theta, odo.v, odo.w, rs, dt)
@@ -668,8 +676,15 @@ class ControlDaemon:
             self.done = True
             self.exit_code = 1
             return
-        if self.cfg.run_for_s > 0.0 and now - self._t_start >= self.cfg.run_for_s:
-            self.request_stop(f"run_for_s={self.cfg.run_for_s:g} s elapsed")
+        if (self.cfg.run_for_s > 0.0 and now - self._t_start >= self.cfg.run_for_s
+                and not sup.stop_requested):
+            # Not a stop *request* (that counter is the signals'): a later SIGTERM is then
+            # still a first signal, not the second that exits at once.
+            self.stop_reason = self.stop_reason or f"run_for_s={self.cfg.run_for_s:g} s elapsed"
+            sup.request_stop(now, self.stop_reason)
+            return
+        if self._stop_requests or self._exiting:
+            return  # stopping: no re-arm, no slack work
         if sup.poll_recovery(now):
             log.warning("re-arming (%d/%d)", sup.rearms, self.cfg.safety.max_rearms)
             self._arm()
@@ -725,7 +740,9 @@ class ControlDaemon:
             s, f = ds.status[i], ds.feedback[i]
             drives.append({"wheel": _WHEELS[i], "axis_state": s.axis_state,
                            "axis_error": s.axis_error, "heartbeat_age_s": now - s.stamp_s,
-                           "feedback_age_s": f.age_s(now), "pos_turns": f.pos_turns,
+                           "feedback_age_s": f.age_s(now),
+                           "feedback_age_max_s": self.feedback_age_max_s[i],
+                           "pos_turns": f.pos_turns,
                            "vel_turns_s": f.vel_turns_s})
         rbf = self.stack.rbf
         last = sup.last_fault

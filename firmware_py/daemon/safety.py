@@ -174,7 +174,6 @@ class SafetySupervisor:
         self.idle_at_s = math.nan
         self.running_since_s = math.nan
         self._bus_base: int | None = None
-        self._reported: list[Fault] = []
         # per wheel: stamp and values of the last encoder message seen, identical repeats
         self._fb_last: list[tuple[float, float, float]] = [(math.nan,) * 3, (math.nan,) * 3]
         self._fb_same = [0, 0]
@@ -249,9 +248,9 @@ class SafetySupervisor:
 
     def report(self, t_s: float, kind: FaultKind, message: str, wheel: int | None = None,
                **figures: float) -> None:
-        """A fault found by the loop itself (e.g. a transport exception); it is acted on at
-        the next :meth:`check` or :meth:`check_output` of this cycle, or at once here if the
-        loop is RUNNING."""
+        """A fault found by the loop itself (e.g. a transport exception): while RUNNING it
+        enters FAULT at once (torque off, IDLE pending); in any other state the drives are
+        not driven anyway and it is only recorded."""
         f = Fault(kind, wheel, dict(figures), t_s, message)
         if self.state is SafetyState.RUNNING:
             self._enter_fault(t_s, [f])
