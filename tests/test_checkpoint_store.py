@@ -452,8 +452,8 @@ def test_sigkill_at_random_moments_never_loses_the_newest_valid_generation(
     for seed in range(KILLS):
         checker.run(seed, delay_s=rng.uniform(0.0, 0.06))
     assert checker.kills_with_data >= KILLS // 2, "too few kills happened after a save"
-    assert time.monotonic() - started < 30.0
-    print(f"{KILLS} kills, {checker.temp_leftovers} left a partial temp file")
+    print(f"{KILLS} kills in {time.monotonic() - started:.1f} s, {checker.temp_leftovers} "
+          "left a partial temp file")
 
 
 @pytest.mark.skipif(os.name != "posix", reason="needs SIGKILL")

@@ -54,7 +54,7 @@ def test_monotonic_clock_sleeps_until_deadline() -> None:
         target = c.now() + 0.003
         c.sleep_until(target)
         assert c.now() >= target
-        assert c.now() - target < 0.05
+        assert c.now() - target < 0.5  # not grossly late (a wrong deadline is seconds off)
     c.sleep_until(c.now() - 1.0)  # past: returns at once
     with pytest.raises(ValueError):
         MonotonicClock(spin_s=-1.0)

@@ -100,11 +100,11 @@ def test_lockstep_tracks_then_stops_cleanly(short_dir: Path) -> None:
 def test_realtime_tracks(short_dir: Path, rate_hz: float) -> None:
     """Real time at the default 500 Hz and at 1 kHz. Three Python processes (target, bus
     server, daemon) share two cores here without real-time scheduling: the feedback path
-    stalls now and then (measured: up to 24 ms in quiet runs, 68 ms once in a full test
-    run) and slow cycles come in runs, so the stale-feedback and consecutive-overrun limits
-    are 250 ms (the heartbeat timeout) rather than the default 5 periods: with shorter ones
-    the supervisor did its job and stopped the robot. Everything else is the default
-    configuration."""
+    stalls now and then (`make bench` prints the longest gap; under load, during a full
+    test run, gaps of tens of ms occur) and slow cycles come in runs, so the stale-feedback
+    and consecutive-overrun limits are 250 ms (the heartbeat timeout) rather than the
+    default 5 periods: with shorter ones the supervisor did its job and stopped the robot.
+    Everything else is the default configuration."""
     dt = 1.0 / rate_hz
     with sil_daemon(short_dir, timing="realtime", clock="wall", run_for_s=13,
                     rate_hz=rate_hz, can_log="",
@@ -120,8 +120,8 @@ def test_realtime_tracks(short_dir: Path, rate_hz: float) -> None:
     assert set(states[:k_stop]) == {"RUNNING"}
     period = rows[1:k_stop, COL["period_s"]]
     # absolute deadlines: the measured period averages the nominal one, up to the cycles
-    # skipped after overruns: at most 10 % (README: 0.1-1.7 % measured on a quiet machine;
-    # 6 % at 1 kHz with a CPU hog on one of the two cores)
+    # skipped after overruns: at most 10 % (`make bench`: about 1 % on a quiet machine; this
+    # test also passes with a CPU hog on one of the two cores)
     assert float(np.mean(period)) == pytest.approx(dt, rel=0.10)
     assert k_stop >= 0.90 * rows[k_stop - 1, COL["t_s"]] / dt
     print(f"\n{rate_hz:g} Hz real time: period mean {1e3 * np.mean(period):.3f} ms, std "

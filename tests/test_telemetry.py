@@ -156,7 +156,9 @@ def test_two_readers_one_leaves_one_stalls_publisher_never_blocks(sock_dir: Path
             pub.publish(snapshot(i, pad=1000))
             worst = max(worst, time.perf_counter() - t)
             got += [s["seq"] for s in drain(active)]
-        assert worst < 0.05  # never blocked on the stalled reader
+        # never blocked on the stalled reader: a blocking send to it would never return,
+        # so any finite bound separates the two; 1 s leaves a loaded machine its slack
+        assert worst < 1.0
         assert pub.left == 1
         assert pub.dropped_slow == 1
         assert pub.readers == 1
@@ -304,7 +306,7 @@ def test_command_server_replies_and_never_crashes(sock_dir: Path) -> None:
         t = time.perf_counter()
         for _ in range(100):
             srv.poll()
-        assert time.perf_counter() - t < 0.5
+        assert time.perf_counter() - t < 2.0  # a blocking read would wait for ever
         idle.close()
         assert srv.errors >= 2
 

@@ -138,12 +138,8 @@ def run_daemon(cfg: DaemonConfig, factory: DrivesFactory | None = None,
                 frozen = True
                 daemon.gc = GcInSlack(cfg.realtime.gc_slack_us * 1e-6)
                 log.info("gc frozen; young-generation collections only in slack")
-            if not daemon.start() and not daemon.started:
-                return daemon.exit_code
-            while not daemon.done:
-                daemon.cycle()
+            daemon.run()  # start, cycles until stopped, shutdown
         finally:
-            daemon.shutdown()
             if frozen:
                 unfreeze_gc()
             for sig, handler in previous.items():

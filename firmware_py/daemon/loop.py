@@ -730,8 +730,8 @@ class ControlDaemon:
         module doc of :mod:`firmware_py.daemon.telemetry`)."""
         now = self.clock.now()
         st = self.sched.stats
-        per = st.period.summary()
-        exe = st.exec.summary()
+        loop = st.summary()
+        per = loop["period_s"]
         mean = per["mean"]
         sup, odo, rs, e = self.supervisor, self.odo, self.rs, self.err
         ds = self.drives.state
@@ -753,11 +753,9 @@ class ControlDaemon:
             "scenario": self.res.scenario.name, "torque_law": self.res.controller.torque,
             "kinematic_law": self.law,
             "lockstep": self.lockstep,
-            "loop": {"rate_hz": self.cfg.rate_hz,
+            "loop": {**loop, "rate_hz": self.cfg.rate_hz,
                      "measured_rate_hz": 1.0 / mean if mean and mean > 0.0 else None,
-                     "period_s": per, "exec_s": exe, "jitter_s": per["std"],
-                     "cycles": st.cycles, "overruns": st.overruns, "missed": st.missed,
-                     "consecutive_overruns": st.consecutive_overruns},
+                     "jitter_s": per["std"]},
             "drives": drives, "bus": {**ds.stats.as_dict(), **self._bus_load(now)},
             "pose": {"x_m": odo.x, "y_m": odo.y, "theta_rad": odo.theta},
             "reference": {"x_m": rs.x, "y_m": rs.y, "theta_rad": rs.heading,
