@@ -89,7 +89,7 @@ STOP_HOST_DISCONNECTED = "host_disconnected"
 
 _EPS_S = 1e-9
 """Tolerance [s] when comparing accumulated simulated time with a schedule."""
-_POLL_S = 0.1
+POLL_S = 0.1
 """Longest blocking wait [s] of a serving loop, so that a stop request is seen promptly."""
 _SEQ_MASK = 0xFFFF_FFFF
 
@@ -380,6 +380,17 @@ class TargetFrontEnd:
         self.core.advance(self.period_s)
         self._apply_due_faults()
 
+    def _step_due(self, dl: Deadlines) -> int:
+        """Real time: advance one period per deadline passed since the last call (stopping
+        at ``max_seconds``); returns the number of periods stepped."""
+        steps = 0
+        for _ in range(dl.take_due()):
+            if self._time_up():
+                break
+            self._step()
+            steps += 1
+        return steps
+
     def _count_sync(self, seq: int) -> None:
         if self._last_seq is not None and seq != (self._last_seq + 1) & _SEQ_MASK:
             self.sync_gaps += 1
@@ -605,21 +616,16 @@ class CanTarget(TargetFrontEnd):
             while not self._stop:
                 if self._time_up():
                     return STOP_MAX_SECONDS
-                self.poll(_POLL_S)
+                self.poll(POLL_S)
             return STOP_REQUESTED
         self.deadlines = dl = Deadlines(self.period_s, self._clock)
         while not self._stop:
-            n = dl.take_due()
-            if n:
-                for _ in range(n):
-                    if self._time_up():
-                        break
-                    self._step()
+            if self._step_due(dl):
                 self._emit(encoders=False)
             if self._time_up():
                 return STOP_MAX_SECONDS
             # Handle everything already queued, then sleep in recv until the deadline.
-            if not self.poll(min(dl.timeout(), _POLL_S)):
+            if not self.poll(min(dl.timeout(), POLL_S)):
                 continue
             while not self._stop and dl.timeout() > 0.0 and self.poll(0.0):
                 pass

@@ -61,6 +61,7 @@ from pathlib import Path
 
 from hal import odrive_ascii_codec as ascii_codec
 from sim_target.can_target import (
+    POLL_S,
     STOP_HOST_DISCONNECTED,
     STOP_MAX_SECONDS,
     STOP_REQUESTED,
@@ -84,7 +85,6 @@ log = logging.getLogger(__name__)
 MAX_PENDING_OUTPUT = 1 << 20
 """Reply bytes [B] buffered for a host that does not read; beyond this replies are dropped."""
 
-_POLL_S = 0.1
 _READ_CHUNK = 4096
 _AXIS_PROP_RE = re.compile(r"axis(\d+)\.(.+)")
 
@@ -357,13 +357,10 @@ class SerialTarget(TargetFrontEnd):
         self.deadlines = dl
         while not self._stop:
             if dl is not None:
-                for _ in range(dl.take_due()):
-                    if self._time_up():
-                        break
-                    self._step()
+                self._step_due(dl)
             if self._time_up():
                 return STOP_MAX_SECONDS
-            timeout = _POLL_S if dl is None else min(_POLL_S, dl.timeout())
+            timeout = POLL_S if dl is None else min(POLL_S, dl.timeout())
             wlist = [self.fd] if self._out else []
             try:
                 readable, writable, _ = select.select([self.fd], wlist, [], timeout)

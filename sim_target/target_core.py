@@ -36,7 +36,6 @@ class TargetCore:
         self.spec = spec
         self.node_ids = node_ids
         self.directions = directions
-        self.res = res
         self.plant = Plant(res.true_robot, sc.plant, sc.events, sc.start.pose_rad,
                            sc.start.velocity, sc.encoder, directions)
         acfg = AxisConfig(torque_limit_nm=res.true_robot.torque_limit_nm,
