@@ -20,8 +20,8 @@ test: $(STAMP)
 	$(BIN)/python -m pytest -q
 
 bench: $(STAMP)
-	$(BIN)/python -m firmware_py.bench
-	$(BIN)/python -m firmware_py.bench_daemon
+	$(BIN)/python -m firmware_py.experiments.bench
+	$(BIN)/python -m firmware_py.experiments.bench_daemon
 
 clean:
 	rm -rf out .pytest_cache

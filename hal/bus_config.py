@@ -4,7 +4,8 @@ One file says how the controller reaches its two drives: which transport, which 
 interface and channel (anything python-can supports: ``remote``, ``socketcan``, ``pcan``,
 ``kvaser``, ``slcan``, ``virtual`` ...; extra keyword arguments go through untouched), or
 which serial port and baud rate; the CAN node IDs and direction signs of the two wheels;
-and how the SIL target emulating those drives behaves.
+and, in section ``target``, how the SIL target emulating those drives behaves: that
+section is the simulator's (:mod:`sim_target.odrive.target_spec`) and skipped here.
 """
 
 from __future__ import annotations
@@ -12,8 +13,11 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Any
 
-from firmware_py.config import ConfigError, choice, load, resolve, rng
-from hal.odrive_can_codec import MAX_NODE_ID
+from firmware_py.core.config import ConfigError, choice, load, resolve, rng
+from hal.odrive.can_codec import MAX_NODE_ID
+
+#: Section of a bus file read by the SIL target only.
+TARGET_SECTION = "target"
 
 
 @dataclass(frozen=True, slots=True)
@@ -41,22 +45,6 @@ class SerialSpec:
 
 
 @dataclass(frozen=True, slots=True)
-class TargetSpec:
-    """How the SIL target's emulated drives behave (section ``target`` of a bus file; real
-    drives ignore it)."""
-
-    watchdog_timeout_s: float = field(default=0.1, metadata=rng(0.0, 10.0))
-    watchdog_enabled: bool = True
-    heartbeat_period_s: float = field(default=0.1, metadata=rng(0.0, 10.0))
-    #: CAN, real time: cyclic encoder estimates every this many s; 0 = one per control
-    #: period. Lockstep always sends one per SYNC; ASCII answers ``f`` queries only.
-    encoder_period_s: float = field(default=0.0, metadata=rng(0.0, 10.0))
-    transport_delay_s: float = field(default=0.0, metadata=rng(0.0, 1.0))
-    vel_gain_nm_per_turn_s: float = field(default=0.5, metadata=rng(0.0, 100.0))
-    vel_integrator_gain_nm_per_turn: float = field(default=2.0, metadata=rng(0.0, 1000.0))
-
-
-@dataclass(frozen=True, slots=True)
 class BusConfig:
     transport: str = field(default="can", metadata=choice("can", "serial", "inprocess"))
     #: CAN node ID (or serial axis number) of the right and the left wheel drive.
@@ -71,7 +59,6 @@ class BusConfig:
     watchdog_timeout_s: float = field(default=0.1, metadata=rng(0.0, 10.0))
     can: CanSpec = CanSpec()
     serial: SerialSpec = SerialSpec()
-    target: TargetSpec = TargetSpec()
 
     def validate(self, source: str, prefix: str) -> None:
         for i, d in enumerate(self.directions):
@@ -86,4 +73,5 @@ class BusConfig:
 
 
 def load_bus(name_or_path: str) -> BusConfig:
-    return load(BusConfig, resolve(name_or_path, "bus"))
+    """A bus file: a name in ``bus/`` of the config folders, or a path."""
+    return load(BusConfig, resolve(name_or_path, "bus"), ignore={TARGET_SECTION})

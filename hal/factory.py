@@ -24,8 +24,8 @@ def open_drives(bus: BusConfig, period_s: float, *, serial_port: str | None = No
         log_path: CAN log file (``.asc`` or candump ``.log``); CAN transport only.
 
     Returns:
-        An :class:`~hal.odrive_can.OdriveCanDrives` or
-        :class:`~hal.odrive_serial.OdriveSerialDrives`.
+        An :class:`~hal.odrive.can_backend.OdriveCanDrives` or
+        :class:`~hal.odrive.serial_backend.OdriveSerialDrives`.
 
     Raises:
         ValueError: ``transport`` is ``inprocess`` (build :class:`~hal.inprocess.InProcessDrives`
@@ -36,7 +36,7 @@ def open_drives(bus: BusConfig, period_s: float, *, serial_port: str | None = No
     if transport == "can":
         if serial_port is not None:
             raise ValueError("serial_port given for a CAN bus configuration")
-        from hal.odrive_can import OdriveCanDrives
+        from hal.odrive.can_backend import OdriveCanDrives
 
         return OdriveCanDrives(bus, period_s, channel=can_channel, log_path=log_path)
     if transport == "serial":
@@ -44,11 +44,11 @@ def open_drives(bus: BusConfig, period_s: float, *, serial_port: str | None = No
             raise ValueError("can_channel given for a serial bus configuration")
         if log_path is not None:
             raise ValueError("log_path (a CAN log) is only supported for transport 'can'")
-        from hal.odrive_serial import OdriveSerialDrives
+        from hal.odrive.serial_backend import OdriveSerialDrives
 
         return OdriveSerialDrives(bus, period_s, port=serial_port)
     if transport == "inprocess":
         raise ValueError("transport 'inprocess' needs a plant object: construct "
                          "hal.inprocess.InProcessDrives(plant, period_s) directly "
-                         "(firmware_py.runner.make_inprocess does)")
+                         "(firmware_py.experiments.runner.make_inprocess does)")
     raise ValueError(f"unknown transport {transport!r}; expected 'can', 'serial' or 'inprocess'")

@@ -10,8 +10,7 @@ from __future__ import annotations
 from typing import Protocol
 
 from hal.interface import WheelDrives
-
-AXIS_IDLE, AXIS_CLOSED_LOOP = 1, 8
+from hal.odrive.can_codec import AxisState
 
 
 class PlantLike(Protocol):
@@ -34,12 +33,12 @@ class InProcessDrives(WheelDrives):
 
     def connect(self, timeout_s: float) -> None:
         for st in self.state.status:
-            st.axis_state = AXIS_IDLE
+            st.axis_state = AxisState.IDLE
 
     def arm(self, timeout_s: float) -> None:
         self._armed = True
         for st in self.state.status:
-            st.axis_state = AXIS_CLOSED_LOOP
+            st.axis_state = AxisState.CLOSED_LOOP_CONTROL
 
     def send_torques(self, tau_r_nm: float, tau_l_nm: float) -> None:
         self._tau = (tau_r_nm, tau_l_nm) if self._armed else (0.0, 0.0)
@@ -61,7 +60,7 @@ class InProcessDrives(WheelDrives):
         self._tau = (0.0, 0.0)
         self._armed = False
         for st in self.state.status:
-            st.axis_state = AXIS_IDLE
+            st.axis_state = AxisState.IDLE
 
     def estop(self) -> None:
         self.disarm()

@@ -30,18 +30,20 @@ from typing import Any
 
 import can
 
-from firmware_py.config import ConfigError
-from firmware_py.scenario import Resolved, load_scenario
+from firmware_py.core.config import ConfigError
+from firmware_py.core.logs import setup_logging
 from hal.bus_config import BusConfig, load_bus
 from hal.can_remote_server import RemoteBusServer, RemoteServerError
-from sim_target.can_target import (
+from sim_target.frontends.can_target import (
     BusLostError,
     CanTarget,
     FaultSpec,
     TargetFrontEnd,
     parse_fault,
 )
-from sim_target.serial_target import SerialTarget
+from sim_target.frontends.serial_target import SerialTarget
+from sim_target.odrive.target_spec import TargetSpec, load_target_spec
+from sim_target.physics.spec import PlantScenario, load_plant_scenario
 from sim_target.target_core import TargetCore
 
 __all__ = ["DEFAULT_BUS_CONFIGS", "add_sim_arguments", "add_sim_subparser", "main", "run_sim"]
@@ -111,20 +113,19 @@ def add_sim_subparser(subparsers: Any) -> argparse.ArgumentParser:
     return parser
 
 
-def _bus_config(args: argparse.Namespace) -> BusConfig:
-    """The bus file chosen by ``--bus`` / ``--bus-config`` (raises ConfigError)."""
-    if args.bus_config:
-        cfg = load_bus(args.bus_config)
-        if args.bus is not None and args.bus != cfg.transport:
-            raise ConfigError(args.bus_config, "transport",
-                              f"is {cfg.transport!r} but --bus {args.bus} was given")
-    else:
-        cfg = load_bus(DEFAULT_BUS_CONFIGS[args.bus or "can"])
+def _bus_config(args: argparse.Namespace) -> tuple[BusConfig, TargetSpec]:
+    """The bus file chosen by ``--bus`` / ``--bus-config`` and its ``target`` section
+    (raises ConfigError)."""
+    name = args.bus_config or DEFAULT_BUS_CONFIGS[args.bus or "can"]
+    cfg = load_bus(name)
+    if args.bus_config and args.bus is not None and args.bus != cfg.transport:
+        raise ConfigError(args.bus_config, "transport",
+                          f"is {cfg.transport!r} but --bus {args.bus} was given")
     if cfg.transport not in DEFAULT_BUS_CONFIGS:
         raise ConfigError(args.bus_config or "", "transport",
                           f"{cfg.transport!r} cannot be served by the SIL target; use can or "
                           "serial")
-    return cfg
+    return cfg, load_target_spec(name)
 
 
 def _faults(args: argparse.Namespace, transport: str) -> list[FaultSpec]:
@@ -151,13 +152,10 @@ def _open_can(cfg: BusConfig, channel: str, stop: list[bool]) -> can.BusABC:
 
 def run_sim(args: argparse.Namespace) -> int:
     """Run the SIL target as ``args`` (from :func:`add_sim_arguments`) say; exit status."""
-    level = getattr(logging, str(args.log_level).upper(), logging.INFO)
-    logging.basicConfig(level=level, stream=sys.stderr,
-                        format="%(asctime)s %(levelname)s %(name)s: %(message)s")
-    logging.getLogger("sim_target").setLevel(level)
+    setup_logging(args.log_level, "info", ("sim_target",))
     try:
-        cfg = _bus_config(args)
-        res = load_scenario(args.scenario)
+        cfg, spec = _bus_config(args)
+        res = load_plant_scenario(args.scenario)
         if args.rate_hz is not None:
             if not (math.isfinite(args.rate_hz) and 1.0 <= args.rate_hz <= 20_000.0):
                 raise ValueError(f"--rate-hz must be in [1, 20000] Hz, got {args.rate_hz!r}")
@@ -196,7 +194,7 @@ def run_sim(args: argparse.Namespace) -> int:
                 except (ValueError, RemoteServerError) as exc:
                     print(f"rbfbot sim: --start-bus-server: {exc}", file=sys.stderr)
                     return 2 if isinstance(exc, ValueError) else 1
-            return _serve(args, cfg, res, faults, stop, holder)
+            return _serve(args, cfg, spec, res, faults, stop, holder)
     finally:
         for sig, handler in previous.items():
             signal.signal(sig, handler)
@@ -218,11 +216,11 @@ def _start_bus_server(stack: contextlib.ExitStack, cfg: BusConfig, channel: str 
     return server.url
 
 
-def _serve(args: argparse.Namespace, cfg: BusConfig, res: Resolved, faults: list[FaultSpec],
-           stop: list[bool], holder: list[TargetFrontEnd]) -> int:
+def _serve(args: argparse.Namespace, cfg: BusConfig, spec: TargetSpec, res: PlantScenario,
+           faults: list[FaultSpec], stop: list[bool], holder: list[TargetFrontEnd]) -> int:
     lockstep = cfg.lockstep and not args.realtime
     mode = "lockstep" if lockstep else "realtime"
-    core = TargetCore(res, cfg.target, cfg.node_ids, cfg.directions)
+    core = TargetCore(res, spec, cfg.node_ids, cfg.directions)
     target: CanTarget | SerialTarget
     if cfg.transport == "can":
         channel = args.channel or cfg.can.channel
@@ -253,7 +251,7 @@ def _serve(args: argparse.Namespace, cfg: BusConfig, res: Resolved, faults: list
         log.info(
             "rbfbot sim: bus=%s %s scenario=%s mode=%s period=%g s node_ids=%s "
             "(right, left) directions=%s faults=[%s]",
-            cfg.transport, where, res.scenario.name, mode, res.period_s,
+            cfg.transport, where, res.config.name, mode, res.period_s,
             tuple(cfg.node_ids), tuple(cfg.directions), ", ".join(str(f) for f in faults))
         if isinstance(target, SerialTarget):
             try:

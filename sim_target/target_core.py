@@ -1,7 +1,8 @@
 """The transport-agnostic core of the SIL target: two emulated ODrive axes on the plant.
 
-Front-ends (CAN in :mod:`sim_target.can_target`, serial in :mod:`sim_target.serial_target`)
-decode their wire format and call :meth:`TargetCore.command` with a callable acting on one
+Front-ends (CAN in :mod:`sim_target.frontends.can_target`, serial in
+:mod:`sim_target.frontends.serial_target`) decode their wire format and call
+:meth:`TargetCore.command` with a callable acting on one
 axis; the core applies it after the configured transport delay. :meth:`TargetCore.advance`
 moves simulated time: each axis turns its setpoint into a motor torque (its own state
 machine, watchdog, control mode and torque limit), the plant integrates, the encoders are
@@ -18,26 +19,23 @@ import itertools
 import math
 from collections.abc import Callable
 
-from firmware_py.scenario import Resolved
-from hal.bus_config import TargetSpec
-from sim_target.odrive_axis import AxisConfig, OdriveAxis
-from sim_target.plant import Plant
+from sim_target.odrive.axis import AxisConfig, OdriveAxis
+from sim_target.odrive.target_spec import TargetSpec
+from sim_target.physics.spec import PlantScenario
 
 BUS_VOLTAGE_V = 24.0
 """Fixed DC bus voltage [V] the emulated drives report."""
 
 
 class TargetCore:
-    def __init__(self, res: Resolved, spec: TargetSpec, node_ids: tuple[int, int] = (0, 1),
+    def __init__(self, res: PlantScenario, spec: TargetSpec, node_ids: tuple[int, int] = (0, 1),
                  directions: tuple[int, int] = (1, -1)) -> None:
         """``directions``: mounting direction of each motor (+1, or -1 when positive motor
         turns roll the wheel backwards), as in the bus file."""
-        sc = res.scenario
         self.spec = spec
         self.node_ids = node_ids
         self.directions = directions
-        self.plant = Plant(res.true_robot, sc.plant, sc.events, sc.start.pose_rad,
-                           sc.start.velocity, sc.encoder, directions)
+        self.plant = res.make_plant(directions)
         acfg = AxisConfig(torque_limit_nm=res.true_robot.torque_limit_nm,
                           watchdog_enabled=spec.watchdog_enabled,
                           watchdog_timeout_s=spec.watchdog_timeout_s,

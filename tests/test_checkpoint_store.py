@@ -18,11 +18,11 @@ import numpy as np
 import pytest
 from rich.console import Console
 
-from firmware_py import checkpoint_store as cs
-from firmware_py import weights_file as wf
-from firmware_py.checkpoint_store import CheckpointStore, generation_of
-from firmware_py.weights_cli import add_weights_subparser, run_weights
-from firmware_py.weights_file import RbfWeights
+from firmware_py.persistence import checkpoint_store as cs
+from firmware_py.persistence import weights_file as wf
+from firmware_py.persistence.checkpoint_store import CheckpointStore, generation_of
+from firmware_py.cli.weights import add_weights_subparser, run_weights
+from firmware_py.persistence.weights_file import RbfWeights
 
 CENTRES = np.linspace(-1.0, 1.0, 12).reshape(6, 2)
 WIDTHS = np.array([0.5, 0.75])
@@ -330,8 +330,8 @@ import sys
 
 import numpy as np
 
-from firmware_py.checkpoint_store import CheckpointStore
-from firmware_py.weights_file import RbfWeights
+from firmware_py.persistence.checkpoint_store import CheckpointStore
+from firmware_py.persistence.weights_file import RbfWeights
 
 folder, seed, kill_at = sys.argv[1], int(sys.argv[2]), int(sys.argv[3])
 if kill_at > 0:

@@ -1,4 +1,4 @@
-"""Configuration errors (firmware_py.config, firmware_py.scenario): every bad file raises
+"""Configuration errors (firmware_py.core.config, firmware_py.scenario.spec): every bad file raises
 ConfigError naming the file, the dotted key and what is allowed; every shipped file loads.
 
 The bad files are the shipped ones, loaded, changed in one place and written to tmp_path.
@@ -16,10 +16,10 @@ from typing import Any
 import pytest
 import yaml
 
-from firmware_py.config import CONFIG_DIR, ConfigError, load, read_yaml
-from firmware_py.controller import ControllerConfig
-from firmware_py.robot_model import RobotParams
-from firmware_py.scenario import load_controller, load_robot, load_scenario
+from firmware_py.core.config import CONFIG_DIR, ConfigError, load, read_yaml
+from firmware_py.control.stack import ControllerConfig
+from firmware_py.core.robot import RobotParams
+from firmware_py.scenario.spec import load_controller, load_robot, load_scenario
 
 SCENARIO = CONFIG_DIR / "scenario" / "lemniscate.yaml"
 CONTROLLER = CONFIG_DIR / "controller" / "default.yaml"

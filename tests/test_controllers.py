@@ -1,6 +1,6 @@
 """Kinematic and torque controllers, filters, torque guard and odometry.
 
-Covers firmware_py.positioning_pd (eq. 4-6), kanayama, filters, torque_guard, pd_torque
+Covers firmware_py.control.positioning_pd (eq. 4-6), kanayama, filters, torque_guard, pd_torque
 (literal vs stable reading), computed_torque (eq. 12 with the true model) and odometry.
 """
 
@@ -11,17 +11,17 @@ import math
 import numpy as np
 import pytest
 
-from firmware_py.computed_torque import ComputedTorqueController, CtConfig
-from firmware_py.filters import FilteredDerivative
-from firmware_py.kanayama import Kanayama, KanayamaGains
-from firmware_py.odometry import Odometry
-from firmware_py.pd_torque import PdConfig, PdTorqueController
-from firmware_py.positioning_pd import PositioningPd, PositioningPdGains
-from firmware_py.references import Reference, ReferenceSpec, RefSample
-from firmware_py.robot_model import RobotParams
-from firmware_py.torque_guard import guard_torques
-from sim_target.encoder import EncoderSpec
-from sim_target.plant import Plant, PlantOptions
+from firmware_py.control.computed_torque import ComputedTorqueController, CtConfig
+from firmware_py.control.filters import FilteredDerivative
+from firmware_py.control.kanayama import Kanayama, KanayamaGains
+from firmware_py.control.odometry import Odometry
+from firmware_py.control.pd_torque import PdConfig, PdTorqueController
+from firmware_py.control.positioning_pd import PositioningPd, PositioningPdGains
+from firmware_py.control.references import Reference, ReferenceSpec, RefSample
+from firmware_py.core.robot import RobotParams
+from firmware_py.control.torque_guard import guard_torques
+from sim_target.physics.encoder import EncoderSpec
+from sim_target.physics.plant import Plant, PlantOptions
 
 P = RobotParams()
 DT = 1e-3

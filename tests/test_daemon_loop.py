@@ -18,8 +18,8 @@ from typing import Any
 import numpy as np
 import pytest
 
-from firmware_py.checkpoint_store import CheckpointStore
-from firmware_py.config import ConfigError
+from firmware_py.persistence.checkpoint_store import CheckpointStore
+from firmware_py.core.config import ConfigError
 from firmware_py.daemon.clock import SimClock
 from firmware_py.daemon.command_socket import (
     FollowRequest,
@@ -34,9 +34,10 @@ from firmware_py.daemon.monitor import fetch_snapshot
 from firmware_py.daemon.realtime import GcInSlack, apply_realtime, set_affinity
 from firmware_py.daemon.safety import FaultKind, SafetyConfig, SafetyState
 from firmware_py.daemon.telemetry import encode_line
-from firmware_py.runner import make_inprocess
-from hal.inprocess import AXIS_CLOSED_LOOP, AXIS_IDLE, InProcessDrives
-from sim_target.plant import Plant
+from firmware_py.experiments.runner import make_inprocess
+from hal.inprocess import InProcessDrives
+from hal.odrive.can_codec import AxisState
+from sim_target.physics.plant import Plant
 
 REPO = Path(__file__).resolve().parents[1]
 RATE = 500.0
@@ -194,7 +195,7 @@ def test_drive_error_zero_torque_within_one_cycle_then_idle(tmp_path: Path) -> N
     # the write of this very cycle is zero torque, then IDLE is requested
     assert [e[0] for e in this_cycle] == ["send", "disarm"]
     assert this_cycle[0][2:] == (0.0, 0.0)
-    assert all(st.axis_state == AXIS_IDLE for st in drives.state.status)
+    assert all(st.axis_state == AxisState.IDLE for st in drives.state.status)
     assert d.supervisor.state is SafetyState.SAFE_STOP
     fault = d.supervisor.last_fault
     assert fault is not None and fault.kind is FaultKind.DRIVE_ERROR and fault.wheel == 1
@@ -218,7 +219,7 @@ def test_rearm_recovery_after_a_cleared_error(tmp_path: Path) -> None:
     run_cycles(d, int(0.1 * RATE) + 2)
     assert d.supervisor.state is SafetyState.RUNNING
     assert d.supervisor.rearms == 1
-    assert all(st.axis_state == AXIS_CLOSED_LOOP for st in drives.state.status)
+    assert all(st.axis_state == AxisState.CLOSED_LOOP_CONTROL for st in drives.state.status)
     run_cycles(d, 50)
     assert drives.events[-1][0] == "send" and drives.events[-1][2] != 0.0
     d.shutdown()
@@ -514,7 +515,7 @@ def test_daemon_as_a_real_child_process(short_dir: Path) -> None:
         f"telemetry_socket: {short_dir / 't.sock'}\n"
         "checkpoint_interval_s: 0\nrun_for_s: 60\n"  # bounded even if the test breaks
         "realtime: {spin_us: 0, gc_freeze: true}\n")
-    proc = subprocess.Popen([sys.executable, "-m", "firmware_py.daemon.cli", "run", "--config",
+    proc = subprocess.Popen([sys.executable, "-m", "firmware_py.cli.daemon", "run", "--config",
                              str(cfg_file)], cwd=REPO, stdout=subprocess.PIPE,
                             stderr=subprocess.STDOUT)
     try:
@@ -540,7 +541,7 @@ def test_daemon_as_a_real_child_process(short_dir: Path) -> None:
 
 
 def test_cli_config_error_exit_2(tmp_path: Path, capsys: Any) -> None:
-    from firmware_py.daemon.cli import main
+    from firmware_py.cli.daemon import main
 
     bad = tmp_path / "bad.yaml"
     bad.write_text("rate_hz: 500\nunknown_key: 1\n")
@@ -559,7 +560,7 @@ def test_cli_config_error_exit_2(tmp_path: Path, capsys: Any) -> None:
 
 def test_run_daemon_with_a_drives_factory(short_dir: Path) -> None:
     """CAN/serial drives come from the factory; a drive that never answers -> exit 1."""
-    from firmware_py.daemon.cli import open_drives, run_daemon
+    from firmware_py.cli.daemon import open_drives, run_daemon
     from hal.errors import DriveConnectError
 
     class Silent(InProcessDrives):

@@ -26,11 +26,11 @@ import pytest
 from rig_common import live_children
 from sil_daemon_rig import DT, sil_daemon, torque_cycles
 
-from firmware_py import weights_file
-from firmware_py.checkpoint_store import CheckpointStore
+from firmware_py.persistence import weights_file
+from firmware_py.persistence.checkpoint_store import CheckpointStore
 from firmware_py.daemon.loop import RUN_LOG_COLUMNS
-from firmware_py.sil import child_process
-from hal import odrive_can_codec as codec
+from firmware_py.experiments.sil import child_process
+from hal.odrive import can_codec as codec
 
 NODES = (0, 1)
 T_FAULT_S = 2.0

@@ -29,7 +29,7 @@ from typing import Any
 import cantools
 import pytest
 
-from hal import odrive_can_codec as c
+from hal.odrive import can_codec as c
 
 OUR_DBC = Path(__file__).resolve().parents[1] / "hal" / "dbc" / "rbfbot_odrive.dbc"
 ODRIVE_DBC = Path(__file__).resolve().parents[2] / "shared" / "odrive" / "odrive-cansimple.dbc"

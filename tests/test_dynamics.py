@@ -1,5 +1,5 @@
-"""Plant physics: sim_target.dynamics (full rigid-body model and RK4), sim_target.plant
-(torque limits, force and payload events), sim_target.encoder (quantisation and noise)."""
+"""Plant physics: firmware_py.core.dynamics (full rigid-body model and RK4), sim_target.physics.plant
+(torque limits, force and payload events), sim_target.physics.encoder (quantisation and noise)."""
 
 from __future__ import annotations
 
@@ -9,11 +9,11 @@ import math
 import numpy as np
 import pytest
 
-from firmware_py.robot_model import RobotParams, wheels_from_body
-from sim_target.dynamics import Dynamics, wheel_accel_mass_matrix
-from sim_target.encoder import Encoder, EncoderSpec
-from sim_target.events import EventSpec
-from sim_target.plant import Plant, PlantOptions
+from firmware_py.core.robot import RobotParams, wheels_from_body
+from firmware_py.core.dynamics import Dynamics, wheel_accel_mass_matrix
+from sim_target.physics.encoder import Encoder, EncoderSpec
+from sim_target.physics.events import EventSpec
+from sim_target.physics.plant import Plant, PlantOptions
 
 P = RobotParams()  # the paper's robot (same values as config/robot/paper.yaml)
 FRICTIONLESS = dataclasses.replace(P, friction_nms_per_rad=0.0)

@@ -11,9 +11,10 @@ import math
 import numpy as np
 import pytest
 
-from firmware_py import paper, weights_file
-from firmware_py.runner import run_scenario
-from firmware_py.scenario import load_scenario
+from firmware_py.experiments import paper
+from firmware_py.persistence import weights_file
+from firmware_py.experiments.runner import run_scenario
+from firmware_py.scenario.spec import load_scenario
 
 
 @pytest.fixture(scope="module")

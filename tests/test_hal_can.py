@@ -25,13 +25,13 @@ import can
 import pytest
 from rig_common import no_leftovers, stop_thread  # noqa: F401 (autouse fixture)
 
-from hal import odrive_can_codec as codec
+from hal.odrive import can_codec as codec
 from hal.bus_config import BusConfig, CanSpec
 from hal.can_remote_server import RemoteBusServer, RemoteServerError, port_is_free
 from hal.errors import BusError, DriveArmError, DriveConnectError
 from hal.factory import open_drives
-from hal.odrive_base import DEFAULT_BUS_ERROR_LIMIT
-from hal.odrive_can import OdriveCanDrives
+from hal.odrive.backend_base import DEFAULT_BUS_ERROR_LIMIT
+from hal.odrive.can_backend import OdriveCanDrives
 
 DT = 0.01
 MARKER_ID = 0x1ABC_DE00  # extended ID: never an ODrive frame

@@ -19,11 +19,11 @@ from contextlib import closing
 import pytest
 from rig_common import no_leftovers, stop_thread  # noqa: F401 (autouse fixture)
 
-from hal import odrive_ascii_codec as a
+from hal.odrive import ascii_codec as a
 from hal.bus_config import BusConfig, SerialSpec
 from hal.errors import BusError, DriveArmError, DriveConnectError
 from hal.factory import open_drives
-from hal.odrive_serial import OdriveSerialDrives
+from hal.odrive.serial_backend import OdriveSerialDrives
 
 DT = 0.01
 IDLE, CLOSED_LOOP = 1, 8

@@ -26,8 +26,8 @@ import math
 import numpy as np
 import pytest
 
-from firmware_py.rbf_torque import RbfConfig, RbfTorqueController
-from firmware_py.robot_model import RobotParams
+from firmware_py.control.rbf_torque import RbfConfig, RbfTorqueController
+from firmware_py.core.robot import RobotParams
 
 NOMINAL = RobotParams()
 BU = np.array(NOMINAL.bu)

@@ -25,7 +25,7 @@ from firmware_py.daemon.monitor import (
     torque_bar,
 )
 from firmware_py.daemon.telemetry import TelemetryPublisher, jsonable
-from firmware_py.runner import make_inprocess
+from firmware_py.experiments.runner import make_inprocess
 
 
 def text_of(renderable: Any, width: int = 100) -> str:
@@ -127,7 +127,7 @@ def test_once_without_daemon_exits_1(short_dir: Path, capsys: pytest.CaptureFixt
 
 
 def test_cli_once_without_daemon(short_dir: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    from firmware_py.daemon.cli import main
+    from firmware_py.cli.daemon import main
 
     assert main(["monitor", "--once", "--socket", str(short_dir / "t.sock"),
                  "--timeout", "0.2"]) == 1

@@ -59,7 +59,7 @@ def test_monitor_in_tmux_follows_and_reattaches(short_dir: Path) -> None:
                "command_socket": str(short_dir / "c.sock")}
     # without COLUMNS/LINES from the environment, which rich would obey over the pane size
     monitor = (f"env -u COLUMNS -u LINES {shlex.quote(sys.executable)} "
-               f"-m firmware_py.daemon.cli monitor --socket "
+               f"-m firmware_py.cli.daemon monitor --socket "
                f"{shlex.quote(sockets['telemetry_socket'])}")
     tmux = Tmux(monitor)
     try:

@@ -7,7 +7,7 @@ import random
 
 import pytest
 
-from hal import odrive_ascii_codec as a
+from hal.odrive import ascii_codec as a
 
 # --------------------------------------------------------------------------- framing
 

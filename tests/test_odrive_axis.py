@@ -1,4 +1,4 @@
-"""Tests for the transport-agnostic ODrive axis emulation (sim_target.odrive_axis)."""
+"""Tests for the transport-agnostic ODrive axis emulation (sim_target.odrive.axis)."""
 
 from __future__ import annotations
 
@@ -6,7 +6,7 @@ import math
 
 import pytest
 
-from sim_target.odrive_axis import (
+from sim_target.odrive.axis import (
     AxisConfig,
     AxisError,
     AxisState,

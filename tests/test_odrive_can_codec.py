@@ -9,7 +9,7 @@ import struct
 
 import pytest
 
-from hal import odrive_can_codec as c
+from hal.odrive import can_codec as c
 
 F32_MAX = struct.unpack("<f", b"\xff\xff\x7f\x7f")[0]
 F32_MIN_SUB = struct.unpack("<f", b"\x01\x00\x00\x00")[0]

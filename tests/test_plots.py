@@ -11,8 +11,8 @@ import pytest
 pytest.importorskip("matplotlib")
 
 from firmware_py import plots  # noqa: E402
-from firmware_py.runner import run_scenario  # noqa: E402
-from firmware_py.scenario import load_scenario  # noqa: E402
+from firmware_py.experiments.runner import run_scenario  # noqa: E402
+from firmware_py.scenario.spec import load_scenario  # noqa: E402
 
 
 def _png_size(path: Path) -> tuple[int, int]:

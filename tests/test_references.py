@@ -1,4 +1,4 @@
-"""Reference trajectories (firmware_py.references): analytic derivatives against central
+"""Reference trajectories (firmware_py.control.references): analytic derivatives against central
 finite differences, and the heading / speed / turn rate derived from them.
 
 Tolerances. For a central difference of step h, (f(t+h) - f(t-h))/(2h) - f'(t) is
@@ -15,7 +15,7 @@ import math
 import numpy as np
 import pytest
 
-from firmware_py.references import Reference, ReferenceSpec, RefSample
+from firmware_py.control.references import Reference, ReferenceSpec, RefSample
 
 EPS = np.finfo(float).eps
 

@@ -1,5 +1,5 @@
 """Robot model: the paper's coefficients from config/robot/paper.yaml, eq. (2) both ways,
-and angle wrapping (firmware_py.robot_model)."""
+and angle wrapping (firmware_py.core.robot)."""
 
 from __future__ import annotations
 
@@ -8,8 +8,8 @@ import math
 import numpy as np
 import pytest
 
-from firmware_py.config import CONFIG_DIR, load
-from firmware_py.robot_model import RobotParams, body_from_wheels, wheels_from_body, wrap_angle
+from firmware_py.core.config import CONFIG_DIR, load
+from firmware_py.core.robot import RobotParams, body_from_wheels, wheels_from_body, wrap_angle
 
 PAPER_YAML = CONFIG_DIR / "robot" / "paper.yaml"
 

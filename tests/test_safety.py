@@ -10,7 +10,7 @@ from dataclasses import replace
 
 import pytest
 
-from firmware_py.config import ConfigError, build
+from firmware_py.core.config import ConfigError, build
 from firmware_py.daemon.safety import (
     Fault,
     FaultKind,

@@ -10,9 +10,9 @@ from __future__ import annotations
 
 import pytest
 
-from firmware_py.runner import run_scenario
-from firmware_py.scenario import load_scenario
-from firmware_py.sil import run_sil
+from firmware_py.experiments.runner import run_scenario
+from firmware_py.scenario.spec import load_scenario
+from firmware_py.experiments.sil import run_sil
 from hal.bus_config import load_bus
 
 SCENARIO = "lemniscate_short"
@@ -27,7 +27,7 @@ def inprocess():
 
 @pytest.mark.parametrize("transport, bus_name", [("can", "can_remote"), ("serial", "serial_pty")])
 def test_sil_lockstep_matches_inprocess(inprocess, transport, bus_name):
-    from firmware_py.config import resolve
+    from firmware_py.core.config import resolve
 
     bus_path = str(resolve(bus_name, "bus"))
     r = run_sil(load_scenario(SCENARIO), SCENARIO, load_bus(bus_path), bus_path)

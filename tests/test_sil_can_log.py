@@ -24,10 +24,10 @@ import numpy as np
 import pytest
 import yaml
 
-from firmware_py.config import resolve
-from firmware_py.robot_model import body_from_wheels
-from firmware_py.scenario import load_scenario
-from firmware_py.sil import run_sil
+from firmware_py.core.config import resolve
+from firmware_py.core.robot import body_from_wheels
+from firmware_py.scenario.spec import load_scenario
+from firmware_py.experiments.sil import run_sil
 from hal.bus_config import load_bus
 
 OUR_DBC = Path(__file__).resolve().parents[1] / "hal" / "dbc" / "rbfbot_odrive.dbc"

@@ -20,9 +20,9 @@ from pathlib import Path
 
 import pytest
 
-from firmware_py.config import resolve
-from firmware_py.scenario import load_scenario
-from firmware_py.sil import run_sil
+from firmware_py.core.config import resolve
+from firmware_py.scenario.spec import load_scenario
+from firmware_py.experiments.sil import run_sil
 from hal.bus_config import load_bus
 
 SCENARIO = "lemniscate_short"

@@ -1,4 +1,4 @@
-"""Tests of the SIL target front-ends (sim_target.can_target / serial_target / main).
+"""Tests of the SIL target front-ends (sim_target.frontends.can_target / serial_target / main).
 
 In-process tests drive :class:`CanTarget` on a python-can ``virtual`` bus from a test-side
 host that speaks through the codec. Child-process tests start ``python -m sim_target.main``
@@ -23,18 +23,18 @@ import can
 import pytest
 import serial
 
-from firmware_py.scenario import Resolved, load_scenario
-from hal import odrive_ascii_codec as ascii_codec
-from hal import odrive_can_codec as codec
+from firmware_py.scenario.spec import Resolved, load_scenario
+from hal.odrive import ascii_codec
+from hal.odrive import can_codec as codec
 from hal.bus_config import load_bus
-from sim_target.can_target import (
+from sim_target.frontends.can_target import (
     STOP_MAX_SECONDS,
     CanTarget,
     Deadlines,
     FaultSpec,
     parse_fault,
 )
-from sim_target.odrive_axis import AxisError
+from sim_target.odrive.axis import AxisError
 from sim_target.target_core import TargetCore
 
 REPO = Path(__file__).resolve().parents[1]

@@ -1,4 +1,4 @@
-"""Tests of the versioned RBF weights file format (firmware_py.weights_file)."""
+"""Tests of the versioned RBF weights file format (firmware_py.persistence.weights_file)."""
 
 from __future__ import annotations
 
@@ -11,8 +11,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from firmware_py import weights_file as wf
-from firmware_py.weights_file import (
+from firmware_py.persistence import weights_file as wf
+from firmware_py.persistence.weights_file import (
     RbfWeights,
     WeightsCorrupt,
     WeightsError,

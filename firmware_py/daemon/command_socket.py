@@ -9,7 +9,7 @@ Requests (each a JSON object on one line)::
     {"cmd": "status"}                                     the current telemetry snapshot
 
 Each request gets one JSON line back: ``{"ok": true, ...}`` or ``{"ok": false, "error":
-"..."}``. Requests are validated like configuration files (:func:`firmware_py.config.build`):
+"..."}``. Requests are validated like configuration files (:func:`firmware_py.core.config.build`):
 an unknown field, a wrong type or a value out of range is an error reply naming the field,
 never a crash. Everything is non-blocking: :meth:`CommandServer.poll` is called from the
 loop in the slack of a cycle and handles at most ``max_per_poll`` requests. The socket has
@@ -28,9 +28,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from firmware_py.config import ConfigError, build, rng
+from firmware_py.control.references import ReferenceSpec
+from firmware_py.core.config import ConfigError, build, rng
 from firmware_py.daemon.telemetry import bind_unix_listener, encode_line, remove_socket_file
-from firmware_py.references import ReferenceSpec
 
 __all__ = ["CommandServer", "FollowRequest", "GotoRequest", "Request", "RequestError",
            "StatusRequest", "StopRequest", "parse_request", "send_request"]

@@ -1,7 +1,7 @@
 """Configuration of the control daemon (config/daemon/*.yaml).
 
-Loaded with :func:`firmware_py.config.load`: every key is checked, an unknown key or a value
-out of range is a :class:`~firmware_py.config.ConfigError` naming the file and the key (the
+Loaded with :func:`firmware_py.core.config.load`: every key is checked, an unknown key or a value
+out of range is a :class:`~firmware_py.core.config.ConfigError` naming the file and the key (the
 CLI exits 2). Relative paths in the file are taken relative to the current directory.
 Empty socket paths mean the defaults, in ``$XDG_RUNTIME_DIR/rbfbot/`` when that variable
 is set, else in ``/tmp/rbfbot-<uid>/``.
@@ -13,11 +13,11 @@ import os
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from firmware_py import config as cfgmod
-from firmware_py.config import ConfigError, choice, rng
+from firmware_py.control.references import ReferenceSpec
+from firmware_py.core import config as cfgmod
+from firmware_py.core.config import ConfigError, choice, rng
 from firmware_py.daemon.safety import SafetyConfig
 from firmware_py.daemon.telemetry import group_id
-from firmware_py.references import ReferenceSpec
 
 __all__ = ["DaemonConfig", "RealtimeOptions", "default_socket_dir", "load_daemon_config",
            "COMMAND_SOCKET_NAME", "TELEMETRY_SOCKET_NAME"]

@@ -43,8 +43,11 @@ from typing import Any, BinaryIO
 
 import numpy as np
 
-from firmware_py.checkpoint_store import CheckpointStore
-from firmware_py.controller import ControlStack
+from firmware_py.control.cycle import ControlCycle
+from firmware_py.control.laws import KinematicLaw
+from firmware_py.control.references import ReferenceSpec
+from firmware_py.control.registry import KINEMATIC_LAWS, make_kinematic
+from firmware_py.control.stack import ControlStack
 from firmware_py.daemon.clock import Clock, MonotonicClock
 from firmware_py.daemon.command_socket import (
     CommandServer,
@@ -59,14 +62,11 @@ from firmware_py.daemon.realtime import GcInSlack
 from firmware_py.daemon.safety import FaultKind, LoopFigures, SafetyState, SafetySupervisor
 from firmware_py.daemon.scheduler import FixedRateScheduler
 from firmware_py.daemon.telemetry import TelemetryPublisher
-from firmware_py.kanayama import Kanayama
-from firmware_py.odometry import Odometry
-from firmware_py.positioning_pd import PositioningPd
-from firmware_py.references import Reference, ReferenceSpec, RefSample
-from firmware_py.scenario import Resolved, load_scenario
-from firmware_py.weights_file import RbfWeights
+from firmware_py.persistence.checkpoint_store import CheckpointStore
+from firmware_py.persistence.weights_file import RbfWeights
+from firmware_py.scenario.spec import Resolved, load_scenario
 from hal.errors import HalError
-from hal.interface import LEFT, RIGHT, WheelDrives
+from hal.interface import WheelDrives
 
 __all__ = ["ControlDaemon", "RUN_LOG_COLUMNS", "RunLog", "read_run_log", "resolve_for_daemon"]
 
@@ -277,14 +277,15 @@ class ControlDaemon:
         self._bus_prev = (math.nan, 0)
         self.period_s = res.period_s
         ctrl = res.controller
-        self.stack = ControlStack(ctrl, res.nominal, res.true_robot,
-                                  res.scenario.plant.offset_terms)
-        self._laws: dict[str, Kanayama | PositioningPd] = {
-            "kanayama": Kanayama(ctrl.kanayama), "positioning_pd": PositioningPd(
-                ctrl.positioning_pd)}
+        self.stack = ControlStack(ctrl, res.nominal)
+        self._laws: dict[str, KinematicLaw] = {
+            name: make_kinematic(name, ctrl) for name in KINEMATIC_LAWS}
         self._laws[ctrl.kinematic] = self.stack.kinematic
-        self.odo = Odometry(res.nominal.wheel_radius_m, res.nominal.track_width_m,
-                            res.scenario.start.pose_rad)
+        self.cycle = ControlCycle(self.stack, res.scenario.start.pose_rad,
+                                  res.scenario.reference)
+        self.odo = self.cycle.odo
+        self.rs = self.cycle.rs
+        self.shape = res.network_shape()
         self.sched = FixedRateScheduler(self.period_s, self.clock, cfg.stats_window)
         self.supervisor = SafetySupervisor(cfg.safety)
         self._figures = LoopFigures(self.period_s)
@@ -326,11 +327,8 @@ class ControlDaemon:
         self.warm_start_from: str | None = None
         self._created_unix_s = time.time()
         # reference and task
-        self.ref = Reference(res.scenario.reference)
-        self.rs = RefSample()
         self.mode = "follow"
         self.target = res.scenario.name
-        self._ref_t0 = 0.0
         self.law = ctrl.kinematic
         if cfg.task == "hold":
             self._set_hold(*res.scenario.start.pose_rad[:2], "hold start pose")
@@ -344,8 +342,7 @@ class ControlDaemon:
         self.law = name
 
     def _set_reference(self, spec: ReferenceSpec, law: str, mode: str, target: str) -> None:
-        self.ref = Reference(spec)
-        self._ref_t0 = self.t_ctrl
+        self.cycle.set_reference(spec, self.t_ctrl)
         self.mode, self.target = mode, target
         self._use_law(law)
 
@@ -376,33 +373,21 @@ class ControlDaemon:
 
     # ------------------------------------------------------------------ weights
 
-    def _rbf_dims(self) -> tuple[int, np.ndarray, np.ndarray]:
-        rbf = self.stack.rbf
-        assert rbf is not None
-        return rbf.weights.shape[0], rbf.centres, np.array(self.res.controller.rbf.widths,
-                                                           dtype=float)
-
     def current_weights(self) -> RbfWeights | None:
         """The RBF network's state as a weights record (None without an RBF law)."""
-        rbf = self.stack.rbf
-        if rbf is None:
+        rbf, shape = self.stack.rbf, self.shape
+        if rbf is None or shape is None:
             return None
-        _, centres, widths = self._rbf_dims()
-        now = time.time()
-        return RbfWeights(weights=rbf.weights.copy(), centres=centres.copy(), widths=widths,
-                          fingerprint=self.res.fingerprint(), update_count=rbf.update_count,
-                          created_unix_s=self._created_unix_s, saved_unix_s=now,
-                          meta={"scenario": self.res.scenario.name, "source": "daemon"})
+        return shape.record(rbf.weights, rbf.update_count, created_unix_s=self._created_unix_s,
+                            meta={"scenario": self.res.scenario.name, "source": "daemon"})
 
     def warm_start(self) -> Path | None:
         """Load the newest valid checkpoint into the RBF network; None = cold start."""
-        rbf = self.stack.rbf
-        if rbf is None or not self.cfg.warm_start:
+        rbf, shape = self.stack.rbf, self.shape
+        if rbf is None or shape is None or not self.cfg.warm_start:
             return None
-        units, centres, widths = self._rbf_dims()
         try:
-            found = self.store.load_newest(units, 2, 2, centres=centres, widths=widths,
-                                           fingerprint=self.res.fingerprint())
+            found = self.store.load_newest(shape)
         except OSError as exc:
             log.warning("cold start: cannot read checkpoints in %s: %s", self.store.folder, exc)
             return None
@@ -573,7 +558,7 @@ class ControlDaemon:
         """Wait for the next deadline and run one read -> update -> write cycle."""
         info = self.sched.wait_next()
         now = info.now_s
-        sup, drives, odo, rs = self.supervisor, self.drives, self.odo, self.rs
+        sup, drives, odo = self.supervisor, self.drives, self.odo
         dt = self.period_s if (self.lockstep or self.seq == 0) else info.measured_period_s
         if self.seq > 0:
             self.t_ctrl += dt
@@ -591,9 +576,7 @@ class ControlDaemon:
         if self._stop_requests and not sup.stop_requested:
             sup.request_stop(now, self.stop_reason)
         fb = drives.state.feedback
-        odo.update(fb[RIGHT].pos_turns, fb[LEFT].pos_turns, fb[RIGHT].vel_turns_s,
-                   fb[LEFT].vel_turns_s)
-        self.ref.sample(self.t_ctrl - self._ref_t0, rs)
+        self.cycle.observe(fb, self.t_ctrl)
         # --- update
         self._figures.consecutive_overruns = self.sched.stats.consecutive_overruns
         self._figures.last_tau_nm = self.tau
@@ -606,7 +589,7 @@ class ControlDaemon:
                     self.feedback_age_max_s[i] = age
         o = self.stack.out
         if allowed:
-            o = self.stack.step(odo.x, odo.y, odo.theta, odo.v, odo.w, rs, dt)
+            o = self.cycle.act(dt)
             sup.check_output(now, o.tau_r, o.tau_l, o.ok)
         tau_r, tau_l = sup.gate(o.tau_r, o.tau_l)
         # --- write (every cycle: the command path feeds the drives' watchdogs)
@@ -632,6 +615,7 @@ class ControlDaemon:
         self.seq += 1
         self._track(o.vd, o.wd, allowed)
         if self.run_log is not None:
+            rs = self.rs
             self.run_log.add((self.t_ctrl, float(info.k), info.measured_period_s, odo.x, odo.y,
                               odo.theta, rs.x, rs.y, odo.v, odo.w, o.vd, o.wd, tau_r, tau_l,
                               self.weight_norm, float(STATE_CODES.index(sup.state.value))))

@@ -43,14 +43,12 @@ from dataclasses import dataclass, field
 from enum import StrEnum
 from typing import Any
 
-from firmware_py.config import choice, rng
+from firmware_py.core.config import choice, rng
 from hal.interface import DriveSet
+from hal.odrive.can_codec import AxisState
 
 __all__ = ["Fault", "FaultKind", "LoopFigures", "SafetyConfig", "SafetyState",
            "SafetySupervisor"]
-
-#: ODrive AXIS_STATE_CLOSED_LOOP_CONTROL.
-AXIS_CLOSED_LOOP = 8
 
 
 class SafetyState(StrEnum):
@@ -96,7 +94,7 @@ class SafetyConfig:
     #: Fault when a drive leaves closed-loop control while RUNNING.
     require_closed_loop: bool = True
     #: The axis state meaning closed-loop control (ODrive: 8).
-    closed_loop_state: int = field(default=AXIS_CLOSED_LOOP, metadata=rng(0, 255))
+    closed_loop_state: int = field(default=int(AxisState.CLOSED_LOOP_CONTROL), metadata=rng(0, 255))
     #: What to do after a fault: stay stopped (``none``) or re-arm (``rearm``).
     recovery: str = field(default="none", metadata=choice("none", "rearm"))
     #: Wait this long after requesting IDLE before re-arming, s.

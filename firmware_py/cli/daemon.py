@@ -1,0 +1,297 @@
+"""Command-line entry points of the control daemon: ``run``, ``ctl`` and ``monitor``.
+
+Wiring (in the main CLI)::
+
+    sub = parser.add_subparsers(dest="command")
+    add_daemon_subparsers(sub, drives_factory=...)   # each parser gets func=<handler>
+    args = parser.parse_args()
+    return args.func(args)
+
+* ``run --config FILE``: run the daemon until SIGTERM/SIGINT (exit 0 after zero torque,
+  IDLE and a final checkpoint; a second signal exits at once, status 1). A configuration
+  error is printed on stderr, exit 2; drives that cannot be connected, exit 1.
+* ``ctl goto X Y | follow NAME | follow --reference JSON | stop | status``: one request on
+  the command socket; prints the reply; exit 0 when it succeeded, 1 otherwise.
+* ``monitor [--once] [--json]``: see :mod:`firmware_py.daemon.monitor`.
+
+``ctl`` and ``monitor`` find the sockets from ``--socket PATH``, else from ``--config FILE``,
+else at the default paths. ``transport: inprocess`` runs the plant of the scenario inside
+the daemon (SIL without a bus). CAN and serial drives come from :func:`hal.factory.open_drives`
+unless a ``drives_factory`` (``factory(bus_config, resolved, daemon_config)``) is handed to
+:func:`add_daemon_subparsers`.
+
+Also runnable as ``python -m firmware_py.cli.daemon ...``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import logging
+import signal
+import sys
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from types import FrameType
+from typing import Any
+
+from firmware_py.core.config import ConfigError
+from firmware_py.core.logs import LEVELS, setup_logging
+from firmware_py.daemon.clock import Clock, SimClock
+from firmware_py.daemon.command_socket import send_request
+from firmware_py.daemon.daemon_config import DaemonConfig, load_daemon_config
+from firmware_py.daemon.loop import ControlDaemon, resolve_for_daemon
+from firmware_py.daemon.monitor import run_monitor
+from firmware_py.daemon.realtime import GcInSlack, apply_realtime, freeze_gc, unfreeze_gc
+from firmware_py.scenario.spec import Resolved, load_scenario
+from hal.bus_config import BusConfig, load_bus
+from hal.errors import HalError
+from hal.interface import WheelDrives
+
+__all__ = ["DrivesFactory", "add_daemon_subparsers", "default_drives_factory", "main",
+           "open_drives", "run_daemon"]
+
+log = logging.getLogger("rbfbot.daemon")
+
+#: Builds the (unconnected) drives for a CAN or serial bus file.
+DrivesFactory = Callable[[BusConfig, Resolved, DaemonConfig], WheelDrives]
+
+
+def open_drives(cfg: DaemonConfig, res: Resolved, factory: DrivesFactory | None = None,
+                source: str = "<daemon config>") -> tuple[WheelDrives, bool, BusConfig, Any]:
+    """(drives, lockstep, bus config, plant or None) for the daemon's transport.
+
+    CAN and serial drives come from ``factory`` (default :func:`default_drives_factory`).
+
+    Raises:
+        ConfigError: bad bus file, or the backend refuses the configuration.
+        hal.errors.HalError: the transport cannot be opened.
+    """
+    bus = load_bus(cfg.bus) if cfg.bus else BusConfig(transport="inprocess")
+    transport = cfg.transport or bus.transport
+    if transport == "inprocess":  # the daemon on a simulated plant in its own process
+        from firmware_py.experiments.runner import make_inprocess
+        from firmware_py.experiments.scenario import load_sim_scenario
+
+        sim = resolve_for_daemon(cfg, load_sim_scenario(res.source))
+        plant, drives = make_inprocess(sim)
+        return drives, True, bus, plant
+    if transport != bus.transport:
+        bus = dataclasses.replace(bus, transport=transport)
+    if cfg.timing != "bus":
+        bus = dataclasses.replace(bus, lockstep=cfg.timing == "lockstep")
+    if cfg.can_log and transport != "can":
+        raise ConfigError(source, "can_log", f"a CAN log needs transport can, not {transport}")
+    try:
+        drives = (factory or default_drives_factory)(bus, res, cfg)
+    except ValueError as exc:
+        raise ConfigError(source, "transport", str(exc)) from exc
+    return drives, bus.lockstep, bus, None
+
+
+def default_drives_factory(bus: BusConfig, res: Resolved, cfg: DaemonConfig) -> WheelDrives:
+    """CAN or serial drives from :func:`hal.factory.open_drives` (opened, not connected),
+    recording the CAN traffic to ``cfg.can_log`` when set."""
+    from hal.factory import open_drives as hal_open_drives
+
+    return hal_open_drives(bus, res.period_s, log_path=cfg.can_log or None)
+
+
+def run_daemon(cfg: DaemonConfig, factory: DrivesFactory | None = None,
+               clock: Clock | None = None, install_signals: bool = True,
+               source: str = "<daemon config>") -> int:
+    """Build everything from ``cfg`` and run the daemon; returns the exit status.
+
+    Raises:
+        ConfigError: see :func:`open_drives` and the scenario loader.
+    """
+    own = load_scenario(cfg.scenario)
+    res = resolve_for_daemon(cfg, own)
+    drives, lockstep, bus, plant = open_drives(cfg, res, factory, source)
+    if plant is None and lockstep and own.scenario.control_rate_hz != cfg.rate_hz:
+        log.info("lockstep at %g Hz while scenario %s says %g Hz: the SIL target must run "
+                 "at %g Hz too (rbfbot sim --rate-hz %g), since it advances its plant one "
+                 "of its own periods per SYNC", cfg.rate_hz, own.scenario.name,
+                 own.scenario.control_rate_hz, cfg.rate_hz, cfg.rate_hz)
+    truth = (lambda: plant.pose) if plant is not None else None
+    if clock is None and lockstep and cfg.lockstep_clock == "simulated":
+        clock = SimClock()
+    try:
+        report = apply_realtime(cfg.realtime)
+        daemon = ControlDaemon(cfg, drives, res, clock, lockstep=lockstep,
+                               connect_timeout_s=bus.connect_timeout_s,
+                               arm_timeout_s=bus.arm_timeout_s, truth=truth,
+                               bus_bitrate=bus.can.bitrate if bus.transport == "can" else None)
+        daemon.realtime_report = report.as_dict()
+        previous: dict[int, Any] = {}
+
+        def on_signal(signum: int, _frame: FrameType | None) -> None:
+            daemon.request_stop(f"signal {signal.Signals(signum).name}")
+
+        if install_signals:
+            for sig in (signal.SIGTERM, signal.SIGINT):
+                previous[sig] = signal.signal(sig, on_signal)
+        frozen = False
+        try:
+            if cfg.realtime.gc_freeze:
+                # Before arming: the full collection of freeze_gc takes tens of ms, which
+                # between RUNNING and the first cycle would age the feedback into a fault.
+                freeze_gc()
+                frozen = True
+                daemon.gc = GcInSlack(cfg.realtime.gc_slack_us * 1e-6)
+                log.info("gc frozen; young-generation collections only in slack")
+            daemon.run()  # start, cycles until stopped, shutdown
+        finally:
+            if frozen:
+                unfreeze_gc()
+            for sig, handler in previous.items():
+                signal.signal(sig, handler)
+        log.info("exit status %d", daemon.exit_code)
+        return daemon.exit_code
+    finally:
+        drives.close()
+
+
+# --------------------------------------------------------------------------- handlers
+
+
+def _socket_from(args: argparse.Namespace, kind: str) -> Path:
+    if getattr(args, "socket", None):
+        return Path(args.socket)
+    cfg = load_daemon_config(args.config) if getattr(args, "config", None) else DaemonConfig(
+        transport="inprocess")
+    return cfg.command_socket_path() if kind == "command" else cfg.telemetry_socket_path()
+
+
+def _config_error(exc: ConfigError) -> int:
+    print(f"rbfbot: config error: {exc}", file=sys.stderr)
+    return 2
+
+
+def cmd_run(args: argparse.Namespace) -> int:
+    """Handler of ``run``."""
+    setup_logging(getattr(args, "log_level", None), "info", ("rbfbot",))
+    factory = getattr(args, "drives_factory", None)
+    try:
+        cfg = load_daemon_config(args.config)
+        return run_daemon(cfg, factory, source=str(args.config))
+    except ConfigError as exc:
+        return _config_error(exc)
+    except (OSError, HalError) as exc:  # sockets in use, transport cannot be opened
+        print(f"rbfbot run: {exc}", file=sys.stderr)
+        return 1
+
+
+def cmd_ctl(args: argparse.Namespace) -> int:
+    """Handler of ``ctl``."""
+    try:
+        path = _socket_from(args, "command")
+    except ConfigError as exc:
+        return _config_error(exc)
+    request: dict[str, Any]
+    if args.ctl_command == "goto":
+        request = {"cmd": "goto", "x": args.x, "y": args.y}
+    elif args.ctl_command == "follow":
+        if (args.name is None) == (args.reference is None):
+            print("rbfbot ctl follow: give a scenario NAME or --reference JSON", file=sys.stderr)
+            return 2
+        request = {"cmd": "follow"}
+        if args.name is not None:
+            request["scenario"] = args.name
+        else:
+            try:
+                request["reference"] = json.loads(args.reference)
+            except ValueError as exc:
+                print(f"rbfbot ctl follow: --reference is not JSON: {exc}", file=sys.stderr)
+                return 2
+    else:
+        request = {"cmd": args.ctl_command}
+    try:
+        reply = send_request(path, request, args.timeout)
+    except (OSError, ValueError) as exc:
+        print(f"rbfbot ctl: no daemon at {path} ({exc})", file=sys.stderr)
+        return 1
+    print(json.dumps(reply, indent=2))
+    if not reply.get("ok"):
+        print(f"rbfbot ctl: {reply.get('error', 'request failed')}", file=sys.stderr)
+        return 1
+    return 0
+
+
+def cmd_monitor(args: argparse.Namespace) -> int:
+    """Handler of ``monitor``."""
+    try:
+        path = _socket_from(args, "telemetry")
+    except ConfigError as exc:
+        return _config_error(exc)
+    return run_monitor(path, once=args.once, as_json=args.json, timeout_s=args.timeout)
+
+
+# --------------------------------------------------------------------------- parsers
+
+
+def _ctl_options(parser: argparse.ArgumentParser, default: Any) -> None:
+    """``--socket``, ``--config``, ``--timeout``; ``default=SUPPRESS`` on the subcommands
+    so that an option given before the subcommand is not overwritten."""
+    parser.add_argument("--socket", metavar="PATH", default=default,
+                        help="command socket path")
+    parser.add_argument("--config", metavar="FILE", default=default,
+                        help="daemon file giving the socket path")
+    parser.add_argument("--timeout", type=float, default=2.0 if default is None else default,
+                        help="reply timeout, s")
+
+
+def add_daemon_subparsers(subparsers: Any, drives_factory: DrivesFactory | None = None
+                          ) -> dict[str, argparse.ArgumentParser]:
+    """Register ``run``, ``ctl`` and ``monitor`` on an argparse subparsers object; each
+    parser gets ``func`` (its handler, returning the exit status). Returns the parsers."""
+    run = subparsers.add_parser("run", help="run the control daemon",
+                                description="Run the control daemon until SIGTERM/SIGINT.")
+    run.add_argument("--config", required=True, metavar="FILE",
+                     help="daemon file (path, or a name in config/daemon)")
+    run.add_argument("--log-level", default=argparse.SUPPRESS,
+                     choices=LEVELS, type=str.lower,
+                     help="log level of the daemon (default info)")
+    run.set_defaults(func=cmd_run, drives_factory=drives_factory)
+
+    ctl = subparsers.add_parser("ctl", help="send a command to the running daemon",
+                                description="Send one request on the daemon's command socket.")
+    _ctl_options(ctl, None)
+    common = argparse.ArgumentParser(add_help=False)
+    _ctl_options(common, argparse.SUPPRESS)
+    sub = ctl.add_subparsers(dest="ctl_command", metavar="COMMAND", required=True)
+    goto = sub.add_parser("goto", parents=[common], help="drive to the point X Y (m) and hold")
+    goto.add_argument("x", type=float, metavar="X")
+    goto.add_argument("y", type=float, metavar="Y")
+    follow = sub.add_parser("follow", parents=[common],
+                            help="follow a scenario's reference (or --reference)")
+    follow.add_argument("name", nargs="?", metavar="NAME", help="scenario name or path")
+    follow.add_argument("--reference", metavar="JSON",
+                        help='reference spec, e.g. \'{"kind": "circle", "amplitude_m": 1}\'')
+    sub.add_parser("stop", parents=[common], help="stop moving and hold the current pose")
+    sub.add_parser("status", parents=[common], help="print the current status snapshot")
+    ctl.set_defaults(func=cmd_ctl)
+
+    mon = subparsers.add_parser("monitor", help="live view of the daemon's telemetry",
+                                description="Live view of the daemon's telemetry.")
+    mon.add_argument("--once", action="store_true", help="print one snapshot and exit")
+    mon.add_argument("--json", action="store_true", help="print snapshots as JSON")
+    mon.add_argument("--socket", metavar="PATH", help="telemetry socket path")
+    mon.add_argument("--config", metavar="FILE", help="daemon file giving the socket path")
+    mon.add_argument("--timeout", type=float, default=3.0,
+                     help="--once: wait this long for a daemon, s")
+    mon.set_defaults(func=cmd_monitor)
+    return {"run": run, "ctl": ctl, "monitor": mon}
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """``python -m firmware_py.cli.daemon``."""
+    parser = argparse.ArgumentParser(prog="rbfbot", description="rbfbot control daemon")
+    add_daemon_subparsers(parser.add_subparsers(dest="command", required=True))
+    args = parser.parse_args(argv)
+    return int(args.func(args))
+
+
+if __name__ == "__main__":
+    sys.exit(main())

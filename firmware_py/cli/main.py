@@ -1,0 +1,139 @@
+"""The `rbfbot` command line. Configuration errors exit with status 2."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+from rich.console import Console
+
+from firmware_py import __version__
+from firmware_py.cli.daemon import add_daemon_subparsers
+from firmware_py.cli.report import scenario_table, write_overview
+from firmware_py.cli.sil import add_sil_subparser
+from firmware_py.cli.weights import add_weights_subparser
+from firmware_py.control.registry import KINEMATIC_LAWS, TORQUE_LAWS
+from firmware_py.core.config import ConfigError, set_config_dir
+from firmware_py.core.logs import LEVELS, setup_logging
+from firmware_py.persistence.weights_file import WeightsError
+from hal.errors import HalError
+from sim_target.main import add_sim_subparser
+
+if TYPE_CHECKING:
+    from firmware_py.persistence.weights_file import RbfWeights
+
+
+class UsageError(ValueError):
+    """A command line that cannot be carried out as given (exit status 2)."""
+
+
+def _load_weights(path: Path) -> RbfWeights:
+    from firmware_py.persistence import weights_file
+
+    try:
+        return weights_file.load(path)
+    except OSError as exc:
+        raise UsageError(f"--load-weights {path}: cannot read: {exc.strerror or exc}") from exc
+
+
+def cmd_scenario(args: argparse.Namespace) -> int:
+    from firmware_py.experiments.runner import run_scenario
+    from firmware_py.experiments.scenario import load_sim_scenario
+    from firmware_py.persistence import weights_file
+
+    res = load_sim_scenario(args.name)
+    init = None
+    if args.load_weights:
+        init = _load_weights(Path(args.load_weights))
+        laws = res.with_laws(args.controller, args.kinematic)
+        shape = laws.network_shape()
+        if shape is None:
+            raise UsageError(f"--load-weights needs the rbf torque law, not "
+                             f"{laws.controller.torque!r}")
+        weights_file.check_fits(init, shape, source=args.load_weights, force=args.force)
+    r = run_scenario(res, torque=args.controller, kinematic=args.kinematic, initial_weights=init,
+                     force_weights=args.force)
+    out = Path(args.out) if args.out else Path("out") / res.scenario.name / r.torque_law
+    path = r.write(out, args.format)
+    Console().print(scenario_table(r.summary))
+    print(f"time series: {path}\nsummary: {out / 'summary.json'}")
+    if args.save_weights:
+        weights_file.save(Path(args.save_weights), r.weights())
+        print(f"weights: {args.save_weights}")
+    if args.plot:
+        write_overview(r, out)
+    return 0
+
+
+def cmd_paper(args: argparse.Namespace) -> int:
+    from firmware_py.experiments.paper import run_paper
+
+    run_paper(Path(args.out), plot=not args.no_plot)
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="rbfbot", description=__doc__)
+    p.add_argument("--version", action="version", version=f"rbfbot {__version__}")
+    p.add_argument("--log-level", default=None, choices=LEVELS, type=str.lower,
+                   help="debug, info, warning or error (default: warning; info for run)")
+    p.add_argument("--config-dir", metavar="DIR", default=None,
+                   help="search DIR (bus/, controller/, daemon/, robot/, scenario/) for config "
+                        "names before the shipped files (default: $RBFBOT_CONFIG_DIR)")
+    sub = p.add_subparsers(dest="command", required=True)
+
+    s = sub.add_parser("scenario", help="run one scenario in-process (deterministic)")
+    s.add_argument("name", help="scenario name (config/scenario/NAME.yaml) or a YAML path")
+    s.add_argument("--controller", choices=sorted(TORQUE_LAWS), default=None,
+                   help="torque law (default: the scenario's): " + ", ".join(
+                       f"{k} = {v.summary}" for k, v in TORQUE_LAWS.items()))
+    s.add_argument("--kinematic", choices=sorted(KINEMATIC_LAWS), default=None,
+                   help="kinematic law (default: the scenario's): " + ", ".join(
+                       f"{k} = {v.summary}" for k, v in KINEMATIC_LAWS.items()))
+    s.add_argument("--out", default=None, help="output folder (default out/SCENARIO/LAW)")
+    s.add_argument("--format", choices=("csv", "parquet"), default="csv")
+    s.add_argument("--plot", action="store_true", help="write overview.png (needs matplotlib)")
+    s.add_argument("--save-weights", default=None, help="save the final RBF weights here")
+    s.add_argument("--load-weights", default=None,
+                   help="start from these RBF weights (must fit the network and the robot)")
+    s.add_argument("--force", action="store_true",
+                   help="--load-weights: accept weights learnt for another robot, RBF setting "
+                        "or rate (the network's shape must still fit)")
+    s.set_defaults(func=cmd_scenario)
+
+    pp = sub.add_parser("paper", help="run every experiment of the paper, table + figures")
+    pp.add_argument("--out", default="out/paper")
+    pp.add_argument("--no-plot", action="store_true")
+    pp.set_defaults(func=cmd_paper)
+
+    add_weights_subparser(sub)
+    add_sim_subparser(sub)
+    add_sil_subparser(sub)
+    add_daemon_subparsers(sub)
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    setup_logging(args.log_level)
+    set_config_dir(args.config_dir)
+    try:
+        return int(args.func(args) or 0)
+    except ConfigError as exc:
+        print(f"rbfbot: config error: {exc}", file=sys.stderr)
+        return 2
+    except (UsageError, WeightsError) as exc:
+        print(f"rbfbot {args.command}: {exc}", file=sys.stderr)
+        return 2
+    except HalError as exc:
+        print(f"rbfbot: {type(exc).__name__}: {exc}", file=sys.stderr)
+        return 1
+    except KeyboardInterrupt:
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,58 @@
+"""What the commands print about a run: the summary table, and the overview figure."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+from rich.table import Table
+
+if TYPE_CHECKING:
+    from firmware_py.experiments.runner import RunResult
+
+__all__ = ["scenario_table", "write_overview"]
+
+
+def scenario_table(summary: dict) -> Table:
+    t = Table(title=f"{summary['scenario']}: {summary['kinematic_law']} + {summary['torque_law']}")
+    t.add_column("figure")
+    t.add_column("value", justify="right")
+    rows = [
+        ("RMS position error, whole run", summary["rms_pos_err_m"] * 1e3, "mm"),
+        (f"RMS position error after {summary['settle_s']:g} s",
+         summary["rms_pos_err_after_settle_m"] * 1e3, "mm"),
+        ("max position error", summary["max_pos_err_m"] * 1e3, "mm"),
+        ("final position error", summary["final_pos_err_m"] * 1e3, "mm"),
+        (f"RMS v error after {summary['vel_settle_s']:g} s", summary["rms_vel_err_m_s"], "m/s"),
+        (f"RMS w error after {summary['vel_settle_s']:g} s", summary["rms_angvel_err_rad_s"],
+         "rad/s"),
+        ("peak |torque|", summary["peak_torque_nm"], "Nm"),
+        ("RMS torque", summary["rms_torque_nm"], "Nm"),
+        ("control step cost (whole loop incl. plant)", summary["step_cost_us"], "us"),
+    ]
+    for name, v, unit in rows:
+        t.add_row(name, f"{v:.4g} {unit}")
+    for w in summary.get("windows", []):
+        t.add_row(f"RMS position error [{w['t0_s']:g}, {w['t1_s']:g}) s",
+                  f"{w['rms_pos_err_m'] * 1e3:.4g} mm")
+    for d in summary.get("disturbances", []):
+        rec = d["recovery_s"]
+        t.add_row(f"{d['kind']} at {d['at_s']:g} s: recovery to band / peak error",
+                  f"{'never' if rec is None else f'{rec:.2f} s'} / "
+                  f"{d['peak_err_after_m'] * 1e3:.1f} mm")
+    if "payload" in summary:
+        p = summary["payload"]
+        t.add_row("payload: RMS before / after", f"{p['rms_before_m'] * 1e3:.3g} / "
+                  f"{p['rms_after_m'] * 1e3:.3g} mm")
+    return t
+
+
+def write_overview(r: RunResult, out: Path) -> None:
+    """``--plot``: the overview figure of a run (matplotlib is an optional extra)."""
+    try:
+        from firmware_py.experiments import plots
+    except ImportError as exc:
+        print(f"no plot: {exc} (pip install 'rbfbot[plot]')", file=sys.stderr)
+    else:
+        print(f"figure: {plots.scenario_figure(r, out)}")

@@ -1,0 +1,38 @@
+"""Exact computed-torque controller: eq. (12) with the TRUE f(X) and g(X).
+
+U = Bu^-1 (-f(X) + X_d' + K e), where f(X) is the plant's own drift (friction and the
+mass-centre offset terms, from :mod:`firmware_py.core.dynamics`) and Bu the true input matrix.
+It knows the plant it is built with; it is the upper bound the RBF network is measured
+against, not a deployable controller.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from firmware_py.core.dynamics import Dynamics
+from firmware_py.core.robot import RobotParams
+
+
+@dataclass(frozen=True, slots=True)
+class CtConfig:
+    gain_k: tuple[float, float] = (1.5, 1.5)
+
+
+class ComputedTorqueController:
+    __slots__ = ("cfg", "dyn", "_bi")
+
+    def __init__(self, cfg: CtConfig, true_params: RobotParams, offset_terms: bool = True
+                 ) -> None:
+        self.cfg = cfg
+        self.dyn = Dynamics(true_params, offset_terms)
+        (bv, _), (bw, _) = true_params.bu
+        self._bi = (0.5 / bv, 0.5 / bw)  # Bu^-1 = [[1/(2bv), 1/(2bw)], [1/(2bv), -1/(2bw)]]
+
+    def update(self, v: float, w: float, vd: float, wd: float, dvd: float, dwd: float,
+               dt_s: float, adapt: bool = True) -> tuple[float, float]:
+        fv, fw = self.dyn.body_accel(v, w, 0.0, 0.0)
+        k = self.cfg.gain_k
+        av = -fv + dvd + k[0] * (vd - v)
+        aw = -fw + dwd + k[1] * (wd - w)
+        return self._bi[0] * av + self._bi[1] * aw, self._bi[0] * av - self._bi[1] * aw

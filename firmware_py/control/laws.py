@@ -1,0 +1,59 @@
+"""The two kinds of control law and what the stack needs of each.
+
+A kinematic law (Fig. 8, outer loop) turns the pose error into desired body speeds
+X_d = (v_d, w_d); a torque law (inner loop, eq. 12) turns X_d, its derivative and the
+measured speeds into the two wheel torques. Laws are small classes with explicit state: no
+clock (``dt_s`` comes in), no I/O. A new law is one module implementing one of these
+protocols plus one line in :mod:`firmware_py.control.registry`.
+"""
+
+from __future__ import annotations
+
+from typing import Protocol, runtime_checkable
+
+import numpy as np
+
+from firmware_py.control.references import RefSample
+
+
+class KinematicLaw(Protocol):
+    """Pose (m, rad) and reference sample -> (v_d m/s, w_d rad/s)."""
+
+    def reset(self) -> None:
+        """Forget any internal state (filters, integrators, last errors)."""
+
+    def update(self, x: float, y: float, theta: float, ref: RefSample, dt_s: float
+               ) -> tuple[float, float]:
+        """One control period: the desired body speeds (v_d m/s, w_d rad/s)."""
+        ...
+
+    def tracking_errors(self) -> tuple[float, float]:
+        """The last update's errors in the law's own terms: (along-track or distance m,
+        heading rad), for the time series."""
+        ...
+
+
+class TorqueLaw(Protocol):
+    """Measured and desired body speeds -> wheel torques (tau_R Nm, tau_L Nm)."""
+
+    def update(self, v: float, w: float, vd: float, wd: float, dvd: float, dwd: float,
+               dt_s: float, adapt: bool = True) -> tuple[float, float]:
+        """One control period; ``adapt`` False freezes any learning for this step."""
+        ...
+
+
+@runtime_checkable
+class AdaptiveTorqueLaw(TorqueLaw, Protocol):
+    """A torque law with learnt weights that can be saved and restored (the RBF law)."""
+
+    weights: np.ndarray
+    centres: np.ndarray
+    update_count: int
+
+    @property
+    def weight_norm(self) -> float:
+        """|W|_F of the learnt weights."""
+        ...
+
+    def load_weights(self, w: np.ndarray, update_count: int = 0) -> None:
+        """Replace the learnt weights (shape checked by the law)."""

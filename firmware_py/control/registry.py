@@ -1,0 +1,82 @@
+"""Every control law by name: its settings class, the key of its settings in a controller
+file, and how to build it.
+
+The controller file's schema (:data:`firmware_py.control.stack.ControllerConfig`), the
+scenario files' law overrides, the CLI's ``--kinematic`` and ``--controller`` choices and
+the daemon's set of kinematic laws are all read from these two tables, so adding a law is
+one module plus one line here.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+from firmware_py.control.computed_torque import ComputedTorqueController, CtConfig
+from firmware_py.control.kanayama import Kanayama, KanayamaGains
+from firmware_py.control.laws import KinematicLaw, TorqueLaw
+from firmware_py.control.pd_torque import PdConfig, PdTorqueController
+from firmware_py.control.positioning_pd import PositioningPd, PositioningPdGains
+from firmware_py.control.rbf_torque import RbfConfig, RbfTorqueController
+from firmware_py.core.robot import RobotParams
+
+__all__ = ["KINEMATIC_LAWS", "TORQUE_LAWS", "LawContext", "LawEntry", "make_kinematic",
+           "make_torque"]
+
+
+@dataclass(frozen=True, slots=True)
+class LawContext:
+    """What a law may know besides its own settings."""
+
+    #: The parameters the controller believes (Bu for the RBF law).
+    nominal: RobotParams
+    #: The plant's true parameters: only the computed-torque oracle uses them (None: the
+    #: nominal ones, e.g. in the daemon, which knows no truth).
+    truth: RobotParams | None = None
+    #: The plant keeps the mass-centre offset terms (for the oracle's model).
+    offset_terms: bool = True
+
+
+@dataclass(frozen=True, slots=True)
+class LawEntry:
+    #: Key of the law's settings in a controller file.
+    section: str
+    #: The settings dataclass (its defaults are the law's defaults).
+    settings: type
+    #: ``make(settings, context)`` builds the law.
+    make: Callable[[Any, LawContext], Any]
+    #: One line for ``--help``.
+    summary: str
+
+
+KINEMATIC_LAWS: dict[str, LawEntry] = {
+    "kanayama": LawEntry("kanayama", KanayamaGains, lambda s, _c: Kanayama(s),
+                         "Kanayama's tracking law with reference feedforward"),
+    "positioning_pd": LawEntry("positioning_pd", PositioningPdGains,
+                               lambda s, _c: PositioningPd(s),
+                               "the paper's positioning PD, eq. (4)-(5)"),
+}
+
+TORQUE_LAWS: dict[str, LawEntry] = {
+    "rbf": LawEntry("rbf", RbfConfig, lambda s, c: RbfTorqueController(s, c.nominal),
+                    "adaptive RBF network, eq. (12)-(22)"),
+    "pd": LawEntry("pd", PdConfig, lambda s, _c: PdTorqueController(s),
+                   "stable reading of the paper's dynamic PD"),
+    "ct": LawEntry("ct", CtConfig,
+                   lambda s, c: ComputedTorqueController(s, c.truth or c.nominal,
+                                                         c.offset_terms),
+                   "computed torque with the true model (the oracle)"),
+}
+
+
+def make_kinematic(name: str, controller_cfg: Any) -> KinematicLaw:
+    """The kinematic law ``name`` with its settings from ``controller_cfg``."""
+    entry = KINEMATIC_LAWS[name]
+    return entry.make(getattr(controller_cfg, entry.section), None)
+
+
+def make_torque(name: str, controller_cfg: Any, context: LawContext) -> TorqueLaw:
+    """The torque law ``name`` with its settings from ``controller_cfg``."""
+    entry = TORQUE_LAWS[name]
+    return entry.make(getattr(controller_cfg, entry.section), context)

@@ -1,0 +1,84 @@
+"""`make bench`: what one control step costs, against baselines run in the same process.
+
+Prints microseconds per call (best of 5 repeats) and the ratio to the stable PD torque
+law's full stack step, so figures compare across machines.
+Run: ``python -m firmware_py.experiments.bench``.
+"""
+
+from __future__ import annotations
+
+import logging
+import tempfile
+import timeit
+from pathlib import Path
+
+from firmware_py.control.references import Reference, RefSample
+from firmware_py.control.stack import ControlStack
+from firmware_py.experiments.scenario import load_sim_scenario
+from hal.odrive import can_codec as codec
+from sim_target.physics.plant import Plant
+
+
+def _per_call_us(fn, n: int = 20000) -> float:
+    return min(timeit.repeat(fn, number=n, repeat=5)) / n * 1e6
+
+
+def _daemon_rows() -> list[tuple[str, float]]:
+    """A daemon cycle in-process (plant included, simulated clock, no sockets) and a
+    telemetry snapshot (build + JSON line), which runs in a cycle's slack."""
+    from firmware_py.daemon.clock import SimClock
+    from firmware_py.daemon.daemon_config import DaemonConfig
+    from firmware_py.daemon.loop import ControlDaemon, resolve_for_daemon
+    from firmware_py.daemon.telemetry import encode_line
+    from firmware_py.experiments.runner import make_inprocess
+
+    logging.getLogger("rbfbot").setLevel(logging.ERROR)  # the cold-start warning
+    with tempfile.TemporaryDirectory() as tmp:
+        cfg = DaemonConfig(scenario="lemniscate", transport="inprocess", bus="",
+                           rate_hz=1000.0, weights_dir=str(Path(tmp) / "w"),
+                           checkpoint_interval_s=0.0)
+        res = resolve_for_daemon(cfg)
+        _, drives = make_inprocess(res)
+        d = ControlDaemon(cfg, drives, res, SimClock(), lockstep=True, sockets=False,
+                          checkpoint_thread=False)
+        d.start()
+        for _ in range(4096):  # fill the statistics windows
+            d.cycle()
+        rows = [("daemon cycle, in-process (plant included)", _per_call_us(d.cycle, 2000)),
+                ("telemetry snapshot + JSON line", _per_call_us(
+                    lambda: encode_line(d.snapshot()), 500))]
+        d.shutdown()
+    return rows
+
+
+def main() -> int:
+    res = load_sim_scenario("lemniscate")
+    ref = Reference(res.scenario.reference)
+    rs = ref.sample(3.0, RefSample())
+    rows: list[tuple[str, float]] = []
+    for law in ("pd", "rbf", "ct"):
+        stack = ControlStack(res.with_laws(law).controller, res.nominal, res.true_robot)
+        state = {"k": 0}
+
+        def step(stack=stack, state=state) -> None:
+            state["k"] += 1
+            stack.step(1.0, 3.0, 0.5, 0.2, 0.1, rs, 1e-3)
+
+        rows.append((f"control step, {law} torque law (kanayama)", _per_call_us(step)))
+    plant = Plant(res.true_robot, res.scenario.plant)
+    rows.append(("plant step (RK4, 2 substeps)", _per_call_us(lambda: plant.step(0.1, 0.1, 1e-3))))
+    rows.append(("reference sample (lemniscate)", _per_call_us(lambda: ref.sample(3.0, rs))))
+    msg = codec.SetInputTorque(0.25)
+    rows.append(("CAN encode Set_Input_Torque", _per_call_us(lambda: codec.encode(1, msg))))
+    arb, data = codec.encode(1, codec.EncoderEstimates(1.5, 0.25))
+    rows.append(("CAN decode Encoder_Estimates", _per_call_us(lambda: codec.decode(arb, data))))
+    rows += _daemon_rows()
+    base = rows[0][1]
+    print(f"{'what':48s} {'us/call':>9s} {'x pd step':>10s}")
+    for name, us in rows:
+        print(f"{name:48s} {us:9.2f} {us / base:10.2f}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,191 @@
+"""`rbfbot paper`: every experiment of the paper's Section VI, one table, one summary.json.
+
+1. Set point from several start poses (Fig. 5-6), positioning PD + RBF.
+2. Lemniscate (Fig. 9-11): Kanayama + RBF; the paper's positioning PD + RBF beside it.
+3. Sinusoid with two pushes (Fig. 12-13): RBF against the stable dynamic PD baseline.
+4. Payload +60 % at mid-run, no retuning (the abstract's claim).
+5. Reboot (Fig. 14): a warm start from the first run's saved weights against a cold start.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import tempfile
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from rich.console import Console
+from rich.table import Table
+
+from firmware_py.experiments.metrics import rms_pos
+from firmware_py.experiments.runner import RunResult, run_scenario
+from firmware_py.experiments.scenario import load_sim_scenario
+from firmware_py.persistence import weights_file
+
+
+def _first_below(t: np.ndarray, err: np.ndarray, band: float) -> float | None:
+    idx = np.nonzero(err < band)[0]
+    return float(t[idx[0]]) if idx.size else None
+
+
+def exp_setpoint() -> tuple[dict[str, Any], list[RunResult]]:
+    res = load_sim_scenario("setpoint")
+    starts = (res.scenario.start, *res.scenario.alt_starts)
+    rows, runs = [], []
+    for st in starts:
+        r = run_scenario(res.with_start(st))
+        t, err = r.col("t_s"), np.hypot(r.col("ex_m"), r.col("ey_m"))
+        reach = _first_below(t, err, 0.05)
+        # e_theta while approaching: over the last second before entering 5 cm.
+        if reach is not None:
+            sel = (t > reach - 1.0) & (t < reach)
+            eth = float(np.abs(r.col("e_theta_rad")[sel]).max()) if sel.any() else 0.0
+        else:
+            eth = float("nan")
+        rows.append({"start_pose": list(st.pose), "time_to_5cm_s": reach,
+                     "final_err_m": r.summary["final_pos_err_m"],
+                     "final_abs_e_s_m": float(abs(r.col("e_s_m")[-1])),
+                     "max_abs_e_theta_last_s_before_5cm_rad": eth,
+                     "peak_torque_nm": r.summary["peak_torque_nm"]})
+        runs.append(r)
+    return {"runs": rows}, runs
+
+
+def exp_lemniscate() -> tuple[dict[str, Any], dict[str, RunResult]]:
+    res = load_sim_scenario("lemniscate")
+    runs = {
+        "rbf_kanayama": run_scenario(res, torque="rbf", kinematic="kanayama"),
+        "rbf_positioning_pd": run_scenario(res, torque="rbf", kinematic="positioning_pd"),
+        "pd_kanayama": run_scenario(res, torque="pd", kinematic="kanayama"),
+        "ct_kanayama": run_scenario(res, torque="ct", kinematic="kanayama"),
+    }
+    return {k: v.summary for k, v in runs.items()}, runs
+
+
+def exp_disturbance() -> tuple[dict[str, Any], dict[str, RunResult]]:
+    res = load_sim_scenario("sinusoid_push")
+    runs = {"rbf": run_scenario(res, torque="rbf"), "pd": run_scenario(res, torque="pd"),
+            "ct": run_scenario(res, torque="ct")}
+    lit = res.controller.pd
+    from dataclasses import replace
+
+    literal = replace(res, controller=replace(res.controller, pd=replace(lit, form="literal")))
+    runs["pd_literal"] = run_scenario(literal, torque="pd")
+    return {k: v.summary for k, v in runs.items()}, runs
+
+
+def exp_payload() -> tuple[dict[str, Any], dict[str, RunResult]]:
+    res = load_sim_scenario("payload")
+    runs = {"rbf": run_scenario(res, torque="rbf"), "pd": run_scenario(res, torque="pd")}
+    out = {k: v.summary for k, v in runs.items()}
+    for v in out.values():
+        p = v["payload"]
+        p["ratio_after_before"] = p["rms_after_m"] / p["rms_before_m"]
+    return out, runs
+
+
+def exp_reboot(folder: Path | None = None) -> tuple[dict[str, Any], dict[str, RunResult]]:
+    """Cold run -> save weights -> warm run from the file, on the same scenario."""
+    res = load_sim_scenario("lemniscate")
+    cold = run_scenario(res, torque="rbf")
+    with tempfile.TemporaryDirectory() as tmp:
+        path = Path(folder or tmp) / "weights.json"
+        weights_file.save(path, cold.weights())
+        loaded = weights_file.load(path)
+    warm = run_scenario(res, torque="rbf", initial_weights=loaded)
+    out: dict[str, Any] = {}
+    for name, r in (("cold", cold), ("warm", warm)):
+        t = r.col("t_s")
+        sel = t < 10.0
+        out[name] = {"rms_first_10s_m": rms_pos(r.col("ex_m")[sel], r.col("ey_m")[sel]),
+                     "rms_whole_run_m": r.summary["rms_pos_err_m"],
+                     "rms_vel_err_first_10s_m_s": float(math.sqrt(np.mean(
+                         (r.col("vd_m_s")[sel] - r.col("v_m_s")[sel]) ** 2))),
+                     "peak_torque_nm": r.summary["peak_torque_nm"]}
+    out["weights_loaded_exactly"] = bool(np.array_equal(loaded.weights, cold.stack.rbf.weights
+                                                        if cold.stack.rbf else None))
+    w, c = out["warm"], out["cold"]
+    out["warm_over_cold_first_10s"] = w["rms_first_10s_m"] / c["rms_first_10s_m"]
+    out["warm_over_cold_whole"] = w["rms_whole_run_m"] / c["rms_whole_run_m"]
+    return out, {"cold": cold, "warm": warm}
+
+
+def _fmt(x: Any, unit: str = "", scale: float = 1.0, nd: int = 2) -> str:
+    if x is None:
+        return "never"
+    if isinstance(x, float) and not math.isfinite(x):
+        return "diverged"
+    return f"{x * scale:.{nd}f}{unit}"
+
+
+def results_table(s: dict[str, Any]) -> Table:
+    t = Table(title="rbfbot paper: Section VI experiments (measured)", show_lines=False)
+    for col in ("experiment", "controller", "figure", "value", "bar"):
+        t.add_column(col)
+    for i, r in enumerate(s["setpoint"]["runs"]):
+        t.add_row("1 set point" if i == 0 else "", f"PD-pos + RBF from {r['start_pose']}",
+                  "time to < 5 cm / final error", f"{_fmt(r['time_to_5cm_s'], ' s', nd=1)} / "
+                  f"{_fmt(r['final_err_m'], ' mm', 1e3, 1)}", "< 30 s")
+    lem = s["lemniscate"]
+    for k, label in (("rbf_kanayama", "Kanayama + RBF"), ("rbf_positioning_pd", "PD-pos + RBF"),
+                     ("pd_kanayama", "Kanayama + PD"), ("ct_kanayama", "Kanayama + CT (exact)")):
+        v = lem[k]
+        t.add_row("2 lemniscate" if k == "rbf_kanayama" else "", label,
+                  "RMS pos err after 30 s / vel err v, w after 10 s / peak torque",
+                  f"{_fmt(v['rms_pos_err_after_settle_m'], ' mm', 1e3, 1)} / "
+                  f"{_fmt(v['rms_vel_err_m_s'], '', 1, 4)} m/s, "
+                  f"{_fmt(v['rms_angvel_err_rad_s'], '', 1, 4)} rad/s / "
+                  f"{_fmt(v['peak_torque_nm'], ' Nm')}",
+                  "< 20 mm / < 0.01, < 0.05 / <= 1 Nm" if k == "rbf_kanayama" else "")
+    dist = s["disturbance"]
+    for k, label in (("rbf", "Kanayama + RBF"), ("pd", "Kanayama + PD (stable)"),
+                     ("ct", "Kanayama + CT (exact)"), ("pd_literal", "PD as printed")):
+        v = dist[k]
+        rec = ", ".join(_fmt(d["recovery_s"], " s", nd=1) for d in v["disturbances"])
+        t.add_row("3 pushes" if k == "rbf" else "", label,
+                  "RMS pos err / peak torque / recovery to 5 cm",
+                  f"{_fmt(v['rms_pos_err_m'], ' mm', 1e3, 1)} / {_fmt(v['peak_torque_nm'], ' Nm')}"
+                  f" / {rec}", "RBF <= 0.5 x PD, lower peak, < 10 s" if k == "rbf" else "")
+    pay = s["payload"]
+    for k in ("rbf", "pd"):
+        p = pay[k]["payload"]
+        t.add_row("4 payload +60 %" if k == "rbf" else "", k.upper(),
+                  "RMS before / after the change (ratio)",
+                  f"{_fmt(p['rms_before_m'], ' mm', 1e3, 2)} / "
+                  f"{_fmt(p['rms_after_m'], ' mm', 1e3, 2)}"
+                  f" ({p['ratio_after_before']:.2f})", "< 2 x" if k == "rbf" else "")
+    rb = s["reboot"]
+    for k in ("cold", "warm"):
+        t.add_row("5 reboot" if k == "cold" else "", f"RBF {k} start",
+                  "RMS first 10 s / whole run",
+                  f"{_fmt(rb[k]['rms_first_10s_m'], ' mm', 1e3, 1)} / "
+                  f"{_fmt(rb[k]['rms_whole_run_m'], ' mm', 1e3, 1)}",
+                  "warm <= 1.2 x cold" if k == "warm" else "")
+    return t
+
+
+def run_paper(out_dir: Path, plot: bool = True, console: Console | None = None) -> dict[str, Any]:
+    console = console or Console()
+    out_dir.mkdir(parents=True, exist_ok=True)
+    summary: dict[str, Any] = {}
+    runs: dict[str, Any] = {}
+    for name, fn in (("setpoint", exp_setpoint), ("lemniscate", exp_lemniscate),
+                     ("disturbance", exp_disturbance), ("payload", exp_payload),
+                     ("reboot", exp_reboot)):
+        with console.status(f"running {name} ..."):
+            summary[name], runs[name] = fn()
+        console.log(f"{name} done")
+    (out_dir / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+    console.print(results_table(summary))
+    if plot:
+        try:
+            from firmware_py.experiments import plots
+        except ImportError as exc:  # matplotlib is the optional extra `plot`
+            console.print(f"[yellow]no figures: {exc} (pip install 'rbfbot[plot]')[/]")
+        else:
+            for p in plots.paper_figures(runs, out_dir):
+                console.print(f"figure: {p}")
+    console.print(f"summary: {out_dir / 'summary.json'}")
+    return summary

@@ -1,0 +1,210 @@
+"""Scenario runner: the control loop in lockstep with a plant, through a WheelDrives backend.
+
+Each period k (t = k dt): read (``drives.poll``) -> odometry -> reference -> control step ->
+write (``send_torques``) -> ``sync`` (the plant advances dt). Deterministic: the same
+scenario gives the same numbers, bit for bit, on the in-process backend.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from firmware_py.control.cycle import ControlCycle
+from firmware_py.control.stack import ControlStack
+from firmware_py.daemon.clock import MonotonicClock
+from firmware_py.daemon.scheduler import FixedRateScheduler
+from firmware_py.experiments.metrics import summarise
+from firmware_py.experiments.scenario import SimScenario
+from firmware_py.persistence import weights_file
+from hal.inprocess import InProcessDrives
+from hal.interface import WheelDrives
+from sim_target.physics.plant import Plant
+
+#: Time-series columns, with units in the names.
+COLUMNS = ("t_s", "x_m", "y_m", "theta_rad", "x_ref_m", "y_ref_m", "ex_m", "ey_m",
+           "v_m_s", "w_rad_s", "vd_m_s", "wd_rad_s", "tau_r_nm", "tau_l_nm", "e_s_m",
+           "e_theta_rad", "weight_norm", "x_true_m", "y_true_m", "theta_true_rad")
+TRUTH_COLUMNS = ("x_true_m", "y_true_m", "theta_true_rad")
+
+
+@dataclass
+class RunResult:
+    resolved: SimScenario
+    torque_law: str
+    data: np.ndarray  # (steps, len(COLUMNS)), full rate
+    summary: dict[str, Any]
+    stack: ControlStack
+    has_truth: bool
+    wall_s: float
+
+    def col(self, name: str) -> np.ndarray:
+        return self.data[:, COLUMNS.index(name)]
+
+    def columns(self) -> dict[str, np.ndarray]:
+        names = COLUMNS if self.has_truth else tuple(c for c in COLUMNS if c not in TRUTH_COLUMNS)
+        return {c: self.col(c) for c in names}
+
+    def weights(self, meta: dict[str, str] | None = None) -> weights_file.RbfWeights:
+        rbf, shape = self.stack.rbf, self.resolved.network_shape()
+        if rbf is None or shape is None:
+            raise ValueError("this run has no RBF network")
+        return shape.record(rbf.weights, rbf.update_count,
+                            meta=meta or {"scenario": self.resolved.scenario.name})
+
+    def write(self, out_dir: Path, fmt: str = "csv") -> Path:
+        """Decimated time series (CSV with units in the header) and summary.json."""
+        out_dir.mkdir(parents=True, exist_ok=True)
+        cols = self.columns()
+        dec = self.resolved.scenario.output_decimation
+        names = list(cols)
+        arr = np.column_stack([cols[c][::dec] for c in names])
+        if fmt == "parquet":
+            import pyarrow as pa  # optional
+            import pyarrow.parquet as pq
+
+            path = out_dir / "timeseries.parquet"
+            pq.write_table(pa.table({c: arr[:, i] for i, c in enumerate(names)}), path)
+        else:
+            path = out_dir / "timeseries.csv"
+            np.savetxt(path, arr, delimiter=",", header=",".join(names), comments="",
+                       fmt="%.9g")
+        (out_dir / "summary.json").write_text(json.dumps(self.summary, indent=2) + "\n")
+        return path
+
+
+def make_inprocess(res: SimScenario) -> tuple[Plant, InProcessDrives]:
+    plant = res.plant.make_plant()
+    return plant, InProcessDrives(plant, res.period_s)
+
+
+def run_loop(res: SimScenario, drives: WheelDrives, stack: ControlStack,
+             truth: Callable[[], tuple[float, float, float]] | None = None,
+             on_step: Callable[[int], None] | None = None, realtime: bool = False,
+             timing: dict[str, Any] | None = None) -> np.ndarray:
+    """The fixed-period loop; returns the full-rate record.
+
+    Lockstep (default): time is k dt, each cycle waits for the feedback of the previous
+    sync and the control step gets the nominal dt. Real time: the daemon's
+    :class:`~firmware_py.daemon.scheduler.FixedRateScheduler` on the monotonic clock
+    (absolute deadlines, an overrun counted and its missed deadlines skipped, phase kept),
+    feedback polled without blocking, and the control step gets the measured period;
+    ``timing`` receives the scheduler's counts and period statistics.
+    """
+    sc = res.scenario
+    dt = res.period_s
+    n = int(round(sc.duration_s / dt))
+    rec = np.full((n, len(COLUMNS)), np.nan)
+    cycle = ControlCycle(stack, sc.start.pose_rad, sc.reference)
+    odo, rs = cycle.odo, cycle.rs
+    kin = stack.kinematic
+    rbf = stack.rbf
+    fb = drives.state.feedback
+    sched = FixedRateScheduler(dt, MonotonicClock(0.0), max(16, n)) if realtime else None
+    t0 = time.monotonic()
+    k = 0
+    while k < n:
+        if sched is not None:
+            info = sched.wait_next()
+            k = info.k
+            if k >= n:
+                break
+            t = info.now_s - sched.t0_s
+            step_dt = info.measured_period_s
+            drives.poll(t)
+        else:
+            t = k * dt
+            step_dt = dt
+            drives.wait_feedback(t, k, 1.0)
+        cycle.observe(fb, t)
+        o = cycle.act(step_dt)
+        drives.send_torques(o.tau_r, o.tau_l)
+        row = rec[k]
+        row[0:14] = (t, odo.x, odo.y, odo.theta, rs.x, rs.y, rs.x - odo.x, rs.y - odo.y,
+                     odo.v, odo.w, o.vd, o.wd, o.tau_r, o.tau_l)
+        row[14], row[15] = kin.tracking_errors()
+        row[16] = rbf.weight_norm if rbf is not None else 0.0
+        if truth is not None:
+            row[17:20] = truth()
+        if sched is None:
+            drives.sync(k)
+        if on_step is not None:
+            on_step(k)
+        k += 1
+    if timing is not None:
+        timing["wall_s"] = time.monotonic() - t0
+        if sched is not None:
+            st = sched.stats
+            timing["overruns"] = st.overruns
+            timing["missed"] = st.missed
+            timing["period_ms"] = {key: v * 1e3 for key, v in st.period.summary().items()}
+    if realtime:  # rows of skipped cycles stay NaN: drop them
+        rec = rec[~np.isnan(rec[:, 0])]
+    return rec
+
+
+def run_scenario(res: SimScenario, torque: str | None = None, kinematic: str | None = None,
+                 initial_weights: weights_file.RbfWeights | None = None,
+                 drives: WheelDrives | None = None, realtime: bool = False,
+                 force_weights: bool = False) -> RunResult:
+    """Run one scenario; in-process unless a connected, armed ``drives`` is given.
+
+    ``initial_weights`` must fit the network (:func:`~firmware_py.persistence.weights_file.
+    check_fits`; ``force_weights`` accepts another robot's fingerprint).
+
+    Raises:
+        WeightsMismatch: the initial weights do not fit.
+        ValueError: initial weights given but the torque law has no RBF network.
+    """
+    res = res.with_laws(torque, kinematic)
+    stack = ControlStack(res.controller, res.nominal, res.true_robot,
+                         res.plant.config.plant.offset_terms)
+    if initial_weights is not None:
+        shape = res.network_shape()
+        if stack.rbf is None or shape is None:
+            raise ValueError("initial weights given but the torque law is not rbf")
+        weights_file.check_fits(initial_weights, shape, source=initial_weights.meta.get(
+            "source", "initial weights"), force=force_weights)
+        stack.rbf.load_weights(np.array(initial_weights.weights), initial_weights.update_count)
+    truth = None
+    if drives is None:
+        plant, drives = make_inprocess(res)
+        drives.connect(1.0)
+        drives.arm(1.0)
+
+        def truth() -> tuple[float, float, float]:
+            return plant.pose
+
+    t0 = time.perf_counter()
+    timing: dict[str, Any] = {}
+    rec = run_loop(res, drives, stack, truth, realtime=realtime, timing=timing)
+    wall = time.perf_counter() - t0
+    has_truth = truth is not None
+    names = COLUMNS if has_truth else tuple(c for c in COLUMNS if c not in TRUTH_COLUMNS)
+    cols = {c: rec[:, COLUMNS.index(c)] for c in names}
+    summary = summarise(cols, res.scenario.metrics, res.plant.config.events,
+                        res.scenario.duration_s)
+    summary = {"scenario": res.scenario.name, "torque_law": res.controller.torque,
+               "kinematic_law": res.controller.kinematic,
+               "control_rate_hz": res.scenario.control_rate_hz,
+               "duration_s": res.scenario.duration_s, "warm_start": initial_weights is not None,
+               "realtime": realtime, "overruns": int(timing.get("overruns", 0)),
+               "drive_stats": drives.state.stats.as_dict(),
+               **summary, "wall_s": wall,
+               "step_cost_us": wall / max(1, rec.shape[0]) * 1e6}
+    if realtime:
+        summary["missed_cycles"] = int(timing.get("missed", 0))
+        summary["period_ms"] = timing.get("period_ms")
+    if stack.rbf is not None:
+        summary["final_weight_norm"] = stack.rbf.weight_norm
+        summary["update_count"] = stack.rbf.update_count
+    if not math.isfinite(summary["rms_pos_err_m"]):
+        summary["diverged"] = True
+    return RunResult(res, res.controller.torque, rec, summary, stack, has_truth, wall)

@@ -1,0 +1,118 @@
+"""Scenario files (config/scenario/*.yaml), the controller's side: what to follow, with
+which controller, believing which robot, at which rate, from which start.
+
+The plant's side of the same file (true robot, plant options, encoder, events) is read by
+:mod:`sim_target.physics.spec`; :data:`PLANT_KEYS` are skipped here (see
+:mod:`firmware_py.core.scenario_base`). The daemon reads scenarios through this module
+only, so it never loads the simulator.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+
+from firmware_py.control.references import ReferenceSpec
+from firmware_py.control.registry import KINEMATIC_LAWS, TORQUE_LAWS
+from firmware_py.control.stack import ControllerConfig
+from firmware_py.core import config as cfgmod
+from firmware_py.core.config import build, choice, read_yaml, rng, to_dict
+from firmware_py.core.robot import RobotParams, load_robot
+from firmware_py.core.scenario_base import ScenarioBase, StartSpec
+from firmware_py.persistence.weights_file import NetworkShape
+
+__all__ = ["PLANT_KEYS", "MetricsSpec", "Resolved", "ScenarioConfig", "StartSpec",
+           "load_controller", "load_robot", "load_scenario"]
+
+#: Top-level keys of a scenario file that belong to the plant's side.
+PLANT_KEYS = frozenset({"true_robot", "plant", "encoder", "events"})
+
+
+@dataclass(frozen=True, slots=True)
+class MetricsSpec:
+    #: Windows [t0, t1) in s over which RMS figures are also reported.
+    windows_s: tuple[tuple[float, float], ...] = ()
+    #: Tracking figures "after settling" start here (s).
+    settle_s: float = field(default=30.0, metadata=rng(0.0, 1e6))
+    #: Velocity-error figures start here (s).
+    vel_settle_s: float = field(default=10.0, metadata=rng(0.0, 1e6))
+    #: A disturbance is recovered from once the position error is back inside this band.
+    recovery_band_m: float = field(default=0.05, metadata=rng(0.0, 100.0, lo_open=True))
+    #: ... and stays inside for this long (s).
+    recovery_hold_s: float = field(default=1.0, metadata=rng(0.0, 100.0))
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class ScenarioConfig(ScenarioBase):
+    """The controller's view of a scenario file (the shared keys in :class:`ScenarioBase`)."""
+
+    reference: ReferenceSpec
+    controller: str = "default"
+    #: Override of the controller file's kinematic law; empty = keep it.
+    kinematic: str = field(default="", metadata=choice("", *KINEMATIC_LAWS))
+    #: Override of the controller file's torque law; empty = keep it.
+    torque: str = field(default="", metadata=choice("", *TORQUE_LAWS))
+    #: Further start poses for multi-start experiments (the set-point test, Fig. 5).
+    alt_starts: tuple[StartSpec, ...] = ()
+    metrics: MetricsSpec = MetricsSpec()
+    #: Every n-th control step goes to the written time series (metrics use all steps).
+    output_decimation: int = field(default=10, metadata=rng(1, 100000))
+
+
+@dataclass(frozen=True, slots=True)
+class Resolved:
+    """A scenario's controller side with its robot and controller files loaded."""
+
+    scenario: ScenarioConfig
+    nominal: RobotParams
+    controller: ControllerConfig
+    source: str
+
+    @property
+    def period_s(self) -> float:
+        return 1.0 / self.scenario.control_rate_hz
+
+    def with_start(self, start: StartSpec) -> Resolved:
+        return replace(self, scenario=replace(self.scenario, start=start))
+
+    def with_rate(self, rate_hz: float) -> Resolved:
+        """The same scenario at control rate ``rate_hz`` [Hz] (one plant step per period)."""
+        if rate_hz == self.scenario.control_rate_hz:
+            return self
+        return replace(self, scenario=replace(self.scenario, control_rate_hz=float(rate_hz)))
+
+    def with_laws(self, torque: str | None = None, kinematic: str | None = None) -> Resolved:
+        c = self.controller
+        c = replace(c, torque=torque or c.torque, kinematic=kinematic or c.kinematic)
+        return replace(self, controller=c)
+
+    def fingerprint(self) -> str:
+        """Hash of what the learnt weights depend on: nominal robot and RBF network."""
+        doc = {"robot": to_dict(self.nominal), "rbf": to_dict(self.controller.rbf),
+               "rate_hz": self.scenario.control_rate_hz}
+        blob = json.dumps(doc, sort_keys=True, separators=(",", ":")).encode()
+        return hashlib.sha256(blob).hexdigest()[:16]
+
+    def network_shape(self) -> NetworkShape | None:
+        """What learnt weights must fit (None when the torque law has no RBF network)."""
+        if self.controller.torque != "rbf":
+            return None
+        rbf = self.controller.rbf
+        return NetworkShape(centres=rbf.centres, widths=rbf.widths, n_outputs=2,
+                            fingerprint=self.fingerprint())
+
+
+def load_controller(name_or_path: str) -> ControllerConfig:
+    return cfgmod.load(ControllerConfig, cfgmod.resolve(name_or_path, "controller"))
+
+
+def load_scenario(name_or_path: str) -> Resolved:
+    """The controller's side of a scenario (a name in ``scenario/`` or a path)."""
+    path = cfgmod.resolve(name_or_path, "scenario")
+    sc = build(ScenarioConfig, read_yaml(path), str(path), ignore=PLANT_KEYS)
+    nominal = load_robot(sc.robot)
+    ctrl = load_controller(sc.controller)
+    ctrl = replace(ctrl, torque=sc.torque or ctrl.torque, kinematic=sc.kinematic or ctrl.kinematic)
+    return Resolved(sc, nominal, ctrl, str(Path(path)))

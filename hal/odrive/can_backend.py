@@ -1,0 +1,232 @@
+"""ODrive CAN Simple backend on python-can (any interface python-can supports).
+
+The bus is opened as ``can.Bus(interface=spec.interface, channel=spec.channel,
+bitrate=spec.bitrate, **spec.options)``; nothing interface-specific lives here. Every byte goes
+through :mod:`hal.odrive.can_codec`. There are no threads and no ``can.Notifier``: frames are
+read with ``bus.recv(timeout)`` from the calling thread only, so processing order is the bus
+order and a lockstep run is deterministic.
+
+Wire conventions (drive ``i`` = node ``config.node_ids[i]``; 0 right, 1 left):
+
+* connect: waits for a Heartbeat (cmd 0x01) from both nodes. Real time: nothing is sent.
+  Lockstep: the SIL's cyclic heartbeat runs on simulated time, which stands still before the
+  first SYNC, so the wait loops of connect and arm send RTR heartbeat requests (ID
+  ``node << 5 | 0x01``, DLC 0, node right then left) at most every 20 ms; the SIL target
+  answers each with a Heartbeat. They are never sent by the running loop.
+* arm, per node (right, then left): Set_Controller_Mode(TORQUE=1, PASSTHROUGH=1),
+  Clear_Errors(identify=0, DLC 1), Set_Axis_State(CLOSED_LOOP_CONTROL=8); then waits for a
+  heartbeat received after those frames reporting state 8.
+* each cycle: Set_Input_Torque to node right, then left (the watchdog feed); in lockstep then
+  SYNC (ID 0x080, u32 seq LE, DLC 4). The SIL target answers SYNC by advancing one period and
+  sending Get_Encoder_Estimates of both axes; :meth:`wait_feedback` waits for both.
+  Cycle 0 (the first wait_feedback, before any SYNC) sends one RTR Get_Encoder_Estimates
+  per node (right, then left) and waits for the answers: the initial encoder values.
+* feedback: Get_Encoder_Estimates (cmd 0x09) frames update the wheels; Heartbeats update
+  state/errors. Apart from that single lockstep cycle-0 request, poll/wait_feedback/sync
+  never send requests (RTR), so reading feedback cannot keep a watchdog fed (and the SIL
+  target does not feed its watchdog on requests at all). Real time: nothing, ever.
+* disarm: Set_Input_Torque(0) to both, then Set_Axis_State(IDLE=1) to both. estop: Estop.
+
+Received frames that fail to decode (:class:`~hal.odrive.can_codec.FrameError`: wrong DLC,
+unknown cmd, NaN/inf floats...) count in ``stats.malformed`` (by reason in
+:attr:`OdriveCanDrives.malformed_reasons`); valid frames that are not for us (other nodes,
+extended IDs, SYNC, commands from other hosts) count in ``stats.dropped``; error frames
+count in ``stats.bus_errors``. None of them raises.
+
+``can.CanError`` on send or receive counts in ``stats.bus_errors``; ``send_torques`` raises
+:class:`~hal.errors.BusError` after ``bus_error_limit`` (default 5) consecutive failures.
+
+Optional log: ``log_path`` opens ``can.Logger(log_path)`` (format by suffix: ``.asc`` Vector
+ASC, ``.log`` candump; python-can's other formats work too) and records every frame sent
+(``is_rx=False``) and received (``is_rx=True``), stamped with the loop clock ``now_s`` (the
+``now_s`` of the latest poll/wait_feedback, 0.0 before), never with the wall clock.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import math
+import os
+import time
+from collections import Counter
+from typing import Final
+
+import can
+
+from hal.bus_config import BusConfig
+from hal.errors import BusError
+from hal.odrive import can_codec as codec
+from hal.odrive.backend_base import DEFAULT_BUS_ERROR_LIMIT, OdriveDrives
+
+__all__ = ["STATUS_REQUEST_INTERVAL_S", "OdriveCanDrives"]
+
+#: Pause after a failed receive before the caller retries, s (avoids a busy loop).
+_RX_ERROR_BACKOFF_S: Final = 0.001
+STATUS_REQUEST_INTERVAL_S: Final = 0.02
+"""Lockstep connect/arm: least time between two rounds of RTR heartbeat requests, s."""
+
+
+class OdriveCanDrives(OdriveDrives):
+    """Two ODrive axes over CAN Simple.
+
+    Args:
+        config: Bus configuration (``config.can`` says how to open the bus; node IDs,
+            directions and lockstep from the top level).
+        period_s: Nominal control period, s.
+        channel: Overrides ``config.can.channel`` (e.g. the URL of a RemoteBusServer).
+        log_path: Optional CAN log file (``.asc`` or candump ``.log``).
+        bus_error_limit: Consecutive CAN failures before ``send_torques`` raises BusError.
+
+    Raises:
+        BusError: the bus (or the log file) cannot be opened.
+    """
+
+    def __init__(self, config: BusConfig, period_s: float, *, channel: str | None = None,
+                 log_path: str | os.PathLike[str] | None = None,
+                 bus_error_limit: int = DEFAULT_BUS_ERROR_LIMIT) -> None:
+        super().__init__(config.node_ids, config.directions, period_s=period_s,
+                         lockstep=config.lockstep, bus_error_limit=bus_error_limit)
+        spec = config.can
+        self.channel = channel if channel is not None else spec.channel
+        #: Malformed received frames by :class:`~hal.odrive.can_codec.FrameError` reason.
+        self.malformed_reasons: Counter[str] = Counter()
+        self._last_status_request = -math.inf
+        self._sync_sent = False
+        self._asked_initial_feedback = False
+        self._log: can.Listener | None = None
+        if log_path is not None:
+            try:
+                self._log = can.Logger(os.fspath(log_path))
+            except (OSError, ValueError) as exc:
+                raise BusError(f"cannot open CAN log {os.fspath(log_path)!r}: {exc}") from exc
+        try:
+            self.bus: can.BusABC = can.Bus(interface=spec.interface, channel=self.channel,
+                                           bitrate=spec.bitrate, **spec.options)
+        except Exception as exc:  # python-can raises interface-specific types
+            if self._log is not None:
+                self._log.stop()
+            raise BusError(f"cannot open CAN bus {spec.interface}:{self.channel}: {exc}") from exc
+
+    # ------------------------------------------------------------------ frames out
+
+    def _send(self, frame: tuple[int, bytes], remote: bool = False) -> None:
+        arb_id, data = frame
+        msg = can.Message(arbitration_id=arb_id, data=data, is_extended_id=False,
+                          is_remote_frame=remote, dlc=len(data), timestamp=self._now_s,
+                          is_rx=False)
+        try:
+            self.bus.send(msg)
+        except Exception as exc:  # can.CanError, or an interface's own (OSError, websocket)
+            self._tx_failed(exc)
+            return
+        self._tx_ok()
+        if self._log is not None:
+            self._log.on_message_received(msg)
+
+    def _node_send(self, i: int, msg: codec.CanMessage) -> None:
+        self._send(codec.encode(self.node_ids[i], msg))
+
+    def _tx_controller_mode(self, i: int, control_mode: int, input_mode: int) -> None:
+        self._node_send(i, codec.SetControllerMode(int(control_mode), int(input_mode)))
+
+    def _tx_clear_errors(self, i: int) -> None:
+        self._node_send(i, codec.ClearErrors(0))
+
+    def _tx_state(self, i: int, state: int) -> None:
+        self._node_send(i, codec.SetAxisState(int(state)))
+
+    def _tx_torque(self, i: int, torque_nm: float) -> None:
+        self._node_send(i, codec.SetInputTorque(torque_nm))
+
+    def _tx_estop(self, i: int) -> None:
+        self._node_send(i, codec.Estop())
+
+    def _tx_sync(self, seq: int) -> None:
+        self._sync_sent = True
+        self._send(codec.encode_sync(seq))
+
+    def _request_feedback(self) -> bool:
+        """Lockstep only, once, in the first :meth:`wait_feedback` before any SYNC: the SIL
+        sends encoder estimates only after a SYNC, so cycle 0 asks for them with RTR
+        Get_Encoder_Estimates requests (node right, then left) and waits for both, instead of
+        running on the 0.0 defaults. Never again afterwards, and never with real drives."""
+        if not self.lockstep or self._sync_sent or self._asked_initial_feedback:
+            return False
+        self._asked_initial_feedback = True
+        for i in (0, 1):
+            self._send(codec.encode_request(self.node_ids[i], codec.Cmd.GET_ENCODER_ESTIMATES),
+                       remote=True)
+        return True
+
+    def _request_status(self) -> None:
+        """Lockstep only: simulated time (and so the cyclic heartbeat) stands still until the
+        first SYNC, so connect/arm ask for heartbeats with RTR requests instead, at most once
+        per :data:`STATUS_REQUEST_INTERVAL_S`. Only connect/arm call this, never the running
+        loop; the SIL target does not feed its watchdog on requests. With real drives (no
+        lockstep) the cyclic heartbeats are enough and nothing is sent."""
+        if not self.lockstep:
+            return
+        now = time.monotonic()
+        if now - self._last_status_request < STATUS_REQUEST_INTERVAL_S:
+            return
+        self._last_status_request = now
+        for i in (0, 1):
+            self._send(codec.encode_request(self.node_ids[i], codec.Cmd.HEARTBEAT), remote=True)
+
+    # ------------------------------------------------------------------ frames in
+
+    def _rx_once(self, timeout_s: float) -> bool:
+        try:
+            msg = self.bus.recv(timeout_s)
+        except Exception as exc:  # can.CanError, or an interface's own (OSError, websocket)
+            self._rx_failed(exc)
+            if timeout_s > 0.0:
+                time.sleep(min(timeout_s, _RX_ERROR_BACKOFF_S))
+            return False
+        self._rx_ok()
+        if msg is None:
+            return False
+        if self._log is not None:
+            msg.timestamp = self._now_s
+            msg.is_rx = True
+            msg.channel = None  # as on the frames we send: one bus per log
+            self._log.on_message_received(msg)
+        self._handle(msg)
+        return True
+
+    def _handle(self, msg: can.Message) -> None:
+        stats = self.state.stats
+        if msg.is_error_frame:
+            stats.bus_errors += 1
+            return
+        if msg.is_extended_id or msg.is_fd:
+            stats.dropped += 1
+            return
+        try:
+            node_id, m = codec.decode(msg.arbitration_id, msg.data, msg.is_remote_frame)
+        except codec.FrameError as exc:
+            stats.malformed += 1
+            self.malformed_reasons[exc.reason] += 1
+            return
+        i = self._index_of(node_id)
+        if i is None:
+            stats.dropped += 1
+        elif type(m) is codec.EncoderEstimates:
+            stats.received += 1
+            self._on_encoder(i, m.pos_turns, m.vel_turns_s, self._now_s)
+        elif type(m) is codec.Heartbeat:
+            stats.received += 1
+            self._on_heartbeat(i, m.axis_error, m.axis_state, self._now_s)
+        else:
+            stats.dropped += 1
+
+    def _close_transport(self) -> None:
+        try:
+            self.bus.shutdown()
+        except Exception as exc:  # a transport already gone must not fail the exit path
+            self._tx_failed(exc)
+            with contextlib.suppress(Exception):  # mark it shut down (no retry in __del__)
+                can.BusABC.shutdown(self.bus)
+        finally:
+            if self._log is not None:
+                self._log.stop()
