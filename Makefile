@@ -1,4 +1,6 @@
-# Two commands set everything up: `make demo` and `make test`.
+# Two commands set everything up: `make demo` and `make test`. Both install the package
+# (editable, with the dev and plot extras) into .venv; `rbfbot` is then .venv/bin/rbfbot
+# (`source .venv/bin/activate` puts it on PATH).
 PYTHON ?= python3
 VENV   := .venv
 BIN    := $(VENV)/bin
@@ -17,6 +19,7 @@ demo: $(STAMP)
 
 test: $(STAMP)
 	$(BIN)/ruff check .
+	$(BIN)/lint-imports --no-cache
 	$(BIN)/python -m pytest -q
 
 bench: $(STAMP)

@@ -19,3 +19,18 @@ def short_dir() -> Iterator[Path]:
         yield d
     finally:
         shutil.rmtree(d, ignore_errors=True)
+
+
+_FOLDER_DOC = {
+    "unit": "one module or class, in-process",
+    "integration": "several parts together: buses, ptys, child processes, the daemon",
+    "paper": "the paper's experiments and their bars",
+}
+
+
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    """Tests live in tests/unit, tests/integration or tests/paper (see ``_FOLDER_DOC``);
+    the paper experiments are slow by nature, so that folder is marked ``slow``."""
+    for item in items:
+        if "paper" in Path(str(item.fspath)).parts:
+            item.add_marker(pytest.mark.slow)

@@ -281,10 +281,10 @@ class ControlDaemon:
         self._laws: dict[str, KinematicLaw] = {
             name: make_kinematic(name, ctrl) for name in KINEMATIC_LAWS}
         self._laws[ctrl.kinematic] = self.stack.kinematic
-        self.cycle = ControlCycle(self.stack, res.scenario.start.pose_rad,
+        self.control = ControlCycle(self.stack, res.scenario.start.pose_rad,
                                   res.scenario.reference)
-        self.odo = self.cycle.odo
-        self.rs = self.cycle.rs
+        self.odo = self.control.odo
+        self.rs = self.control.rs
         self.shape = res.network_shape()
         self.sched = FixedRateScheduler(self.period_s, self.clock, cfg.stats_window)
         self.supervisor = SafetySupervisor(cfg.safety)
@@ -342,7 +342,7 @@ class ControlDaemon:
         self.law = name
 
     def _set_reference(self, spec: ReferenceSpec, law: str, mode: str, target: str) -> None:
-        self.cycle.set_reference(spec, self.t_ctrl)
+        self.control.set_reference(spec, self.t_ctrl)
         self.mode, self.target = mode, target
         self._use_law(law)
 
@@ -576,7 +576,7 @@ class ControlDaemon:
         if self._stop_requests and not sup.stop_requested:
             sup.request_stop(now, self.stop_reason)
         fb = drives.state.feedback
-        self.cycle.observe(fb, self.t_ctrl)
+        self.control.observe(fb, self.t_ctrl)
         # --- update
         self._figures.consecutive_overruns = self.sched.stats.consecutive_overruns
         self._figures.last_tau_nm = self.tau
@@ -589,7 +589,7 @@ class ControlDaemon:
                     self.feedback_age_max_s[i] = age
         o = self.stack.out
         if allowed:
-            o = self.cycle.act(dt)
+            o = self.control.act(dt)
             sup.check_output(now, o.tau_r, o.tau_l, o.ok)
         tau_r, tau_l = sup.gate(o.tau_r, o.tau_l)
         # --- write (every cycle: the command path feeds the drives' watchdogs)

@@ -25,11 +25,11 @@ import can
 import pytest
 from rig_common import no_leftovers, stop_thread  # noqa: F401 (autouse fixture)
 
-from hal.odrive import can_codec as codec
 from hal.bus_config import BusConfig, CanSpec
 from hal.can_remote_server import RemoteBusServer, RemoteServerError, port_is_free
 from hal.errors import BusError, DriveArmError, DriveConnectError
 from hal.factory import open_drives
+from hal.odrive import can_codec as codec
 from hal.odrive.backend_base import DEFAULT_BUS_ERROR_LIMIT
 from hal.odrive.can_backend import OdriveCanDrives
 

@@ -10,9 +10,9 @@ import pytest
 
 pytest.importorskip("matplotlib")
 
-from firmware_py import plots  # noqa: E402
+from firmware_py.experiments import plots  # noqa: E402
 from firmware_py.experiments.runner import run_scenario  # noqa: E402
-from firmware_py.scenario.spec import load_scenario  # noqa: E402
+from firmware_py.experiments.scenario import load_sim_scenario  # noqa: E402
 
 
 def _png_size(path: Path) -> tuple[int, int]:
@@ -23,7 +23,7 @@ def _png_size(path: Path) -> tuple[int, int]:
 
 @pytest.mark.parametrize("realtime", [False, True])
 def test_overview_figure(tmp_path: Path, realtime: bool) -> None:
-    res = load_scenario("lemniscate_short")
+    res = load_sim_scenario("lemniscate_short")
     res = dataclasses.replace(res, scenario=dataclasses.replace(res.scenario, duration_s=2.0))
     r = run_scenario(res)
     r.summary["realtime"] = realtime  # a real-time run adds the panel of measured periods

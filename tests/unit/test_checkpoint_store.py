@@ -18,16 +18,29 @@ import numpy as np
 import pytest
 from rich.console import Console
 
+from firmware_py.cli.weights import add_weights_subparser, run_weights
 from firmware_py.persistence import checkpoint_store as cs
 from firmware_py.persistence import weights_file as wf
-from firmware_py.persistence.checkpoint_store import CheckpointStore, generation_of
-from firmware_py.cli.weights import add_weights_subparser, run_weights
-from firmware_py.persistence.weights_file import RbfWeights
+from firmware_py.persistence.checkpoint_store import CheckpointStore, generation_of, inspect_file
+from firmware_py.persistence.weights_file import NetworkShape, RbfWeights
 
 CENTRES = np.linspace(-1.0, 1.0, 12).reshape(6, 2)
 WIDTHS = np.array([0.5, 0.75])
 FP = "fingerprint-of-robot-and-controller"
-FIT = {"units": 6, "inputs": 2, "outputs": 2, "centres": CENTRES, "widths": WIDTHS}
+
+
+def network(fingerprint: str = FP, centres: np.ndarray = CENTRES) -> NetworkShape:
+    """The controller's network: 6 units x 2 inputs -> 2 outputs."""
+    return NetworkShape(
+        centres=tuple(tuple(row) for row in centres.tolist()),
+        widths=tuple(WIDTHS.tolist()),
+        n_outputs=2,
+        fingerprint=fingerprint,
+    )
+
+
+#: The network every generation saved by ``make_weights()`` fits (same fingerprint too).
+SHAPE = network()
 
 
 def make_weights(seed: int, fingerprint: str = FP, outputs: int = 2) -> RbfWeights:
@@ -86,7 +99,7 @@ def test_pruning_never_deletes_rejected_files_and_moves_old_damage_aside(tmp_pat
     old = store.path_for(2)
     corrupt_checksum(old)
     damaged = old.read_bytes()
-    result = store.load_newest(**FIT, fingerprint=FP)
+    result = store.load_newest(SHAPE)
     assert result is not None and result[1].name == "weights-00000003.json"
     for i in range(4, 10):
         store.save(make_weights(i))
@@ -116,7 +129,7 @@ def test_corrupt_newest_is_moved_aside_and_previous_loaded(tmp_path: Path) -> No
     corrupt_checksum(newest)
     damaged = newest.read_bytes()
 
-    result = CheckpointStore(tmp_path).load_newest(**FIT, fingerprint=FP)
+    result = CheckpointStore(tmp_path).load_newest(SHAPE)
     assert result is not None
     w, path = result
     assert path == store.path_for(2)
@@ -137,7 +150,7 @@ def test_rejections_are_reported(tmp_path: Path, caplog: pytest.LogCaptureFixtur
     store.path_for(3).write_bytes(store.path_for(3).read_bytes()[:100])  # truncated
     corrupt_checksum(store.path_for(2))
     with caplog.at_level("WARNING", logger="rbfbot.checkpoint"):
-        result = store.load_newest(**FIT)
+        result = store.load_newest(SHAPE)
     assert result is not None and result[1] == store.path_for(1)
     assert [(r.path.name, r.code) for r in store.last_rejections] == [
         ("weights-00000003.json", "parse"),
@@ -152,7 +165,7 @@ def test_generations_that_do_not_fit_are_moved_aside(tmp_path: Path) -> None:
     store.save(make_weights(1))
     store.save(make_weights(2, fingerprint="old-config"))
     store.save(make_weights(3, outputs=3))
-    result = store.load_newest(**FIT, fingerprint=FP)
+    result = store.load_newest(SHAPE)
     assert result is not None and result[1] == store.path_for(1)
     assert [r.code for r in store.last_rejections] == ["shape", "fingerprint"]
     assert sorted(p.name.split(".")[2] for p in store.rejected_dir.iterdir()) == [
@@ -167,7 +180,7 @@ def test_nothing_valid_returns_none_and_deletes_nothing(tmp_path: Path) -> None:
         store.save(make_weights(i))
     for _, path in store.generations():
         corrupt_checksum(path)
-    assert store.load_newest(**FIT) is None
+    assert store.load_newest(SHAPE) is None
     assert len(store.last_rejections) == 3
     assert store.generations() == []
     assert len(list(store.rejected_dir.iterdir())) == 3
@@ -175,7 +188,7 @@ def test_nothing_valid_returns_none_and_deletes_nothing(tmp_path: Path) -> None:
 
 def test_missing_folder_is_a_cold_start(tmp_path: Path) -> None:
     store = CheckpointStore(tmp_path / "nope")
-    assert store.load_newest(**FIT) is None
+    assert store.load_newest(SHAPE) is None
     assert store.list() == []
     assert store.reset() is None
     assert not (tmp_path / "nope").exists()
@@ -189,7 +202,7 @@ def test_rejected_names_are_unique(tmp_path: Path, monkeypatch: pytest.MonkeyPat
         path = store.path_for(7)
         path.write_bytes(f"garbage {round_}".encode())
         contents.append(path.read_bytes())
-        assert store.load_newest(**FIT) is None
+        assert store.load_newest(SHAPE) is None
     moved = sorted(store.rejected_dir.iterdir())
     assert [p.name for p in moved] == [
         "weights-00000007.json.parse.20250101T000000.000000Z",
@@ -208,7 +221,7 @@ def test_move_aside_without_hard_links(tmp_path: Path, monkeypatch: pytest.Monke
     store = CheckpointStore(tmp_path)
     for _ in range(2):
         store.path_for(1).write_bytes(b"{")
-        assert store.load_newest(**FIT) is None
+        assert store.load_newest(SHAPE) is None
     assert sorted(p.name for p in store.rejected_dir.iterdir()) == [
         "weights-00000001.json.parse.T",
         "weights-00000001.json.parse.T.1",
@@ -222,7 +235,7 @@ def test_temp_files_are_ignored_and_removed(tmp_path: Path) -> None:
     partial.write_bytes(wf.dumps(make_weights(2))[:50])
     unrelated = tmp_path / "notes.tmp"
     unrelated.write_text("keep me")
-    result = store.load_newest(**FIT)
+    result = store.load_newest(SHAPE)
     assert result is not None and result[1] == store.path_for(1)
     assert store.last_rejections == []
     assert not partial.exists()
@@ -241,13 +254,40 @@ def test_list_and_verify(tmp_path: Path) -> None:
     assert [(i.generation, i.valid) for i in infos] == [(1, True), (2, False), (3, True)]
     assert infos[1].reason is not None and "checksum" in infos[1].reason
     assert infos[0].update_count == 1 and infos[0].size > 0 and infos[0].weights is not None
-    checked = store.verify(**FIT, fingerprint="other")
+    assert [(i.generation, i.valid, i.code) for i in store.verify()] == [
+        (i.generation, i.valid, i.code) for i in infos
+    ]  # no shape: integrity only, as list()
+    fitting = store.verify(SHAPE)
+    assert [(i.valid, i.code) for i in fitting] == [(True, None), (False, "checksum"), (True, None)]
+    checked = store.verify(network("other"))
     assert not any(i.valid for i in checked)
+    assert [i.code for i in checked] == ["fingerprint", "checksum", "fingerprint"]
     assert checked[0].reason is not None and "fingerprint" in checked[0].reason
+    assert checked[0].weights is not None and checked[0].update_count == 1  # intact, no fit
     assert len(store.generations()) == 3  # inspection moves nothing
     assert not store.rejected_dir.exists()
-    with pytest.raises(ValueError):
-        store.verify(units=6)
+
+
+def test_verify_refuses_another_fingerprint_that_only_force_accepts(tmp_path: Path) -> None:
+    store = CheckpointStore(tmp_path)
+    path = store.save(make_weights(1, fingerprint="old-config"))
+    other_robot = network(FP)  # same network, configuration changed since the save
+    (info,) = store.verify(other_robot)
+    assert not info.valid and info.code == "fingerprint"
+    assert info.reason is not None and "--force" in info.reason
+    assert info.weights is not None and info.weights.fingerprint == "old-config"
+    direct = inspect_file(path, other_robot)
+    assert (direct.generation, direct.valid, direct.code) == (1, False, "fingerprint")
+    assert inspect_file(path).valid and store.verify(network("old-config"))[0].valid
+    # --force overrides the fingerprint only: weights of another network stay refused.
+    wf.check_fits(info.weights, other_robot, source=str(path), force=True)
+    with pytest.raises(wf.WeightsMismatch) as exc:
+        wf.check_fits(info.weights, network(FP, CENTRES + 0.1), source=str(path), force=True)
+    assert exc.value.code == "centres" and str(exc.value).startswith(f"{path}: ")
+    # verify and load_newest never force: the file is refused and, by loading, moved aside.
+    assert store.load_newest(other_robot) is None
+    assert [(r.path, r.code) for r in store.last_rejections] == [(path, "fingerprint")]
+    assert store.generations() == []
 
 
 def test_reset_archives_everything(tmp_path: Path) -> None:
@@ -260,7 +300,7 @@ def test_reset_archives_everything(tmp_path: Path) -> None:
     assert dest is not None and dest.parent == tmp_path / "archive"
     assert {p.name: p.read_bytes() for p in dest.iterdir()} == before
     assert names(tmp_path) == []
-    assert store.load_newest(**FIT) is None  # the next start is cold
+    assert store.load_newest(SHAPE) is None  # the next start is cold
     assert store.reset() is None
     # Numbering continues after a reset; a second reset gets its own folder.
     assert store.save(make_weights(9)).name == "weights-00000005.json"
@@ -312,13 +352,17 @@ def test_cli_show_verify_reset(tmp_path: Path) -> None:
     assert run_cli("weights", "reset", "--dir", str(tmp_path / "f.json"))[0] == 2
 
 
-def test_cli_requires_dir() -> None:
+def test_cli_requires_a_command_and_dir() -> None:
     parser = argparse.ArgumentParser(prog="rbfbot")
     add_weights_subparser(parser.add_subparsers(dest="command"))
     with pytest.raises(SystemExit):
-        parser.parse_args(["weights", "show"])
+        parser.parse_args(["weights"])
     args = parser.parse_args(["weights", "verify", "--dir", "x"])
     assert args.func is run_weights and args.weights_command == "verify"
+    # --dir may come from --config instead, so only running without either is an error.
+    for command in ("show", "verify", "reset"):
+        code, out = run_cli("weights", command)
+        assert code == 2 and "give --dir" in out
 
 
 # --------------------------------------------------------------------------- crash safety
@@ -331,7 +375,7 @@ import sys
 import numpy as np
 
 from firmware_py.persistence.checkpoint_store import CheckpointStore
-from firmware_py.persistence.weights_file import RbfWeights
+from firmware_py.persistence.weights_file import NetworkShape
 
 folder, seed, kill_at = sys.argv[1], int(sys.argv[2]), int(sys.argv[3])
 if kill_at > 0:
@@ -357,7 +401,8 @@ if kill_at > 0:
 
 rng = np.random.default_rng(seed)
 centres = np.linspace(-1.0, 1.0, 12).reshape(6, 2)
-widths = np.array([0.5, 0.75])
+shape = NetworkShape(centres=tuple(tuple(row) for row in centres.tolist()),
+                     widths=(0.5, 0.75), n_outputs=2, fingerprint="crash-test")
 store = CheckpointStore(folder, keep=3)
 sys.stdout.write("ready\n")
 sys.stdout.flush()
@@ -365,8 +410,7 @@ n = 0
 while True:
     n += 1
     scale = 10.0 ** rng.integers(-6, 6)
-    w = RbfWeights.create(rng.normal(size=(6, 2)) * scale, centres, widths, "crash-test",
-                          update_count=n, meta={"seed": str(seed)})
+    w = shape.record(rng.normal(size=(6, 2)) * scale, n, meta={"seed": str(seed)})
     store.save(w)
 """
 
@@ -376,7 +420,7 @@ class KillChecker:
 
     def __init__(self, tmp_path: Path) -> None:
         self.folder = tmp_path / "ckpt"
-        self.root = str(Path(__file__).resolve().parents[1])
+        self.root = str(Path(__file__).resolve().parents[2])
         self.env = dict(os.environ)
         self.env["PYTHONPATH"] = self.root + os.pathsep + self.env.get("PYTHONPATH", "")
         self.saved_before = False
@@ -418,7 +462,7 @@ class KillChecker:
         if self.folder.exists():
             self.temp_leftovers += len(list(self.folder.glob(".*.tmp")))
         store = CheckpointStore(self.folder, keep=3)
-        result = store.load_newest(6, 2, 2, CENTRES, WIDTHS, "crash-test")
+        result = store.load_newest(network("crash-test"))
         assert store.last_rejections == [], (seed, store.last_rejections)
         if self.saved_before:
             assert result is not None, f"run {seed}: no valid generation left"

@@ -31,8 +31,8 @@ import pytest
 
 from hal.odrive import can_codec as c
 
-OUR_DBC = Path(__file__).resolve().parents[1] / "hal" / "dbc" / "rbfbot_odrive.dbc"
-ODRIVE_DBC = Path(__file__).resolve().parents[2] / "shared" / "odrive" / "odrive-cansimple.dbc"
+OUR_DBC = Path(__file__).resolve().parents[2] / "hal" / "odrive" / "dbc" / "rbfbot_odrive.dbc"
+ODRIVE_DBC = Path(__file__).resolve().parents[3] / "shared" / "odrive" / "odrive-cansimple.dbc"
 
 F32_MAX = struct.unpack("<f", b"\xff\xff\x7f\x7f")[0]
 

@@ -1,4 +1,5 @@
-"""Plant physics: firmware_py.core.dynamics (full rigid-body model and RK4), sim_target.physics.plant
+"""Plant physics: firmware_py.core.dynamics (full rigid-body model and RK4),
+sim_target.physics.plant
 (torque limits, force and payload events), sim_target.physics.encoder (quantisation and noise)."""
 
 from __future__ import annotations
@@ -9,8 +10,8 @@ import math
 import numpy as np
 import pytest
 
-from firmware_py.core.robot import RobotParams, wheels_from_body
 from firmware_py.core.dynamics import Dynamics, wheel_accel_mass_matrix
+from firmware_py.core.robot import RobotParams, wheels_from_body
 from sim_target.physics.encoder import Encoder, EncoderSpec
 from sim_target.physics.events import EventSpec
 from sim_target.physics.plant import Plant, PlantOptions

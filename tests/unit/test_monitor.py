@@ -26,6 +26,7 @@ from firmware_py.daemon.monitor import (
 )
 from firmware_py.daemon.telemetry import TelemetryPublisher, jsonable
 from firmware_py.experiments.runner import make_inprocess
+from firmware_py.experiments.scenario import load_sim_scenario
 
 
 def text_of(renderable: Any, width: int = 100) -> str:
@@ -41,7 +42,7 @@ def live_snapshot(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
     cfg = DaemonConfig(scenario="sinusoid_push", transport="inprocess", bus="",
                        weights_dir=str(tmp / "w"), checkpoint_interval_s=0.0,
                        rms_window_s=0.1)
-    res = resolve_for_daemon(cfg)
+    res = resolve_for_daemon(cfg, load_sim_scenario(cfg.scenario))
     plant, drives = make_inprocess(res)
     d = ControlDaemon(cfg, drives, res, SimClock(), lockstep=True, sockets=False,
                       checkpoint_thread=False, truth=lambda: plant.pose)

@@ -18,8 +18,8 @@ from firmware_py.control.odometry import Odometry
 from firmware_py.control.pd_torque import PdConfig, PdTorqueController
 from firmware_py.control.positioning_pd import PositioningPd, PositioningPdGains
 from firmware_py.control.references import Reference, ReferenceSpec, RefSample
-from firmware_py.core.robot import RobotParams
 from firmware_py.control.torque_guard import guard_torques
+from firmware_py.core.robot import RobotParams
 from sim_target.physics.encoder import EncoderSpec
 from sim_target.physics.plant import Plant, PlantOptions
 

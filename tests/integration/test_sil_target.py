@@ -23,10 +23,9 @@ import can
 import pytest
 import serial
 
-from firmware_py.scenario.spec import Resolved, load_scenario
+from hal.bus_config import load_bus
 from hal.odrive import ascii_codec
 from hal.odrive import can_codec as codec
-from hal.bus_config import load_bus
 from sim_target.frontends.can_target import (
     STOP_MAX_SECONDS,
     CanTarget,
@@ -35,9 +34,11 @@ from sim_target.frontends.can_target import (
     parse_fault,
 )
 from sim_target.odrive.axis import AxisError
+from sim_target.odrive.target_spec import load_target_spec
+from sim_target.physics.spec import PlantScenario, load_plant_scenario
 from sim_target.target_core import TargetCore
 
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[2]
 RIGHT, LEFT = 0, 1  # node ids of the bus files (and axis indices)
 CL = codec.AxisState.CLOSED_LOOP_CONTROL
 IDLE = codec.AxisState.IDLE
@@ -47,9 +48,9 @@ Frames = list[tuple[int, codec.CanMessage]]
 
 
 @pytest.fixture(scope="module")
-def scenario() -> Resolved:
+def scenario() -> PlantScenario:
     # Starts at rest, so wheel motion comes from the commanded torque only.
-    return load_scenario("setpoint")
+    return load_plant_scenario("setpoint")
 
 
 # --------------------------------------------------------------------------- in-process
@@ -133,10 +134,10 @@ def encoders(frames: Frames) -> list[tuple[int, codec.EncoderEstimates]]:
 
 
 @pytest.fixture
-def rig(scenario: Resolved) -> Iterator[tuple[Host, CanTarget]]:
+def rig(scenario: PlantScenario) -> Iterator[tuple[Host, CanTarget]]:
     channel = f"sil-test-{uuid.uuid4().hex}"
     cfg = load_bus("can_remote")
-    core = TargetCore(scenario, cfg.target, cfg.node_ids, cfg.directions)
+    core = TargetCore(scenario, load_target_spec("can_remote"), cfg.node_ids, cfg.directions)
     target_bus = can.Bus(interface="virtual", channel=channel)
     host_bus = can.Bus(interface="virtual", channel=channel)
     target = CanTarget(core, target_bus, scenario.period_s, lockstep=True)
@@ -384,10 +385,10 @@ def test_deadlines_catch_up_and_skip_with_a_fake_clock() -> None:
     assert dl.take_due() == 0
 
 
-def test_realtime_mode_with_a_fake_clock(scenario: Resolved) -> None:
+def test_realtime_mode_with_a_fake_clock(scenario: PlantScenario) -> None:
     channel = f"sil-test-{uuid.uuid4().hex}"
     cfg = load_bus("can_remote")
-    core = TargetCore(scenario, cfg.target, cfg.node_ids, cfg.directions)
+    core = TargetCore(scenario, load_target_spec("can_remote"), cfg.node_ids, cfg.directions)
     now = [0.0]
 
     def clock() -> float:
@@ -666,3 +667,7 @@ def test_can_child_over_remote_server(children: list[subprocess.Popen[bytes]],
     assert "rbfbot sim: bus=can" in err and url in err
     server.terminate()
     server.wait(WAIT_S)
+
+
+#: What this module needs (see the markers in pyproject.toml).
+pytestmark = [pytest.mark.subprocess]

@@ -26,11 +26,11 @@ import yaml
 
 from firmware_py.core.config import resolve
 from firmware_py.core.robot import body_from_wheels
-from firmware_py.scenario.spec import load_scenario
+from firmware_py.experiments.scenario import load_sim_scenario
 from firmware_py.experiments.sil import run_sil
 from hal.bus_config import load_bus
 
-OUR_DBC = Path(__file__).resolve().parents[1] / "hal" / "dbc" / "rbfbot_odrive.dbc"
+OUR_DBC = Path(__file__).resolve().parents[2] / "hal" / "odrive" / "dbc" / "rbfbot_odrive.dbc"
 SYNC_ID = 0x080
 
 
@@ -53,7 +53,7 @@ def test_sil_can_log_decodes_with_our_dbc(short_scenario: Path, tmp_path: Path,
                                           suffix: str) -> None:
     bus_path = str(resolve("can_remote", "bus"))
     bus = load_bus(bus_path)
-    res = load_scenario(str(short_scenario))
+    res = load_sim_scenario(str(short_scenario))
     log_path = tmp_path / f"sil{suffix}"
     r = run_sil(res, str(short_scenario), bus, bus_path, can_log=log_path)
     dt = res.period_s
@@ -97,3 +97,7 @@ def test_sil_can_log_decodes_with_our_dbc(short_scenario: Path, tmp_path: Path,
         assert tau[(k, bus.node_ids[1])] == f32(sign[1] * r.col("tau_l_nm")[k]), k
     # the torques are not all zero: the controller really drove the plant
     assert np.max(np.abs(r.col("tau_r_nm"))) > 0.05
+
+
+#: What this module needs (see the markers in pyproject.toml).
+pytestmark = [pytest.mark.subprocess]

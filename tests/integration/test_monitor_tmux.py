@@ -21,7 +21,8 @@ import pytest
 from rig_common import live_children
 from sil_daemon_rig import REPO, sil_daemon
 
-pytestmark = pytest.mark.skipif(shutil.which("tmux") is None, reason="tmux is not installed")
+pytestmark = [pytest.mark.skipif(shutil.which("tmux") is None, reason="tmux is not installed"),
+              pytest.mark.subprocess]
 
 
 class Tmux:

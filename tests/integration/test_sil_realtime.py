@@ -21,7 +21,7 @@ from pathlib import Path
 import pytest
 
 from firmware_py.core.config import resolve
-from firmware_py.scenario.spec import load_scenario
+from firmware_py.experiments.scenario import load_sim_scenario
 from firmware_py.experiments.sil import run_sil
 from hal.bus_config import load_bus
 
@@ -38,7 +38,7 @@ def _bars(s: dict) -> None:
 @pytest.mark.parametrize("bus_name", ["can_remote", "serial_pty"])
 def test_realtime_lemniscate_meets_the_bars(bus_name: str) -> None:
     bus_path = str(resolve(bus_name, "bus"))
-    res = load_scenario(SCENARIO)
+    res = load_sim_scenario(SCENARIO)
     r = run_sil(res, SCENARIO, load_bus(bus_path), bus_path, realtime=True)
     s = r.summary
     cycles = round(res.scenario.duration_s / res.period_s)
@@ -74,7 +74,11 @@ def test_lockstep_over_socketcan_vcan0(tmp_path: Path) -> None:
                                                                      "lockstep: true")
     bus_path = tmp_path / "vcan0.yaml"
     bus_path.write_text(text)
-    r = run_sil(load_scenario(SCENARIO), SCENARIO, load_bus(str(bus_path)), str(bus_path))
+    r = run_sil(load_sim_scenario(SCENARIO), SCENARIO, load_bus(str(bus_path)), str(bus_path))
     assert r.summary["transport"] == "can"
     assert r.summary["drive_stats"]["timeouts"] == 0
     _bars(r.summary)
+
+
+#: What this module needs (see the markers in pyproject.toml).
+pytestmark = [pytest.mark.subprocess, pytest.mark.realtime, pytest.mark.slow]

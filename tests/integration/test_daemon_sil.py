@@ -26,10 +26,10 @@ import pytest
 from rig_common import live_children
 from sil_daemon_rig import DT, sil_daemon, torque_cycles
 
-from firmware_py.persistence import weights_file
-from firmware_py.persistence.checkpoint_store import CheckpointStore
 from firmware_py.daemon.loop import RUN_LOG_COLUMNS
 from firmware_py.experiments.sil import child_process
+from firmware_py.persistence import weights_file
+from firmware_py.persistence.checkpoint_store import CheckpointStore
 from hal.odrive import can_codec as codec
 
 NODES = (0, 1)
@@ -304,3 +304,7 @@ def test_no_daemon_output_leaks(short_dir: Path) -> None:
         raise AssertionError("boom")
     for pid in pids:
         assert subprocess.run(["kill", "-0", str(pid)], capture_output=True).returncode != 0
+
+
+#: What this module needs (see the markers in pyproject.toml).
+pytestmark = [pytest.mark.subprocess, pytest.mark.slow]

@@ -13,6 +13,7 @@ import pytest
 
 from firmware_py.persistence import weights_file as wf
 from firmware_py.persistence.weights_file import (
+    NetworkShape,
     RbfWeights,
     WeightsCorrupt,
     WeightsError,
@@ -27,6 +28,21 @@ from firmware_py.persistence.weights_file import (
 CENTRES = np.array([[-0.2, -1.0], [0.0, -0.5], [0.2, 0.0], [0.4, 0.5], [0.6, 1.0], [0.3, 0.0]])
 WIDTHS = np.array([0.25, 0.8])
 FINGERPRINT = "sha256:" + "ab" * 32
+
+
+def network(
+    centres: object = CENTRES,
+    widths: object = WIDTHS,
+    n_outputs: int = 2,
+    fingerprint: str = FINGERPRINT,
+) -> NetworkShape:
+    """The network ``make_weights`` fits, with the given parts changed."""
+    return NetworkShape(
+        centres=tuple(tuple(row) for row in np.asarray(centres, dtype=float).tolist()),
+        widths=tuple(np.asarray(widths, dtype=float).tolist()),
+        n_outputs=n_outputs,
+        fingerprint=fingerprint,
+    )
 
 
 def make_weights(seed: int = 0, **changes: object) -> RbfWeights:
@@ -280,31 +296,67 @@ def test_non_finite_is_refused_on_load(token: str) -> None:
 # --------------------------------------------------------------------------- fitting
 
 
+def test_network_shape_dims_and_record() -> None:
+    shape = network()
+    assert shape.dims == (6, 2, 2) == make_weights(15).shape
+    assert (shape.n_units, shape.n_inputs, shape.n_outputs) == (6, 2, 2)
+    assert network(n_outputs=3, widths=[1.0, 2.0]).dims == (6, 2, 3)
+    weights = np.arange(12.0).reshape(6, 2)
+    w = shape.record(weights, 42, created_unix_s=1000.0, meta={"scenario": "s"})
+    assert w.weights.tobytes() == weights.tobytes()
+    assert w.centres.tobytes() == CENTRES.tobytes() and w.widths.tobytes() == WIDTHS.tobytes()
+    assert (w.fingerprint, w.update_count, w.meta) == (FINGERPRINT, 42, {"scenario": "s"})
+    assert w.created_unix_s == 1000.0 and w.saved_unix_s > 1000.0
+    check_fits(loads(dumps(w)), shape)
+    fresh = shape.record(weights, 0)
+    assert fresh.created_unix_s == fresh.saved_unix_s and fresh.meta == {}
+
+
 def test_check_fits_accepts_the_same_network() -> None:
     w = make_weights(15)
-    check_fits(w, 6, 2, 2)
-    check_fits(w, 6, 2, 2, centres=CENTRES.copy(), widths=WIDTHS.copy(), fingerprint=FINGERPRINT)
-    check_fits(w, 6, 2, 2, centres=CENTRES + 1e-15)  # float noise only
+    check_fits(w, network())
+    check_fits(w, network(CENTRES.copy(), WIDTHS.copy()), source="gen.json", force=False)
+    check_fits(w, network(centres=CENTRES + 1e-15, widths=WIDTHS * (1 + 1e-12)))  # float noise
 
 
 @pytest.mark.parametrize(
-    "kwargs, code",
+    "shape, code",
     [
-        ({"units": 7, "inputs": 2, "outputs": 2}, "shape"),
-        ({"units": 6, "inputs": 3, "outputs": 2}, "shape"),
-        ({"units": 6, "inputs": 2, "outputs": 1}, "shape"),
-        ({"units": 6, "inputs": 2, "outputs": 2, "centres": CENTRES + 0.01}, "centres"),
-        ({"units": 6, "inputs": 2, "outputs": 2, "centres": CENTRES[:5]}, "centres"),
-        ({"units": 6, "inputs": 2, "outputs": 2, "widths": [0.25, 0.9]}, "widths"),
-        ({"units": 6, "inputs": 2, "outputs": 2, "fingerprint": "changed"}, "fingerprint"),
+        (network(centres=np.vstack([CENTRES, [[0.8, 1.5]]])), "shape"),  # 7 units
+        (network(centres=CENTRES[:5]), "shape"),  # 5 units
+        (network(centres=np.hstack([CENTRES, CENTRES[:, :1]]), widths=[0.25, 0.8, 1.0]), "shape"),
+        (network(n_outputs=1), "shape"),
+        (network(centres=CENTRES + 0.01), "centres"),
+        (network(centres=np.hstack([CENTRES, CENTRES[:, :1]])), "centres"),  # 6 x 3 centres
+        (network(widths=[0.25, 0.9]), "widths"),
+        (network(fingerprint="changed"), "fingerprint"),
     ],
 )
-def test_check_fits_rejects_another_network(kwargs: dict[str, object], code: str) -> None:
+def test_check_fits_rejects_another_network(shape: NetworkShape, code: str) -> None:
     w = make_weights(16)
     with pytest.raises(WeightsMismatch) as info:
-        check_fits(w, source="gen.json", **kwargs)  # type: ignore[arg-type]
+        check_fits(w, shape, source="gen.json")
     assert info.value.code == code
     assert str(info.value).startswith("gen.json: ")
+
+
+def test_check_fits_force_overrides_the_fingerprint_only() -> None:
+    w = make_weights(16)
+    other_robot = network(fingerprint="changed")
+    check_fits(w, other_robot, force=True)
+    with pytest.raises(WeightsMismatch) as info:
+        check_fits(w, other_robot)
+    assert info.value.code == "fingerprint"
+    for shape, code in [
+        (network(n_outputs=1, fingerprint="changed"), "shape"),
+        (network(centres=CENTRES[:5]), "shape"),
+        (network(centres=CENTRES + 0.01, fingerprint="changed"), "centres"),
+        (network(widths=[0.25, 0.9], fingerprint="changed"), "widths"),
+    ]:
+        with pytest.raises(WeightsMismatch) as info:
+            check_fits(w, shape, source="gen.json", force=True)
+        assert info.value.code == code
+        assert str(info.value).startswith("gen.json: ")
 
 
 def test_wrong_shape_file_is_a_mismatch(tmp_path: Path) -> None:
@@ -314,7 +366,10 @@ def test_wrong_shape_file_is_a_mismatch(tmp_path: Path) -> None:
     loaded = load(target)
     assert loaded.shape == (6, 2, 3)
     with pytest.raises(WeightsMismatch, match=r"6 units x 2 inputs -> 3 outputs"):
-        check_fits(loaded, 6, 2, 2, source=str(target))
+        check_fits(loaded, network(), source=str(target))
+    with pytest.raises(WeightsMismatch, match=r"6 units x 2 inputs -> 3 outputs"):
+        check_fits(loaded, network(), source=str(target), force=True)
+    check_fits(loaded, network(n_outputs=3), source=str(target))
 
 
 # --------------------------------------------------------------------------- atomicity
@@ -335,6 +390,12 @@ def test_failed_replace_leaves_old_file_and_no_temp(
         save(target, make_weights(19))
     assert target.read_bytes() == before
     assert sorted(p.name for p in tmp_path.iterdir()) == ["w.json"]
+
+
+def test_fsync_dir_is_still_exported() -> None:
+    from firmware_py.core import files
+
+    assert wf.fsync_dir is files.fsync_dir and "fsync_dir" in wf.__all__
 
 
 def test_create_sets_both_times() -> None:

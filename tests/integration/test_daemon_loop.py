@@ -18,7 +18,6 @@ from typing import Any
 import numpy as np
 import pytest
 
-from firmware_py.persistence.checkpoint_store import CheckpointStore
 from firmware_py.core.config import ConfigError
 from firmware_py.daemon.clock import SimClock
 from firmware_py.daemon.command_socket import (
@@ -35,11 +34,13 @@ from firmware_py.daemon.realtime import GcInSlack, apply_realtime, set_affinity
 from firmware_py.daemon.safety import FaultKind, SafetyConfig, SafetyState
 from firmware_py.daemon.telemetry import encode_line
 from firmware_py.experiments.runner import make_inprocess
+from firmware_py.experiments.scenario import load_sim_scenario
+from firmware_py.persistence.checkpoint_store import CheckpointStore
 from hal.inprocess import InProcessDrives
 from hal.odrive.can_codec import AxisState
 from sim_target.physics.plant import Plant
 
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[2]
 RATE = 500.0
 P = 1.0 / RATE
 
@@ -80,7 +81,7 @@ def make_cfg(tmp: Path, **kw: Any) -> DaemonConfig:
 
 def make_daemon(cfg: DaemonConfig, clock: SimClock | None = None, sockets: bool = False,
                 **kw: Any) -> tuple[ControlDaemon, RecordingDrives, Plant]:
-    res = resolve_for_daemon(cfg)
+    res = resolve_for_daemon(cfg, load_sim_scenario(cfg.scenario))
     plant, _ = make_inprocess(res)
     drives = RecordingDrives(plant, res.period_s)
     daemon = ControlDaemon(cfg, drives, res, clock or SimClock(), lockstep=True,
@@ -155,7 +156,7 @@ def test_free_running_hands_the_measured_period_to_the_controller(tmp_path: Path
 
     clock = SimClock()
     cfg = make_cfg(tmp_path)
-    res = resolve_for_daemon(cfg)
+    res = resolve_for_daemon(cfg, load_sim_scenario(cfg.scenario))
     plant, _ = make_inprocess(res)
     d = ControlDaemon(cfg, FreeRunning(plant, res.period_s), res, clock, lockstep=False,
                       sockets=False, checkpoint_thread=False)
@@ -571,7 +572,7 @@ def test_run_daemon_with_a_drives_factory(short_dir: Path) -> None:
 
     def factory(bus: Any, res: Any, cfg: DaemonConfig) -> InProcessDrives:
         seen.append(bus.transport)
-        plant, _ = make_inprocess(res)
+        plant, _ = make_inprocess(resolve_for_daemon(cfg, load_sim_scenario(cfg.scenario)))
         return Silent(plant, res.period_s)
 
     cfg = make_cfg(short_dir, transport="", bus="can_remote")

@@ -19,13 +19,13 @@ from typing import Any
 import can
 import numpy as np
 
-from firmware_py.experiments import sil
 from firmware_py.daemon.loop import RUN_LOG_COLUMNS, STATE_CODES, read_run_log
 from firmware_py.daemon.monitor import fetch_snapshot
+from firmware_py.experiments import sil
 from firmware_py.experiments.sil import log_tail
 from hal.odrive import can_codec as codec
 
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[2]
 RATE_HZ = 500.0
 DT = 1.0 / RATE_HZ
 SCENARIO = "lemniscate_short"

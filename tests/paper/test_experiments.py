@@ -12,9 +12,9 @@ import numpy as np
 import pytest
 
 from firmware_py.experiments import paper
-from firmware_py.persistence import weights_file
 from firmware_py.experiments.runner import run_scenario
-from firmware_py.scenario.spec import load_scenario
+from firmware_py.experiments.scenario import load_sim_scenario
+from firmware_py.persistence import weights_file
 
 
 @pytest.fixture(scope="module")
@@ -119,7 +119,7 @@ def test_reboot_warm_start_loads_exact_weights(tmp_path):
 
 
 def test_runs_are_deterministic():
-    res = load_scenario("lemniscate_short")
+    res = load_sim_scenario("lemniscate_short")
     a = run_scenario(res)
     b = run_scenario(res)
     assert np.array_equal(a.data, b.data)

@@ -11,7 +11,7 @@ from __future__ import annotations
 import pytest
 
 from firmware_py.experiments.runner import run_scenario
-from firmware_py.scenario.spec import load_scenario
+from firmware_py.experiments.scenario import load_sim_scenario
 from firmware_py.experiments.sil import run_sil
 from hal.bus_config import load_bus
 
@@ -22,7 +22,7 @@ KEYS = ("rms_pos_err_m", "rms_pos_err_after_settle_m", "peak_torque_nm", "rms_to
 
 @pytest.fixture(scope="module")
 def inprocess():
-    return run_scenario(load_scenario(SCENARIO)).summary
+    return run_scenario(load_sim_scenario(SCENARIO)).summary
 
 
 @pytest.mark.parametrize("transport, bus_name", [("can", "can_remote"), ("serial", "serial_pty")])
@@ -30,7 +30,7 @@ def test_sil_lockstep_matches_inprocess(inprocess, transport, bus_name):
     from firmware_py.core.config import resolve
 
     bus_path = str(resolve(bus_name, "bus"))
-    r = run_sil(load_scenario(SCENARIO), SCENARIO, load_bus(bus_path), bus_path)
+    r = run_sil(load_sim_scenario(SCENARIO), SCENARIO, load_bus(bus_path), bus_path)
     s = r.summary
     assert s["transport"] == transport
     assert s["drive_stats"]["timeouts"] == 0
@@ -38,3 +38,7 @@ def test_sil_lockstep_matches_inprocess(inprocess, transport, bus_name):
     for k in KEYS:
         assert s[k] == pytest.approx(inprocess[k], rel=0.05), k
     assert s["rms_pos_err_after_settle_m"] < 0.02
+
+
+#: What this module needs (see the markers in pyproject.toml).
+pytestmark = [pytest.mark.subprocess, pytest.mark.slow]

@@ -19,10 +19,10 @@ from contextlib import closing
 import pytest
 from rig_common import no_leftovers, stop_thread  # noqa: F401 (autouse fixture)
 
-from hal.odrive import ascii_codec as a
 from hal.bus_config import BusConfig, SerialSpec
 from hal.errors import BusError, DriveArmError, DriveConnectError
 from hal.factory import open_drives
+from hal.odrive import ascii_codec as a
 from hal.odrive.serial_backend import OdriveSerialDrives
 
 DT = 0.01

@@ -16,10 +16,11 @@ from typing import Any
 import pytest
 import yaml
 
-from firmware_py.core.config import CONFIG_DIR, ConfigError, load, read_yaml
 from firmware_py.control.stack import ControllerConfig
+from firmware_py.core.config import CONFIG_DIR, ConfigError, load, read_yaml
 from firmware_py.core.robot import RobotParams
-from firmware_py.scenario.spec import load_controller, load_robot, load_scenario
+from firmware_py.experiments.scenario import load_sim_scenario
+from firmware_py.scenario.spec import load_controller, load_robot
 
 SCENARIO = CONFIG_DIR / "scenario" / "lemniscate.yaml"
 CONTROLLER = CONFIG_DIR / "controller" / "default.yaml"
@@ -71,7 +72,7 @@ def _controller_scenario(tmp_path: Path, change: Callable[[dict[str, Any]], None
 
 def test_unchanged_copies_load(tmp_path: Path) -> None:
     ctrl = _controller_scenario(tmp_path, lambda d: None)
-    res = load_scenario(str(tmp_path / "scenario.yaml"))
+    res = load_sim_scenario(str(tmp_path / "scenario.yaml"))
     assert res.controller.rbf.learning_rate == load(ControllerConfig, ctrl).rbf.learning_rate
     assert res.scenario.reference.kind == "lemniscate"
     assert res.source == str(tmp_path / "scenario.yaml")
@@ -82,19 +83,19 @@ def test_unchanged_copies_load(tmp_path: Path) -> None:
 
 def test_unknown_top_level_key(tmp_path: Path) -> None:
     p = _scenario_with(tmp_path, lambda d: d.__setitem__("duraton_s", 5))
-    _expect(lambda: load_scenario(str(p)), p, "duraton_s", "unknown key", "'duration_s'",
+    _expect(lambda: load_sim_scenario(str(p)), p, "duraton_s", "unknown key", "'duration_s'",
             "'reference'")
 
 
 def test_unknown_nested_key(tmp_path: Path) -> None:
     p = _scenario_with(tmp_path, lambda d: d["reference"].__setitem__("amplitude", 2.0))
-    _expect(lambda: load_scenario(str(p)), p, "reference.amplitude", "unknown key",
+    _expect(lambda: load_sim_scenario(str(p)), p, "reference.amplitude", "unknown key",
             "'amplitude_m'", "'period_s'")
 
 
 def test_unknown_key_in_the_controller_file(tmp_path: Path) -> None:
     ctrl = _controller_scenario(tmp_path, lambda d: d["rbf"].__setitem__("learning_rat", 1.0))
-    _expect(lambda: load_scenario(str(tmp_path / "scenario.yaml")), ctrl, "rbf.learning_rat",
+    _expect(lambda: load_sim_scenario(str(tmp_path / "scenario.yaml")), ctrl, "rbf.learning_rat",
             "unknown key", "'learning_rate'")
 
 
@@ -103,7 +104,7 @@ def test_unknown_key_in_an_event(tmp_path: Path) -> None:
         d["events"] = [{"at_s": 10.0, "kind": "force", "magnitude_n": 5.0, "colour": "red"}]
 
     p = _scenario_with(tmp_path, change)
-    _expect(lambda: load_scenario(str(p)), p, "events[0].colour", "unknown key", "'kind'")
+    _expect(lambda: load_sim_scenario(str(p)), p, "events[0].colour", "unknown key", "'kind'")
 
 
 # --- wrong types ------------------------------------------------------------------------------
@@ -121,20 +122,20 @@ def test_wrong_type_in_the_controller_file(tmp_path: Path, key: str, value: Any,
                                            fragment: str) -> None:
     ctrl = _controller_scenario(tmp_path, lambda d: d["rbf"].__setitem__(key, value))
     dotted = "rbf.centres[1][0]" if key == "centres" else f"rbf.{key}"
-    _expect(lambda: load_scenario(str(tmp_path / "scenario.yaml")), ctrl, dotted, fragment)
+    _expect(lambda: load_sim_scenario(str(tmp_path / "scenario.yaml")), ctrl, dotted, fragment)
 
 
 def test_wrong_type_in_the_scenario(tmp_path: Path) -> None:
     p = _scenario_with(tmp_path, lambda d: d.__setitem__("duration_s", "long"))
-    _expect(lambda: load_scenario(str(p)), p, "duration_s", "must be a number", "'long'")
+    _expect(lambda: load_sim_scenario(str(p)), p, "duration_s", "must be a number", "'long'")
     p = _scenario_with(tmp_path, lambda d: d.__setitem__("output_decimation", 2.5))
-    _expect(lambda: load_scenario(str(p)), p, "output_decimation", "must be an integer")
+    _expect(lambda: load_sim_scenario(str(p)), p, "output_decimation", "must be an integer")
     p = _scenario_with(tmp_path, lambda d: d.__setitem__("reference", "lemniscate"))
-    _expect(lambda: load_scenario(str(p)), p, "reference", "must be a mapping")
+    _expect(lambda: load_sim_scenario(str(p)), p, "reference", "must be a mapping")
     p = _scenario_with(tmp_path, lambda d: d["start"].__setitem__("pose", [1.0, 3.0]))
-    _expect(lambda: load_scenario(str(p)), p, "start.pose", "list of 3 items")
+    _expect(lambda: load_sim_scenario(str(p)), p, "start.pose", "list of 3 items")
     p = _scenario_with(tmp_path, lambda d: d.__setitem__("events", {"at_s": 1.0}))
-    _expect(lambda: load_scenario(str(p)), p, "events", "must be a list")
+    _expect(lambda: load_sim_scenario(str(p)), p, "events", "must be a list")
 
 
 # --- out of range -----------------------------------------------------------------------------
@@ -142,31 +143,31 @@ def test_wrong_type_in_the_scenario(tmp_path: Path) -> None:
 
 def test_out_of_range_in_the_controller_file(tmp_path: Path) -> None:
     ctrl = _controller_scenario(tmp_path, lambda d: d["rbf"].__setitem__("learning_rate", -1.0))
-    _expect(lambda: load_scenario(str(tmp_path / "scenario.yaml")), ctrl, "rbf.learning_rate",
+    _expect(lambda: load_sim_scenario(str(tmp_path / "scenario.yaml")), ctrl, "rbf.learning_rate",
             "-1.0", "out of range", "allowed [0.0, 1000000.0]")
     ctrl = _controller_scenario(tmp_path, lambda d: d["rbf"].__setitem__("sigma", 1e4))
-    _expect(lambda: load_scenario(str(tmp_path / "scenario.yaml")), ctrl, "rbf.sigma",
+    _expect(lambda: load_sim_scenario(str(tmp_path / "scenario.yaml")), ctrl, "rbf.sigma",
             "out of range", "allowed [0.0, 1000.0]")
     ctrl = _controller_scenario(tmp_path, lambda d: d["rbf"].__setitem__("widths", [0.3, 0.0]))
-    _expect(lambda: load_scenario(str(tmp_path / "scenario.yaml")), ctrl, "rbf.widths[1]",
+    _expect(lambda: load_sim_scenario(str(tmp_path / "scenario.yaml")), ctrl, "rbf.widths[1]",
             "must be > 0")
     ctrl = _controller_scenario(tmp_path,
                                 lambda d: d["positioning_pd"].__setitem__("ks", 1000.0))
-    _expect(lambda: load_scenario(str(tmp_path / "scenario.yaml")), ctrl, "positioning_pd.ks",
+    _expect(lambda: load_sim_scenario(str(tmp_path / "scenario.yaml")), ctrl, "positioning_pd.ks",
             "allowed [0.0, 100.0]")
 
 
 def test_out_of_range_in_the_scenario(tmp_path: Path) -> None:
     p = _scenario_with(tmp_path, lambda d: d.__setitem__("duration_s", 0))
     # an open bound is shown as open
-    _expect(lambda: load_scenario(str(p)), p, "duration_s", "out of range",
+    _expect(lambda: load_sim_scenario(str(p)), p, "duration_s", "out of range",
             "allowed (0.0, 100000.0]")
     p = _scenario_with(tmp_path, lambda d: d["reference"].__setitem__("period_s", -5.0))
-    _expect(lambda: load_scenario(str(p)), p, "reference.period_s", "allowed (0.0, 100000.0]")
+    _expect(lambda: load_sim_scenario(str(p)), p, "reference.period_s", "allowed (0.0, 100000.0]")
     p = _scenario_with(tmp_path, lambda d: d.__setitem__("control_rate_hz", 50000.0))
-    _expect(lambda: load_scenario(str(p)), p, "control_rate_hz", "allowed [1.0, 20000.0]")
+    _expect(lambda: load_sim_scenario(str(p)), p, "control_rate_hz", "allowed [1.0, 20000.0]")
     p = _scenario_with(tmp_path, lambda d: d.__setitem__("plant", {"substeps": 0}))
-    _expect(lambda: load_scenario(str(p)), p, "plant.substeps", "allowed [1, 1000]")
+    _expect(lambda: load_sim_scenario(str(p)), p, "plant.substeps", "allowed [1, 1000]")
 
 
 def test_non_finite_number(tmp_path: Path) -> None:
@@ -174,7 +175,7 @@ def test_non_finite_number(tmp_path: Path) -> None:
     text = SCENARIO.read_text(encoding="utf-8").replace("duration_s: 120", "duration_s: .nan")
     assert ".nan" in text
     p.write_text(text, encoding="utf-8")
-    _expect(lambda: load_scenario(str(p)), p, "duration_s", "finite")
+    _expect(lambda: load_sim_scenario(str(p)), p, "duration_s", "finite")
 
 
 def test_event_after_the_end_of_the_run(tmp_path: Path) -> None:
@@ -183,7 +184,7 @@ def test_event_after_the_end_of_the_run(tmp_path: Path) -> None:
                        {"at_s": 500.0, "kind": "force", "magnitude_n": 5.0}]
 
     p = _scenario_with(tmp_path, change)
-    _expect(lambda: load_scenario(str(p)), p, "events[1].at_s", "after the end",
+    _expect(lambda: load_sim_scenario(str(p)), p, "events[1].at_s", "after the end",
             "allowed [0, 120.0]")
 
 
@@ -192,7 +193,7 @@ def test_out_of_range_in_the_robot_file(tmp_path: Path) -> None:
     robot["mass_kg"] = -5.0
     rp = _write(tmp_path, "robot.yaml", robot)
     p = _scenario_with(tmp_path, lambda d: d.__setitem__("true_robot", str(rp)))
-    _expect(lambda: load_scenario(str(p)), rp, "mass_kg", "out of range",
+    _expect(lambda: load_sim_scenario(str(p)), rp, "mass_kg", "out of range",
             "allowed (0.0, 1000.0]")
     _expect(lambda: load_robot(str(rp)), rp, "mass_kg", "allowed (0.0, 1000.0]")
 
@@ -213,24 +214,24 @@ def test_bad_event_kind(tmp_path: Path) -> None:
         d["events"] = [{"at_s": 10.0, "kind": "shove", "magnitude_n": 5.0}]
 
     p = _scenario_with(tmp_path, change)
-    _expect(lambda: load_scenario(str(p)), p, "events[0].kind", "'shove'", "not allowed",
+    _expect(lambda: load_sim_scenario(str(p)), p, "events[0].kind", "'shove'", "not allowed",
             "['force', 'wheel_torque', 'payload']")
 
 
 def test_bad_reference_kind(tmp_path: Path) -> None:
     p = _scenario_with(tmp_path, lambda d: d["reference"].__setitem__("kind", "spiral"))
-    _expect(lambda: load_scenario(str(p)), p, "reference.kind", "'spiral'",
+    _expect(lambda: load_sim_scenario(str(p)), p, "reference.kind", "'spiral'",
             "['setpoint', 'lemniscate', 'sinusoid', 'circle']")
 
 
 def test_bad_law_choices(tmp_path: Path) -> None:
     p = _scenario_with(tmp_path, lambda d: d.__setitem__("torque", "lqr"))
-    _expect(lambda: load_scenario(str(p)), p, "torque", "'lqr'", "['', 'rbf', 'pd', 'ct']")
+    _expect(lambda: load_sim_scenario(str(p)), p, "torque", "'lqr'", "['', 'rbf', 'pd', 'ct']")
     ctrl = _controller_scenario(tmp_path, lambda d: d["pd"].__setitem__("form", "printed"))
-    _expect(lambda: load_scenario(str(tmp_path / "scenario.yaml")), ctrl, "pd.form",
+    _expect(lambda: load_sim_scenario(str(tmp_path / "scenario.yaml")), ctrl, "pd.form",
             "['stable', 'literal']")
     ctrl = _controller_scenario(tmp_path, lambda d: d.__setitem__("kinematic", "pure_pursuit"))
-    _expect(lambda: load_scenario(str(tmp_path / "scenario.yaml")), ctrl, "kinematic",
+    _expect(lambda: load_sim_scenario(str(tmp_path / "scenario.yaml")), ctrl, "kinematic",
             "['kanayama', 'positioning_pd']")
 
 
@@ -239,13 +240,13 @@ def test_event_validation(tmp_path: Path) -> None:
         d["events"] = [{"at_s": 10.0, "kind": "payload"}]
 
     p = _scenario_with(tmp_path, empty_payload)
-    _expect(lambda: load_scenario(str(p)), p, "events[0]", "mass_kg or inertia_kgm2")
+    _expect(lambda: load_sim_scenario(str(p)), p, "events[0]", "mass_kg or inertia_kgm2")
 
     def zero_pulse(d: dict[str, Any]) -> None:
         d["events"] = [{"at_s": 10.0, "kind": "force", "magnitude_n": 5.0, "duration_s": 0.0}]
 
     p = _scenario_with(tmp_path, zero_pulse)
-    _expect(lambda: load_scenario(str(p)), p, "events[0].duration_s", "> 0")
+    _expect(lambda: load_sim_scenario(str(p)), p, "events[0].duration_s", "> 0")
 
 
 # --- missing keys -----------------------------------------------------------------------------
@@ -253,16 +254,16 @@ def test_event_validation(tmp_path: Path) -> None:
 
 def test_missing_required_key(tmp_path: Path) -> None:
     p = _scenario_with(tmp_path, lambda d: d.pop("name"))
-    _expect(lambda: load_scenario(str(p)), p, "name", "required key is missing")
+    _expect(lambda: load_sim_scenario(str(p)), p, "name", "required key is missing")
     p = _scenario_with(tmp_path, lambda d: d["reference"].pop("kind"))
-    _expect(lambda: load_scenario(str(p)), p, "reference.kind", "required key is missing")
+    _expect(lambda: load_sim_scenario(str(p)), p, "reference.kind", "required key is missing")
 
     def no_at(d: dict[str, Any]) -> None:
         d["events"] = [{"at_s": 1.0, "kind": "force", "magnitude_n": 1.0},
                        {"kind": "force", "magnitude_n": 1.0}]
 
     p = _scenario_with(tmp_path, no_at)
-    _expect(lambda: load_scenario(str(p)), p, "events[1].at_s", "required key is missing")
+    _expect(lambda: load_sim_scenario(str(p)), p, "events[1].at_s", "required key is missing")
 
 
 # --- unreadable files -------------------------------------------------------------------------
@@ -271,7 +272,7 @@ def test_missing_required_key(tmp_path: Path) -> None:
 def test_bad_yaml_syntax(tmp_path: Path) -> None:
     p = tmp_path / "scenario.yaml"
     p.write_text("name: broken\nreference: {kind: lemniscate, period_s: [60\n", encoding="utf-8")
-    err = _expect(lambda: load_scenario(str(p)), p, "", "invalid YAML")
+    err = _expect(lambda: load_sim_scenario(str(p)), p, "", "invalid YAML")
     assert "<top>" in str(err)
     assert "line" in str(err)  # the parser's position is passed on
 
@@ -279,32 +280,32 @@ def test_bad_yaml_syntax(tmp_path: Path) -> None:
 def test_top_level_not_a_mapping(tmp_path: Path) -> None:
     p = tmp_path / "scenario.yaml"
     p.write_text("- just\n- a list\n", encoding="utf-8")
-    _expect(lambda: load_scenario(str(p)), p, "", "top level must be a mapping", "list")
+    _expect(lambda: load_sim_scenario(str(p)), p, "", "top level must be a mapping", "list")
 
 
 def test_missing_file(tmp_path: Path) -> None:
     p = tmp_path / "nope.yaml"
-    _expect(lambda: load_scenario(str(p)), p, "", "cannot read file")
+    _expect(lambda: load_sim_scenario(str(p)), p, "", "cannot read file")
     _expect(lambda: read_yaml(p), p, "", "cannot read file")
 
 
 def test_unknown_scenario_name_lists_the_known_ones() -> None:
     missing = CONFIG_DIR / "scenario" / "no_such_scenario.yaml"
-    _expect(lambda: load_scenario("no_such_scenario"), missing, "", "no such scenario",
+    _expect(lambda: load_sim_scenario("no_such_scenario"), missing, "", "no such scenario",
             "'lemniscate'")
 
 
 def test_missing_referenced_controller_file(tmp_path: Path) -> None:
     gone = tmp_path / "gone.yaml"
     p = _scenario_with(tmp_path, lambda d: d.__setitem__("controller", str(gone)))
-    _expect(lambda: load_scenario(str(p)), gone, "", "cannot read file")
+    _expect(lambda: load_sim_scenario(str(p)), gone, "", "cannot read file")
 
 
 def test_unknown_non_string_key(tmp_path: Path) -> None:
     p = tmp_path / "scenario.yaml"
     p.write_text(SCENARIO.read_text(encoding="utf-8") + "1: x\nbogus: y\n", encoding="utf-8")
     with pytest.raises(ConfigError) as info:
-        load_scenario(str(p))
+        load_sim_scenario(str(p))
     assert info.value.source == str(p)
     assert info.value.key in ("1", "bogus")
     assert "unknown key" in str(info.value)
@@ -313,7 +314,7 @@ def test_unknown_non_string_key(tmp_path: Path) -> None:
 def test_file_not_utf8(tmp_path: Path) -> None:
     p = tmp_path / "scenario.yaml"
     p.write_bytes(b"name: caf\xe9\n")
-    _expect(lambda: load_scenario(str(p)), p, "")
+    _expect(lambda: load_sim_scenario(str(p)), p, "")
 
 
 # --- every shipped file loads -----------------------------------------------------------------
@@ -344,7 +345,7 @@ def test_shipped_controller_loads(path: Path) -> None:
 
 @pytest.mark.parametrize("path", _shipped("scenario"), ids=lambda p: p.name)
 def test_shipped_scenario_loads(path: Path) -> None:
-    res = load_scenario(path.stem)
+    res = load_sim_scenario(path.stem)
     assert res.scenario.duration_s > 0.0
     assert res.source == str(path)
-    assert load_scenario(str(path)).scenario == res.scenario
+    assert load_sim_scenario(str(path)).scenario == res.scenario
