@@ -96,6 +96,7 @@ def test_lockstep_tracks_then_stops_cleanly(short_dir: Path) -> None:
     assert len(gens) == 1
 
 
+@pytest.mark.realtime
 @pytest.mark.parametrize("rate_hz", [500.0, 1000.0])
 def test_realtime_tracks(short_dir: Path, rate_hz: float) -> None:
     """Real time at the default 500 Hz and at 1 kHz. Three Python processes (target, bus
