@@ -65,7 +65,7 @@ def main() -> int:
             stack.step(1.0, 3.0, 0.5, 0.2, 0.1, rs, 1e-3)
 
         rows.append((f"control step, {law} torque law (kanayama)", _per_call_us(step)))
-    plant = Plant(res.true_robot, res.scenario.plant)
+    plant = Plant(res.true_robot, res.plant.config.plant)
     rows.append(("plant step (RK4, 2 substeps)", _per_call_us(lambda: plant.step(0.1, 0.1, 1e-3))))
     rows.append(("reference sample (lemniscate)", _per_call_us(lambda: ref.sample(3.0, rs))))
     msg = codec.SetInputTorque(0.25)

@@ -94,7 +94,7 @@ def fig12_13_disturbance(runs: dict[str, RunResult], out: Path) -> list[Path]:
     ax.plot(r.col("x_ref_m"), r.col("y_ref_m"), "k--", lw=1, label="reference")
     ax.plot(r.col("x_m"), r.col("y_m"), lw=1.2, label="RBF")
     ax.plot(p.col("x_m"), p.col("y_m"), lw=1.2, label="PD (stable)")
-    for e in r.resolved.scenario.events:
+    for e in r.resolved.plant.config.events:
         k = int(round(e.at_s / r.resolved.period_s))
         ax.annotate(f"push {e.at_s:.0f} s", (r.col("x_m")[k], r.col("y_m")[k]),
                     xytext=(0, 25), textcoords="offset points", arrowprops={"arrowstyle": "->"},

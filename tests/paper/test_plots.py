@@ -33,3 +33,20 @@ def test_overview_figure(tmp_path: Path, realtime: bool) -> None:
     width, height = _png_size(path)
     assert height == pytest.approx(4 * 110, abs=2)
     assert width == pytest.approx((18 if realtime else 14) * 110, abs=2)
+
+
+def test_disturbance_figures_mark_the_plant_events(tmp_path: Path) -> None:
+    """Figs. 12-13 read the pushes from the plant's side of the scenario."""
+    res = load_sim_scenario("sinusoid_push").with_rate(250.0)
+    cfg = res.plant.config
+    keep = tuple(e for e in cfg.events if e.at_s < 52.0)
+    assert keep, "sinusoid_push has a push before 52 s"
+    res = dataclasses.replace(
+        res, scenario=dataclasses.replace(res.scenario, duration_s=52.0),
+        plant=dataclasses.replace(res.plant, config=dataclasses.replace(cfg, duration_s=52.0,
+                                                                        events=keep)))
+    runs = {"rbf": run_scenario(res), "pd": run_scenario(res, torque="pd")}
+    paths = plots.fig12_13_disturbance(runs, tmp_path)
+    assert [p.name for p in paths] == ["fig12_disturbance_path.png", "fig13_disturbance_torques.png"]
+    for p in paths:
+        assert _png_size(p)[0] > 500
