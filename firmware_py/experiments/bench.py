@@ -2,11 +2,13 @@
 
 Prints microseconds per call (best of 5 repeats) and the ratio to the stable PD torque
 law's full stack step, so figures compare across machines.
-Run: ``python -m firmware_py.experiments.bench``.
+Run: ``python -m firmware_py.experiments.bench`` (``--quick``: a few calls each, to prove it
+works; the figures then mean nothing).
 """
 
 from __future__ import annotations
 
+import argparse
 import logging
 import tempfile
 import timeit
@@ -18,9 +20,12 @@ from firmware_py.experiments.scenario import load_sim_scenario
 from hal.odrive import can_codec as codec
 from sim_target.physics.plant import Plant
 
+_SCALE = {"n": 1.0, "repeat": 5}
+
 
 def _per_call_us(fn, n: int = 20000) -> float:
-    return min(timeit.repeat(fn, number=n, repeat=5)) / n * 1e6
+    n = max(1, int(n * _SCALE["n"]))
+    return min(timeit.repeat(fn, number=n, repeat=int(_SCALE["repeat"]))) / n * 1e6
 
 
 def _daemon_rows() -> list[tuple[str, float]]:
@@ -37,12 +42,12 @@ def _daemon_rows() -> list[tuple[str, float]]:
         cfg = DaemonConfig(scenario="lemniscate", transport="inprocess", bus="",
                            rate_hz=1000.0, weights_dir=str(Path(tmp) / "w"),
                            checkpoint_interval_s=0.0)
-        res = resolve_for_daemon(cfg)
+        res = resolve_for_daemon(cfg, load_sim_scenario(cfg.scenario))
         _, drives = make_inprocess(res)
         d = ControlDaemon(cfg, drives, res, SimClock(), lockstep=True, sockets=False,
                           checkpoint_thread=False)
         d.start()
-        for _ in range(4096):  # fill the statistics windows
+        for _ in range(max(16, int(4096 * _SCALE["n"]))):  # fill the statistics windows
             d.cycle()
         rows = [("daemon cycle, in-process (plant included)", _per_call_us(d.cycle, 2000)),
                 ("telemetry snapshot + JSON line", _per_call_us(
@@ -51,7 +56,12 @@ def _daemon_rows() -> list[tuple[str, float]]:
     return rows
 
 
-def main() -> int:
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(prog="python -m firmware_py.experiments.bench")
+    p.add_argument("--quick", action="store_true",
+                   help="a few calls per row: proves the bench runs, measures nothing")
+    if p.parse_args(argv).quick:
+        _SCALE.update(n=0.005, repeat=1)
     res = load_sim_scenario("lemniscate")
     ref = Reference(res.scenario.reference)
     rs = ref.sample(3.0, RefSample())

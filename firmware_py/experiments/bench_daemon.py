@@ -9,7 +9,8 @@ daemon's own telemetry. The safety limits on stale feedback and
 overruns are widened to 50 ms so that a run goes through and its timing is measured (the
 daemon would otherwise stop the robot at the first long stall, as it should).
 
-Run: ``python -m firmware_py.experiments.bench_daemon [--seconds S]``.
+Run: ``python -m firmware_py.experiments.bench_daemon [--seconds S] [--quick]`` (``--quick``:
+one short run at 500 Hz with the normal scheduler, to prove it works).
 """
 
 from __future__ import annotations
@@ -56,12 +57,15 @@ def measure(rate_hz: float, fifo: int, seconds: float) -> dict:
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="python -m firmware_py.experiments.bench_daemon")
     p.add_argument("--seconds", type=float, default=8.0, help="measured time per run, s")
+    p.add_argument("--quick", action="store_true",
+                   help="one 500 Hz run with the normal scheduler only")
     args = p.parse_args(argv)
+    rates, fifos = ((500.0,), (0,)) if args.quick else ((500.0, 1000.0), (0, 50))
     print(f"{'rate':>7s} {'scheduler':>14s} {'achieved':>9s} {'overruns':>13s} "
           f"{'exec mean':>10s} {'exec p99':>9s} {'max period':>11s} {'max fb gap':>11s} "
           f"{'state':>9s}")
-    for rate in (500.0, 1000.0):
-        for fifo in (0, 50):
+    for rate in rates:
+        for fifo in fifos:
             s = measure(rate, fifo, args.seconds)
             lp = s["loop"]
             applied = s["realtime"]["applied"]

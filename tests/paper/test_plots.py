@@ -47,6 +47,7 @@ def test_disturbance_figures_mark_the_plant_events(tmp_path: Path) -> None:
                                                                         events=keep)))
     runs = {"rbf": run_scenario(res), "pd": run_scenario(res, torque="pd")}
     paths = plots.fig12_13_disturbance(runs, tmp_path)
-    assert [p.name for p in paths] == ["fig12_disturbance_path.png", "fig13_disturbance_torques.png"]
+    assert [p.name for p in paths] == ["fig12_disturbance_path.png",
+                                       "fig13_disturbance_torques.png"]
     for p in paths:
         assert _png_size(p)[0] > 500
