@@ -205,17 +205,24 @@ def cmd_ctl(args: argparse.Namespace) -> int:
             except ValueError as exc:
                 print(f"rbfbot ctl follow: --reference is not JSON: {exc}", file=sys.stderr)
                 return 2
+    elif args.ctl_command == "rearm":
+        request = {"cmd": "rearm"}
+        if args.pose is not None:
+            request["pose"] = list(args.pose)
     else:
         request = {"cmd": args.ctl_command}
     try:
         reply = send_request(path, request, args.timeout)
     except (OSError, ValueError) as exc:
-        print(f"rbfbot ctl: no daemon at {path} ({exc})", file=sys.stderr)
+        print(f"rbfbot ctl: no daemon at {path}: {exc}. Is it running (rbfbot run --config "
+              "FILE)? Give the same --config here, or --socket PATH.", file=sys.stderr)
+        return 1
+    if not reply.get("ok"):
+        state = reply.get("state")
+        print(f"rbfbot ctl {args.ctl_command}: {reply.get('error', 'request failed')}"
+              + (f" (daemon state {state})" if state else ""), file=sys.stderr)
         return 1
     print(json.dumps(reply, indent=2))
-    if not reply.get("ok"):
-        print(f"rbfbot ctl: {reply.get('error', 'request failed')}", file=sys.stderr)
-        return 1
     return 0
 
 
@@ -238,8 +245,8 @@ def _ctl_options(parser: argparse.ArgumentParser, default: Any) -> None:
                         help="command socket path")
     parser.add_argument("--config", metavar="FILE", default=default,
                         help="daemon file giving the socket path")
-    parser.add_argument("--timeout", type=float, default=2.0 if default is None else default,
-                        help="reply timeout, s")
+    parser.add_argument("--timeout", type=float, default=5.0 if default is None else default,
+                        help="reply timeout, s (default 5; a rearm waits for the drives)")
 
 
 def add_daemon_subparsers(subparsers: Any, drives_factory: DrivesFactory | None = None
@@ -270,6 +277,12 @@ def add_daemon_subparsers(subparsers: Any, drives_factory: DrivesFactory | None 
     follow.add_argument("--reference", metavar="JSON",
                         help='reference spec, e.g. \'{"kind": "circle", "amplitude_m": 1}\'')
     sub.add_parser("stop", parents=[common], help="stop moving and hold the current pose")
+    rearm = sub.add_parser("rearm", parents=[common],
+                           help="leave FAULT or SAFE_STOP and arm again, when the cause is gone")
+    rearm.add_argument("--pose", nargs=3, type=float, metavar=("X", "Y", "THETA_DEG"),
+                       help="restart the odometry at this pose (m, m, deg)")
+    sub.add_parser("disarm", parents=[common],
+                   help="zero torque and IDLE now (SAFE_STOP, without a fault)")
     sub.add_parser("status", parents=[common], help="print the current status snapshot")
     ctl.set_defaults(func=cmd_ctl)
 

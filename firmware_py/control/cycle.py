@@ -56,11 +56,14 @@ class ControlCycle:
         self.ref = Reference(spec)
         self.ref_t0_s = t0_s
 
-    def observe(self, feedback: Sequence[WheelFeedback], t_s: float) -> None:
-        """Odometry from the wheels' feedback (right, left), then the reference at control
-        time ``t_s``."""
-        r, lft = feedback[RIGHT], feedback[LEFT]
-        self.odo.update(r.pos_turns, lft.pos_turns, r.vel_turns_s, lft.vel_turns_s)
+    def observe(self, feedback: Sequence[WheelFeedback], t_s: float,
+                odometry: bool = True) -> None:
+        """Odometry from the wheels' feedback (right, left; skipped when ``odometry`` is
+        False, e.g. while the feedback is not trusted), then the reference at control time
+        ``t_s``."""
+        if odometry:
+            r, lft = feedback[RIGHT], feedback[LEFT]
+            self.odo.update(r.pos_turns, lft.pos_turns, r.vel_turns_s, lft.vel_turns_s)
         self.ref.sample(t_s - self.ref_t0_s, self.rs)
 
     def act(self, dt_s: float, adapt: bool = True) -> StepOut:

@@ -6,14 +6,19 @@ Requests (each a JSON object on one line)::
     {"cmd": "follow", "scenario": "lemniscate"}          follow a scenario's reference
     {"cmd": "follow", "reference": {"kind": "circle", "centre": [0, 0], "amplitude_m": 1}}
     {"cmd": "stop"}                                       stop moving: hold the current pose
+    {"cmd": "rearm"}                                      leave FAULT / SAFE_STOP: arm again
+    {"cmd": "rearm", "pose": [0.0, 0.0, 90.0]}            ... restarting odometry there
+    {"cmd": "disarm"}                                     zero torque, IDLE, SAFE_STOP
     {"cmd": "status"}                                     the current telemetry snapshot
 
 Each request gets one JSON line back: ``{"ok": true, ...}`` or ``{"ok": false, "error":
-"..."}``. Requests are validated like configuration files (:func:`firmware_py.core.config.build`):
-an unknown field, a wrong type or a value out of range is an error reply naming the field,
-never a crash. Everything is non-blocking: :meth:`CommandServer.poll` is called from the
-loop in the slack of a cycle and handles at most ``max_per_poll`` requests. The socket has
-mode 0600 (or 0660 with a group); nothing listens on a network address.
+"..."}``, with the daemon's ``state``; a motion command in a state that cannot move, or a
+re-arm whose cause is not gone, is ``"ok": false`` with the reason. Requests are validated
+like configuration files (:func:`firmware_py.core.config.build`): an unknown field, a
+wrong type or a value out of range is an error reply naming the field, never a crash.
+Everything is non-blocking: :meth:`CommandServer.poll` is called from the loop in the
+slack of a cycle and handles at most ``max_per_poll`` requests. The socket has mode 0600
+(or 0660 with a group); nothing listens on a network address.
 """
 
 from __future__ import annotations
@@ -21,6 +26,7 @@ from __future__ import annotations
 import contextlib
 import json
 import logging
+import math
 import socket
 import time
 from collections.abc import Callable
@@ -32,8 +38,9 @@ from firmware_py.control.references import ReferenceSpec
 from firmware_py.core.config import ConfigError, build, rng
 from firmware_py.daemon.telemetry import bind_unix_listener, encode_line, remove_socket_file
 
-__all__ = ["CommandServer", "FollowRequest", "GotoRequest", "Request", "RequestError",
-           "StatusRequest", "StopRequest", "parse_request", "send_request"]
+__all__ = ["CommandServer", "DisarmRequest", "FollowRequest", "GotoRequest", "RearmRequest",
+           "Request", "RequestError", "StatusRequest", "StopRequest", "parse_request",
+           "send_request"]
 
 log = logging.getLogger("rbfbot.command")
 
@@ -79,10 +86,33 @@ class StatusRequest:
     """Reply with the current status snapshot."""
 
 
-Request = GotoRequest | FollowRequest | StopRequest | StatusRequest
+@dataclass(frozen=True, slots=True)
+class RearmRequest:
+    """Leave FAULT or SAFE_STOP and arm again, when the cause is gone; ``pose`` (x m, y m,
+    theta deg) restarts the odometry there (default: the start pose, and only after an
+    encoder discontinuity)."""
+
+    pose: tuple[float, float, float] | None = None
+
+    def validate(self, source: str, prefix: str) -> None:
+        for i, v in enumerate(self.pose or ()):
+            lim = MAX_COORD_M if i < 2 else 3600.0
+            if not (math.isfinite(v) and -lim <= v <= lim):
+                raise ConfigError(source, f"pose[{i}]", f"{v!r} is out of range; allowed "
+                                                        f"[{-lim:g}, {lim:g}]")
+
+
+@dataclass(frozen=True, slots=True)
+class DisarmRequest:
+    """Zero torque, IDLE, SAFE_STOP, without a fault (``rearm`` arms again)."""
+
+
+Request = (GotoRequest | FollowRequest | StopRequest | StatusRequest | RearmRequest
+           | DisarmRequest)
 
 _KINDS: dict[str, type] = {"goto": GotoRequest, "follow": FollowRequest, "stop": StopRequest,
-                           "status": StatusRequest}
+                           "status": StatusRequest, "rearm": RearmRequest,
+                           "disarm": DisarmRequest}
 
 
 def parse_request(line: bytes | str) -> Request:

@@ -110,6 +110,9 @@ class DaemonConfig:
     run_for_s: float = field(default=0.0, metadata=rng(0.0, 1e9))
     #: Lockstep backends: wait this long for the feedback of a cycle, s.
     lockstep_timeout_s: float = field(default=1.0, metadata=rng(0.0, 60.0, lo_open=True))
+    #: Wait this long for the drives at start, retrying (telemetry and commands are
+    #: served meanwhile), s; 0 = one attempt (exit status 1 when it fails).
+    connect_wait_s: float = field(default=30.0, metadata=rng(0.0, 1e9))
     #: Exit (status 1) once SAFE_STOP is reached after a fault, instead of staying up.
     exit_on_safe_stop: bool = False
     realtime: RealtimeOptions = RealtimeOptions()

@@ -51,8 +51,10 @@ from firmware_py.control.stack import ControlStack
 from firmware_py.daemon.clock import Clock, MonotonicClock
 from firmware_py.daemon.command_socket import (
     CommandServer,
+    DisarmRequest,
     FollowRequest,
     GotoRequest,
+    RearmRequest,
     Request,
     StatusRequest,
     StopRequest,
@@ -84,6 +86,13 @@ STATE_CODES = tuple(s.value for s in SafetyState)
 EMERGENCY_EXIT_S = 0.5
 #: Bits of a classic CAN frame with 8 data bytes and worst-case stuffing (PROTOCOL.md).
 CAN_FRAME_BITS_MAX = 135
+#: Telemetry and commands are served at least this often, whatever the slack, s.
+SERVICE_MAX_GAP_S = 0.2
+#: Outside RUNNING a lockstep cycle waits at most this long for feedback, s (so that a
+#: dead target does not make the daemon mute).
+IDLE_FEEDBACK_WAIT_S = 0.02
+#: While waiting for the drives at start, one attempt this often, s.
+CONNECT_RETRY_S = 0.5
 _WHEELS = ("right", "left")
 
 
@@ -310,6 +319,15 @@ class ControlDaemon:
         self.done = False
         self.started = False
         self.stop_reason = ""
+        self._last_service_s = -math.inf
+        self._next_connect_s = -math.inf
+        self.connect_attempts = 0
+        self.connect_error = ""
+        #: Wall-clock cycles that ended after the next deadline in lockstep (reported, not
+        #: a fault: the plant waits for the SYNC).
+        self.late_lockstep_cycles = 0
+        self._fb_misses = 0
+        self._fb_missed_before = False
         self._stop_requests = 0
         #: Longest feedback age [s] seen in a RUNNING cycle, per wheel.
         self.feedback_age_max_s = [0.0, 0.0]
@@ -351,9 +369,40 @@ class ControlDaemon:
                             mode, target)
 
     def _handle(self, req: Request) -> dict[str, Any]:
-        """Command-socket handler (runs in the loop's slack)."""
+        """Command-socket handler (runs in the loop's slack); every command and its answer
+        is logged."""
         if isinstance(req, StatusRequest):
             return {"status": self.snapshot()}
+        reply = self._command(req)
+        state = self.supervisor.state.value
+        reply = {"state": state, "mode": self.mode, "target": self.target, **reply}
+        log.info("command %s -> %s", req, {k: v for k, v in reply.items() if k != "status"})
+        return reply
+
+    def _command(self, req: Request) -> dict[str, Any]:
+        sup = self.supervisor
+        now = self.clock.now()
+        if isinstance(req, RearmRequest):
+            why = sup.request_rearm(now, self.drives.state)
+            if why is not None:
+                return {"ok": False, "error": f"cannot re-arm: {why}"}
+            self._rearm(req.pose)
+            if sup.state is not SafetyState.RUNNING:
+                last = sup.last_fault
+                return {"ok": False, "error": "re-arm failed: " + (
+                    last.message if last is not None else sup.state.value)}
+            return {"ok": True}
+        if isinstance(req, DisarmRequest):
+            if not sup.disarm(now):
+                return {"ok": False, "error": f"nothing to disarm in state {sup.state.value}"}
+            self._write_zero_and_idle()
+            return {"ok": True}
+        moving = isinstance(req, GotoRequest | FollowRequest)
+        if moving and sup.state is not SafetyState.RUNNING:
+            hint = ("rbfbot ctl rearm" if sup.state in (SafetyState.FAULT, SafetyState.SAFE_STOP)
+                    else "wait for RUNNING")
+            return {"ok": False, "error": f"cannot move in state {sup.state.value}: the drives "
+                                          f"are not armed ({hint})"}
         if isinstance(req, GotoRequest):
             self._set_hold(req.x, req.y, f"goto ({req.x:g}, {req.y:g})", mode="goto")
         elif isinstance(req, StopRequest):
@@ -368,8 +417,18 @@ class ControlDaemon:
                 spec = other.scenario.reference
                 law = other.controller.kinematic
                 self._set_reference(spec, law, "follow", other.scenario.name)
-        log.info("command: %s -> %s (%s)", type(req).__name__, self.mode, self.target)
-        return {"state": self.supervisor.state.value, "mode": self.mode, "target": self.target}
+        return {"ok": True}
+
+    def _rearm(self, pose: tuple[float, float, float] | None = None) -> None:
+        """Arm again (state ARMING already); the odometry restarts from ``pose`` (x m, y m,
+        theta deg), or the start pose, when it was held after an encoder discontinuity or
+        when ``pose`` is given."""
+        if self.supervisor.release_odometry() or pose is not None:
+            x, y, th = pose if pose is not None else self.res.scenario.start.pose
+            self.odo.reset((x, y, math.radians(th)))
+            log.warning("odometry reset to (%.3f m, %.3f m, %.1f deg)", x, y, th)
+        self._arm()
+        self.sched.restart()
 
     # ------------------------------------------------------------------ weights
 
@@ -441,19 +500,42 @@ class ControlDaemon:
         if self.cfg.run_log:
             self.run_log = RunLog(Path(self.cfg.run_log), self.cfg.rate_hz)
         sup.begin_connect(now())
+        self.sched.start()
+        return self._try_connect(now())
+
+    def _try_connect(self, now: float) -> bool:
+        """One attempt to connect (CONNECTING), then warm start and arm. While
+        ``connect_wait_s`` lasts a failure is logged with what the daemon waits for and
+        retried by :meth:`cycle`; after it, SAFE_STOP and exit status 1."""
+        sup = self.supervisor
+        waiting = self.cfg.connect_wait_s > 0.0
+        self.connect_attempts += 1
+        self._next_connect_s = now + CONNECT_RETRY_S
         try:
-            self.drives.poll(now())  # what connect/arm receive is stamped on our clock
-            self.drives.connect(self.connect_timeout_s)
+            self.drives.poll(now)  # what connect/arm receive is stamped on our clock
+            self.drives.connect(min(self.connect_timeout_s, 1.0) if waiting
+                                else self.connect_timeout_s)
         except HalError as exc:
-            sup.connect_failed(now(), f"connect failed: {exc}")
+            self.connect_error = str(exc)
+            t = self.clock.now()
+            if waiting and t - self._t_start < self.cfg.connect_wait_s:
+                if self.connect_attempts == 1 or self.connect_attempts % 20 == 0:
+                    log.warning("waiting for the drives (%s); retrying for %g s more. Is "
+                                "the SIL target running (rbfbot sim ...), or the drives "
+                                "powered and on the bus?", exc,
+                                self.cfg.connect_wait_s - (t - self._t_start))
+                return False
+            sup.connect_failed(t, f"connect failed: {exc}")
             log.error("drives not connected: %s", exc)
             self.exit_code = 1
+            self.done = True
             return False
-        sup.connected(now())
+        self.connect_error = ""
+        sup.connected(self.clock.now())
         self.warm_start()
         self.started = True
         ok = self._arm()
-        self.sched.start()
+        self.sched.restart()
         self._last_ckpt_t = self.clock.now()
         return ok
 
@@ -542,7 +624,8 @@ class ControlDaemon:
     def run(self, max_cycles: int | None = None) -> int:
         """Start, run cycles until stopped (or ``max_cycles``), shut down; exit status."""
         try:
-            if not self.start() and not self.started:
+            self.start()
+            if self.done:  # not connected, and not waiting
                 return self.exit_code
             n = 0
             while not self.done and (max_cycles is None or n < max_cycles):
@@ -559,16 +642,30 @@ class ControlDaemon:
         info = self.sched.wait_next()
         now = info.now_s
         sup, drives, odo = self.supervisor, self.drives, self.odo
+        if sup.state is SafetyState.CONNECTING:
+            if self._stop_requests and not sup.stop_requested:
+                sup.request_stop(now, self.stop_reason)
+            elif now >= self._next_connect_s:
+                self._try_connect(now)
+            self._after_write(now)
+            return
+        running = sup.state is SafetyState.RUNNING
         dt = self.period_s if (self.lockstep or self.seq == 0) else info.measured_period_s
         if self.seq > 0:
             self.t_ctrl += dt
+        if self.lockstep and info.missed:
+            self.late_lockstep_cycles += 1
         # --- read
         try:
             if self.lockstep:
-                if not drives.wait_feedback(now, self.seq, self.cfg.lockstep_timeout_s):
+                wait = (self.cfg.lockstep_timeout_s if running
+                        else min(self.cfg.lockstep_timeout_s, IDLE_FEEDBACK_WAIT_S))
+                got = drives.wait_feedback(now, self.seq, wait)
+                self._fb_misses = 0 if got else self._fb_misses + 1
+                if not got:
                     self._io_fault(now, FaultKind.FEEDBACK_STALE,
                                    f"no lockstep feedback for cycle {self.seq} within "
-                                   f"{self.cfg.lockstep_timeout_s} s")
+                                   f"{wait} s")
             else:
                 drives.poll(now)
         except HalError as exc:
@@ -576,10 +673,18 @@ class ControlDaemon:
         if self._stop_requests and not sup.stop_requested:
             sup.request_stop(now, self.stop_reason)
         fb = drives.state.feedback
-        self.control.observe(fb, self.t_ctrl)
+        gaps_count = not self.lockstep or self._fb_misses > 0 or self._fb_missed_before
+        self._fb_missed_before = self._fb_misses > 0
+        trusted = (sup.screen_feedback(now, drives.state, gaps_count)
+                   and not sup.odometry_hold)
+        self.control.observe(fb, self.t_ctrl, odometry=trusted)
         # --- update
-        self._figures.consecutive_overruns = self.sched.stats.consecutive_overruns
-        self._figures.last_tau_nm = self.tau
+        fig = self._figures
+        fig.consecutive_overruns = self.sched.stats.consecutive_overruns
+        fig.last_tau_nm = self.tau
+        fig.realtime = not self.lockstep
+        fig.missed_deadlines = info.missed
+        fig.measured_period_s = info.measured_period_s
         allowed = sup.check(now, drives.state, (odo.x, odo.y, odo.theta, odo.v, odo.w),
                             self._figures)
         if allowed:  # the longest feedback gap seen while RUNNING, per wheel (telemetry)
@@ -671,16 +776,20 @@ class ControlDaemon:
             return  # stopping: no re-arm, no slack work
         if sup.poll_recovery(now):
             log.warning("re-arming (%d/%d)", sup.rearms, self.cfg.safety.max_rearms)
-            self._arm()
-            self.sched.restart()
+            self._rearm()
             return
         margin = 0.25 * self.period_s
-        if self.commands is not None and self.sched.slack_s() > margin:
-            self.commands.poll()
-        if (self.telemetry is not None and now >= self._next_telemetry
-                and self.sched.slack_s() > margin):
-            self._next_telemetry = now + 1.0 / self.cfg.telemetry_rate_hz
-            self.telemetry.publish(self.snapshot())
+        # Served in the slack while RUNNING; in any other state (nothing to keep on time)
+        # and at least every SERVICE_MAX_GAP_S regardless, so the daemon never goes mute.
+        serve = (self.sched.slack_s() > margin or sup.state is not SafetyState.RUNNING
+                 or now - self._last_service_s >= SERVICE_MAX_GAP_S)
+        if serve:
+            self._last_service_s = now
+            if self.commands is not None:
+                self.commands.poll()
+            if self.telemetry is not None and now >= self._next_telemetry:
+                self._next_telemetry = now + 1.0 / self.cfg.telemetry_rate_hz
+                self.telemetry.publish(self.snapshot())
         interval = self.cfg.checkpoint_interval_s
         if (interval > 0.0 and now - self._last_ckpt_t >= interval and self.stack.rbf
                 is not None and self.sched.slack_s() > margin):
@@ -704,6 +813,25 @@ class ControlDaemon:
         load = (100.0 * rate * CAN_FRAME_BITS_MAX / self.bus_bitrate
                 if self.bus_bitrate else None)
         return {"frames_per_s": rate, "load_pct_max": load}
+
+    def _warnings(self, bus: dict[str, Any]) -> list[str]:
+        """Short lines for what an operator should look at (the monitor highlights them)."""
+        sup, out = self.supervisor, []
+        if sup.state is SafetyState.CONNECTING and self.connect_error:
+            out.append(f"waiting for the drives: {self.connect_error}")
+        if sup.odometry_hold:
+            out.append("encoder discontinuity: odometry held until rearm")
+        if bus.get("dropped"):
+            out.append(f"{bus['dropped']} frames dropped")
+        if bus.get("malformed"):
+            out.append(f"{bus['malformed']} malformed frames")
+        limit = self.cfg.safety.max_consecutive_overruns
+        run = self.sched.stats.consecutive_overruns
+        if not self.lockstep and limit and run * 2 >= limit:
+            out.append(f"{run} overruns in a row (fault at {limit + 1})")
+        if sup.state in (SafetyState.FAULT, SafetyState.SAFE_STOP) and not sup.stop_requested:
+            out.append("not driving: rbfbot ctl rearm when the cause is gone")
+        return out
 
     @property
     def weight_norm(self) -> float:
@@ -730,6 +858,7 @@ class ControlDaemon:
                            "vel_turns_s": f.vel_turns_s})
         rbf = self.stack.rbf
         last = sup.last_fault
+        tr = sup.last_transition
         snap: dict[str, Any] = {
             "v": 1, "t_s": now, "uptime_s": now - self._t_start, "wall_unix_s": time.time(),
             "pid": os.getpid(),
@@ -762,7 +891,14 @@ class ControlDaemon:
                            "dir": str(self.store.folder)},
             "faults": {"count": sup.fault_count, "rearms": sup.rearms,
                        "io_errors": self.io_errors,
-                       "last": last.as_dict() if last is not None else None},
+                       "last": last.as_dict() if last is not None else None,
+                       "last_age_s": now - last.t_s if last is not None else None},
+            "state_since_s": sup.state_since_s,
+            "state_reason": tr[3] if tr is not None else "",
+            "odometry_hold": sup.odometry_hold,
+            "connect": {"attempts": self.connect_attempts, "error": self.connect_error},
+            "late_lockstep_cycles": self.late_lockstep_cycles,
+            "warnings": self._warnings(ds.stats.as_dict()),
             "telemetry": self.telemetry.stats() if self.telemetry is not None else None,
             "realtime": self.realtime_report,
         }

@@ -21,7 +21,14 @@ Faults checked (each becomes a typed :class:`Fault` record):
   ``feedback_frozen_min_torque_nm``: a stuck feedback path (or a stalled wheel); a
   quantised, noisy estimate of a wheel under torque is never bit-identical for long;
 * ``nonfinite_state`` / ``nonfinite_output``: NaN or inf in the state or the torques;
-* ``overruns``: more than ``max_consecutive_overruns`` overruns in a row;
+* ``overruns`` (real time only): more than ``max_consecutive_overruns`` overruns in a row,
+  more than ``max_missed_deadlines`` deadlines missed by one late cycle, or a period longer
+  than ``max_period_s``. In lockstep a late wall-clock cycle harms nothing (the plant waits
+  for the SYNC) and is only counted; the lockstep timeout is the fault there;
+* ``encoder_jump``: a wheel position moved further between two encoder messages than
+  ``max_wheel_speed_turns_s`` allows (a drive reboot, a new target, a corrupted value);
+  the loop then holds the odometry (:meth:`SafetySupervisor.screen_feedback`) until a
+  re-arm resets it;
 * ``bus_error``: the transport counted more than ``max_bus_errors`` bus errors since
   arming, or the loop reported a transport exception (:meth:`report`).
 
@@ -31,7 +38,10 @@ same cycle. The supervisor enforces the first half (``check`` returns False and
 writes the zero torques, requests IDLE and acknowledges with :meth:`idle_requested`.
 Then, per ``recovery``: ``none`` -> SAFE_STOP; ``rearm`` -> after ``rearm_delay_s``
 :meth:`poll_recovery` says to re-arm (state ARMING), at most ``max_rearms`` times, after
-which the next fault ends in SAFE_STOP. All times are passed in, in the loop's clock s.
+which the next fault ends in SAFE_STOP. On command, :meth:`SafetySupervisor.request_rearm`
+re-arms from FAULT or SAFE_STOP when the cause is gone (fresh heartbeats from both drives)
+and :meth:`SafetySupervisor.disarm` stops from any armed state without a fault. All times
+are passed in, in the loop's clock s.
 """
 
 from __future__ import annotations
@@ -72,6 +82,7 @@ class FaultKind(StrEnum):
     BUS_ERROR = "bus_error"
     CONNECT_FAILED = "connect_failed"
     ARM_FAILED = "arm_failed"
+    ENCODER_JUMP = "encoder_jump"
 
 
 @dataclass(frozen=True, slots=True)
@@ -87,8 +98,16 @@ class SafetyConfig:
     feedback_frozen_count: int = field(default=50, metadata=rng(0, 1_000_000))
     #: The torque [Nm] from which a wheel counts as commanded for ``feedback_frozen_count``.
     feedback_frozen_min_torque_nm: float = field(default=0.02, metadata=rng(0.0, 1e3))
-    #: Fault when more overruns than this happen in a row.
+    #: Real time: fault when more overruns than this happen in a row.
     max_consecutive_overruns: int = field(default=5, metadata=rng(0, 1_000_000))
+    #: Real time: fault when one late cycle made the loop skip more deadlines than this
+    #: (a single long stall); 0 = off.
+    max_missed_deadlines: int = field(default=25, metadata=rng(0, 1_000_000))
+    #: Real time: fault when one period lasts longer than this, s; 0 = off.
+    max_period_s: float = field(default=0.1, metadata=rng(0.0, 60.0))
+    #: Fastest plausible wheel, turns/s: a larger position step between two encoder
+    #: messages is a discontinuity (``encoder_jump``); 0 = off.
+    max_wheel_speed_turns_s: float = field(default=50.0, metadata=rng(0.0, 1e6))
     #: Fault when the transport counted more bus errors than this since arming.
     max_bus_errors: int = field(default=0, metadata=rng(0, 1_000_000))
     #: Fault when a drive leaves closed-loop control while RUNNING.
@@ -141,6 +160,12 @@ class LoopFigures:
     consecutive_overruns: int = 0
     #: The torques written in the previous cycle (right, left), Nm.
     last_tau_nm: tuple[float, float] = (0.0, 0.0)
+    #: The loop runs on the wall clock (False in lockstep: timing limits do not apply).
+    realtime: bool = True
+    #: Deadlines skipped just before this cycle.
+    missed_deadlines: int = 0
+    #: The measured length of the period that ended with this cycle, s.
+    measured_period_s: float = 0.0
 
 
 _WHEEL = ("right", "left")
@@ -175,6 +200,13 @@ class SafetySupervisor:
         # per wheel: stamp and values of the last encoder message seen, identical repeats
         self._fb_last: list[tuple[float, float, float]] = [(math.nan,) * 3, (math.nan,) * 3]
         self._fb_same = [0, 0]
+        # per wheel: stamp and position of the last encoder message screened
+        self._fb_prev: list[tuple[float, float]] = [(math.nan, math.nan)] * 2
+        self._pending: list[Fault] = []
+        #: An encoder discontinuity was seen: the odometry is held until a re-arm.
+        self.odometry_hold = False
+        #: Loop clock time of the latest state change, s.
+        self.state_since_s = math.nan
 
     # ------------------------------------------------------------------ transitions
 
@@ -182,6 +214,12 @@ class SafetySupervisor:
         if to is not self.state:
             self.transitions.append((t_s, self.state.value, to.value, reason))
             self.state = to
+            self.state_since_s = t_s
+
+    @property
+    def last_transition(self) -> tuple[float, str, str, str] | None:
+        """``(t_s, from, to, reason)`` of the latest state change."""
+        return self.transitions[-1] if self.transitions else None
 
     @property
     def last_fault(self) -> Fault | None:
@@ -223,6 +261,7 @@ class SafetySupervisor:
         self._bus_base = bus_errors
         self.running_since_s = t_s
         self._fb_same = [0, 0]
+        self._pending.clear()
         self._go(t_s, SafetyState.RUNNING, "armed")
 
     def arm_failed(self, t_s: float, message: str) -> None:
@@ -267,6 +306,95 @@ class SafetySupervisor:
         return (self.cfg.recovery == "rearm" and self.rearms < self.cfg.max_rearms
                 and not self.stop_requested)
 
+    def request_rearm(self, t_s: float, drives: DriveSet) -> str | None:
+        """A re-arm on command: None (state ARMING; the loop clears errors and arms) when
+        allowed, else the reason why not. Allowed from FAULT (after IDLE was requested)
+        and SAFE_STOP, unless the daemon is stopping, when both drives' heartbeats are
+        fresh (the cause of a lost drive is gone; latched drive errors are cleared by the
+        arming itself)."""
+        if self.stop_requested:
+            return "the daemon is stopping"
+        if self.state is SafetyState.RUNNING:
+            return "already RUNNING"
+        if self.state not in (SafetyState.FAULT, SafetyState.SAFE_STOP) or self.idle_pending:
+            return f"state {self.state.value}: nothing to re-arm yet"
+        for i in (0, 1):
+            age = t_s - drives.status[i].stamp_s
+            if not age <= self.cfg.heartbeat_timeout_s:
+                return (f"{_WHEEL[i]} drive heartbeat is {age:.2f} s old (limit "
+                        f"{self.cfg.heartbeat_timeout_s:g} s): the drive is not answering")
+        self.rearms += 1
+        self._go(t_s, SafetyState.ARMING, "re-arm on command")
+        return None
+
+    def disarm(self, t_s: float, reason: str = "disarm on command") -> bool:
+        """Stop driving without a fault: zero torque, IDLE requested, SAFE_STOP (from which
+        :meth:`request_rearm` arms again). False when nothing was armed."""
+        if self.state not in (SafetyState.ARMING, SafetyState.RUNNING, SafetyState.FAULT):
+            return False
+        self.torque_allowed = False
+        self.idle_pending = True
+        self.running_since_s = math.nan
+        self._go(t_s, SafetyState.SAFE_STOP, reason)
+        return True
+
+    def screen_feedback(self, t_s: float, drives: DriveSet, gaps_count: bool = True) -> bool:
+        """Before the odometry uses this cycle's feedback: False on a discontinuity, in any
+        state. The odometry is then held (:attr:`odometry_hold`) until a re-arm resets it;
+        while RUNNING the discontinuity is an ``encoder_jump`` fault of this cycle's
+        :meth:`check`. A discontinuity is
+
+        * a position step between two messages of one wheel larger than
+          ``max_wheel_speed_turns_s`` times their interval (plus one 10 ms message period
+          and 0.01 turns): a jump no wheel speed explains;
+        * outside RUNNING (inside, a silence is a ``feedback_stale`` fault first), feedback
+          resuming after a silence longer than ``heartbeat_timeout_s``: the source was lost
+          (a rebooted drive, a new SIL target), so nothing it says next can be integrated
+          onto the old pose. ``gaps_count`` False turns this off for a cycle (lockstep: a
+          wall-clock gap with no missed SYNC answer is the host's own stall, not a loss).
+        """
+        vmax = self.cfg.max_wheel_speed_turns_s
+        if vmax <= 0.0:
+            return True
+        ok = True
+        for i in (0, 1):
+            fb = drives.feedback[i]
+            stamp, pos = self._fb_prev[i]
+            if fb.stamp_s == stamp:
+                continue
+            self._fb_prev[i] = (fb.stamp_s, fb.pos_turns)
+            if not (math.isfinite(stamp) and math.isfinite(pos)
+                    and math.isfinite(fb.pos_turns)):
+                continue
+            dt = fb.stamp_s - stamp
+            step = abs(fb.pos_turns - pos)
+            limit = vmax * (max(dt, 0.0) + 0.01) + 0.01
+            lost = (gaps_count and self.state is not SafetyState.RUNNING
+                    and dt > self.cfg.heartbeat_timeout_s)
+            if lost:
+                why = (f"{_WHEEL[i]} feedback resumed after a {dt:.2f} s gap (step "
+                       f"{step:.3g} turns): odometry held until re-arm")
+            elif step > limit:
+                why = (f"{_WHEEL[i]} encoder jumped {step:.3g} turns in {dt:.4f} s (at most "
+                       f"{limit:.3g}): odometry held until re-arm")
+            else:
+                continue
+            ok = False
+            self.odometry_hold = True
+            f = Fault(FaultKind.ENCODER_JUMP, i,
+                      {"step_turns": step, "limit_turns": limit, "dt_s": dt}, t_s, why)
+            if self.state is SafetyState.RUNNING:
+                self._pending.append(f)
+            else:
+                self._record(f)
+        return ok
+
+    def release_odometry(self) -> bool:
+        """At a re-arm: True when the odometry was held and must be reset now."""
+        held, self.odometry_hold = self.odometry_hold, False
+        self._fb_prev = [(math.nan, math.nan)] * 2
+        return held
+
     def poll_recovery(self, t_s: float) -> bool:
         """True (and state ARMING) when the loop should clear errors and re-arm now."""
         if (self.state is not SafetyState.FAULT or self.idle_pending
@@ -288,7 +416,8 @@ class SafetySupervisor:
         if self.state is not SafetyState.RUNNING:
             self.torque_allowed = False
             return False
-        found = self._faults_in(t_s, drives, values, loop)
+        found = self._pending + self._faults_in(t_s, drives, values, loop)
+        self._pending = []
         if found:
             self._enter_fault(t_s, found)
             return False
@@ -330,6 +459,26 @@ class SafetySupervisor:
         self._fb_last[i] = (fb.stamp_s, fb.pos_turns, fb.vel_turns_s)
         return self._fb_same[i] >= self.cfg.feedback_frozen_count
 
+    def _timing_faults(self, t_s: float, loop: LoopFigures) -> list[Fault]:
+        cfg = self.cfg
+        found = []
+        if loop.consecutive_overruns > cfg.max_consecutive_overruns:
+            found.append(Fault(FaultKind.OVERRUNS, None,
+                               {"consecutive": loop.consecutive_overruns,
+                                "limit": cfg.max_consecutive_overruns}, t_s,
+                               f"{loop.consecutive_overruns} overruns in a row"))
+        if cfg.max_missed_deadlines and loop.missed_deadlines > cfg.max_missed_deadlines:
+            found.append(Fault(FaultKind.OVERRUNS, None,
+                               {"missed": loop.missed_deadlines,
+                                "limit": cfg.max_missed_deadlines}, t_s,
+                               f"one late cycle missed {loop.missed_deadlines} deadlines"))
+        elif cfg.max_period_s and loop.measured_period_s > cfg.max_period_s:
+            found.append(Fault(FaultKind.OVERRUNS, None,
+                               {"period_s": loop.measured_period_s,
+                                "limit_s": cfg.max_period_s}, t_s,
+                               f"a period lasted {loop.measured_period_s * 1e3:.1f} ms"))
+        return found
+
     def _faults_in(self, t_s: float, drives: DriveSet, values: Sequence[float],
                    loop: LoopFigures | None) -> list[Fault]:
         cfg = self.cfg
@@ -369,11 +518,8 @@ class SafetySupervisor:
                                         "tau_nm": loop.last_tau_nm[i]}, t_s,
                                        f"{_WHEEL[i]} feedback unchanged in {self._fb_same[i]} "
                                        f"messages under {loop.last_tau_nm[i]:.3f} Nm"))
-            if loop.consecutive_overruns > cfg.max_consecutive_overruns:
-                found.append(Fault(FaultKind.OVERRUNS, None,
-                                   {"consecutive": loop.consecutive_overruns,
-                                    "limit": cfg.max_consecutive_overruns}, t_s,
-                                   f"{loop.consecutive_overruns} overruns in a row"))
+            if loop.realtime:
+                found += self._timing_faults(t_s, loop)
         for i in (0, 1):
             fb = drives.feedback[i]
             if not (math.isfinite(fb.pos_turns) and math.isfinite(fb.vel_turns_s)):

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import gc
 import json
+import math
 import os
 import signal
 import subprocess
@@ -21,8 +22,10 @@ import pytest
 from firmware_py.core.config import ConfigError
 from firmware_py.daemon.clock import SimClock
 from firmware_py.daemon.command_socket import (
+    DisarmRequest,
     FollowRequest,
     GotoRequest,
+    RearmRequest,
     StatusRequest,
     StopRequest,
     send_request,
@@ -53,6 +56,20 @@ class RecordingDrives(InProcessDrives):
         self.events: list[tuple[str, int, float, float]] = []
         self.cycle = 0
         self.on_send: Any = None
+        #: The drives stop answering (no heartbeat, no feedback) while set.
+        self.hb_stale = False
+        #: Added to both encoder positions, turns (a discontinuity).
+        self.pos_offset = 0.0
+
+    def poll(self, now_s: float) -> None:
+        if self.hb_stale:
+            return
+        super().poll(now_s)
+        for fb in self.state.feedback:
+            fb.pos_turns += self.pos_offset
+
+    def torques(self) -> list[tuple[float, float]]:
+        return [(e[2], e[3]) for e in self.events if e[0] == "send"]
 
     def sync(self, seq: int) -> None:
         super().sync(seq)
@@ -80,11 +97,13 @@ def make_cfg(tmp: Path, **kw: Any) -> DaemonConfig:
 
 
 def make_daemon(cfg: DaemonConfig, clock: SimClock | None = None, sockets: bool = False,
-                **kw: Any) -> tuple[ControlDaemon, RecordingDrives, Plant]:
+                lockstep: bool = True, **kw: Any) -> tuple[ControlDaemon, RecordingDrives, Plant]:
+    """In lockstep the plant advances per sync; ``lockstep=False`` runs the daemon as in real
+    time (on the given clock), the plant then standing still."""
     res = resolve_for_daemon(cfg, load_sim_scenario(cfg.scenario))
     plant, _ = make_inprocess(res)
     drives = RecordingDrives(plant, res.period_s)
-    daemon = ControlDaemon(cfg, drives, res, clock or SimClock(), lockstep=True,
+    daemon = ControlDaemon(cfg, drives, res, clock or SimClock(), lockstep=lockstep,
                            sockets=sockets, truth=lambda: plant.pose, **kw)
     return daemon, drives, plant
 
@@ -226,10 +245,14 @@ def test_rearm_recovery_after_a_cleared_error(tmp_path: Path) -> None:
     d.shutdown()
 
 
+#: Real time on a standing plant: no frozen-feedback check (the wheels cannot move).
+RT_SAFETY = {"feedback_frozen_count": 0}
+
+
 def test_overruns_counted_then_fault_when_consecutive(tmp_path: Path) -> None:
     clock = SimClock()
-    cfg = make_cfg(tmp_path, safety=SafetyConfig(max_consecutive_overruns=3))
-    d, drives, _ = make_daemon(cfg, clock, checkpoint_thread=False)
+    cfg = make_cfg(tmp_path, safety=SafetyConfig(max_consecutive_overruns=3, **RT_SAFETY))
+    d, drives, _ = make_daemon(cfg, clock, lockstep=False, checkpoint_thread=False)
     d.start()
     run_cycles(d, 100)
     clock.inject_delay(0.0105)  # one slow cycle: 5 deadlines missed
@@ -244,6 +267,47 @@ def test_overruns_counted_then_fault_when_consecutive(tmp_path: Path) -> None:
     assert d.supervisor.last_fault is not None
     assert d.supervisor.last_fault.kind is FaultKind.OVERRUNS
     d.shutdown()
+
+
+def test_lockstep_late_cycles_are_reported_not_faults(tmp_path: Path) -> None:
+    """The plant waits for the SYNC: a late wall-clock cycle harms nothing in lockstep."""
+    clock = SimClock()
+    cfg = make_cfg(tmp_path, safety=SafetyConfig(max_consecutive_overruns=3))
+    d, drives, _ = make_daemon(cfg, clock, checkpoint_thread=False)
+    d.start()
+    run_cycles(d, 50)
+    clock.inject_delay(0.5)  # a 0.5 s stall: 250 deadlines
+    drives.on_send = lambda: clock.advance(1.5 * P)
+    run_cycles(d, 20)
+    assert d.supervisor.state is SafetyState.RUNNING
+    assert d.sched.stats.consecutive_overruns >= 19
+    assert d.late_lockstep_cycles >= 20 and d.snapshot()["late_lockstep_cycles"] >= 20
+    d.shutdown()
+
+
+@pytest.mark.parametrize("stall_s, missed_limit, figure",
+                         [(0.2, 25, "missed"), (0.06, 0, "period_s")])
+def test_one_long_stall_faults_in_real_time(tmp_path: Path, stall_s: float, missed_limit: int,
+                                             figure: str) -> None:
+    """One stall counts as one overrun; the deadlines it missed and the period it made are
+    limits of their own (25 deadlines, 50 ms here)."""
+    clock = SimClock()
+    cfg = make_cfg(tmp_path, safety=SafetyConfig(max_missed_deadlines=missed_limit,
+                                                 max_period_s=0.05,
+                                                 max_consecutive_overruns=100, **RT_SAFETY))
+    d, _, _ = make_daemon(cfg, clock, lockstep=False, checkpoint_thread=False)
+    d.start()
+    run_cycles(d, 50)
+    clock.inject_delay(stall_s)
+    run_cycles(d, 2)
+    f = d.supervisor.last_fault
+    assert f is not None and f.kind is FaultKind.OVERRUNS and figure in f.figures
+    assert drives_torque_zero_after_fault(d)
+    d.shutdown()
+
+
+def drives_torque_zero_after_fault(d: ControlDaemon) -> bool:
+    return d.tau == (0.0, 0.0) and d.supervisor.state is SafetyState.SAFE_STOP
 
 
 def test_nonfinite_feedback_faults(tmp_path: Path) -> None:
@@ -582,3 +646,66 @@ def test_run_daemon_with_a_drives_factory(short_dir: Path) -> None:
     assert run_daemon(cfg, factory, install_signals=False) == 1
     assert seen == ["can", "can"]
     assert not (short_dir / "t.sock").exists()
+
+
+# --------------------------------------------------------------------------- operable
+
+
+def test_commands_in_every_state_and_rearm_on_command(tmp_path: Path) -> None:
+    """Motion commands are refused (ok false, the state and why) unless RUNNING; disarm
+    stops without a fault; rearm arms again; both answer with the state."""
+    d, drives, _ = make_daemon(make_cfg(tmp_path), checkpoint_thread=False)
+    d.start()
+    run_cycles(d, 20)
+    assert d._handle(GotoRequest(1.0, 2.0))["ok"] is True
+    reply = d._handle(DisarmRequest())
+    assert reply["ok"] is True and reply["state"] == "SAFE_STOP"
+    assert [e[0] for e in drives.events[-2:]] == ["send", "disarm"]
+    assert drives.events[-2][2:] == (0.0, 0.0)
+    refused = d._handle(GotoRequest(1.0, 1.0))
+    assert refused["ok"] is False and refused["state"] == "SAFE_STOP"
+    assert "cannot move" in refused["error"] and "rearm" in refused["error"]
+    assert d._handle(DisarmRequest())["ok"] is False
+    run_cycles(d, 10)
+    assert all(t == (0.0, 0.0) for t in drives.torques()[-10:])
+    back = d._handle(RearmRequest())
+    assert back["ok"] is True and back["state"] == "RUNNING"
+    assert d._handle(RearmRequest())["error"] == "cannot re-arm: already RUNNING"
+    run_cycles(d, 20)
+    assert any(t != (0.0, 0.0) for t in drives.torques()[-5:])
+    d.shutdown()
+
+
+def test_rearm_refused_while_the_cause_is_there(tmp_path: Path) -> None:
+    d, drives, _ = make_daemon(make_cfg(tmp_path), checkpoint_thread=False)
+    d.start()
+    run_cycles(d, 20)
+    drives.hb_stale = True  # the drives stop answering
+    run_cycles(d, 200)
+    assert d.supervisor.state is SafetyState.SAFE_STOP
+    reply = d._handle(RearmRequest())
+    assert reply["ok"] is False and "heartbeat" in reply["error"]
+    drives.hb_stale = False
+    run_cycles(d, 2)
+    assert d._handle(RearmRequest())["ok"] is True
+    d.shutdown()
+
+
+def test_encoder_jump_holds_odometry_until_rearm_resets_it(tmp_path: Path) -> None:
+    d, drives, plant = make_daemon(make_cfg(tmp_path), checkpoint_thread=False)
+    d.start()
+    run_cycles(d, 200)
+    pose = (d.odo.x, d.odo.y)
+    drives.pos_offset = 25.0  # the encoders jump by 25 turns (a new target, a reboot)
+    run_cycles(d, 5)
+    f = d.supervisor.last_fault
+    assert f is not None and f.kind is FaultKind.ENCODER_JUMP
+    assert d.supervisor.state is SafetyState.SAFE_STOP and d.supervisor.odometry_hold
+    assert math.hypot(d.odo.x - pose[0], d.odo.y - pose[1]) < 0.01  # the jump was not driven
+    assert "odometry held" in " ".join(d.snapshot()["warnings"])
+    assert d._handle(RearmRequest(pose=(0.5, -0.5, 90.0)))["ok"] is True
+    run_cycles(d, 1)
+    assert (d.odo.x, d.odo.y) == pytest.approx((0.5, -0.5), abs=0.01)
+    assert d.odo.theta == pytest.approx(math.pi / 2, abs=0.05)
+    assert not d.supervisor.odometry_hold
+    d.shutdown()

@@ -23,13 +23,18 @@ from pathlib import Path
 import can
 import numpy as np
 import pytest
+import yaml
 from rig_common import live_children
-from sil_daemon_rig import DT, sil_daemon, torque_cycles
+from sil_daemon_rig import DT, RATE_HZ, SCENARIO, sil_daemon, torque_cycles
 
+from firmware_py.core.config import resolve
+from firmware_py.daemon.command_socket import send_request
 from firmware_py.daemon.loop import RUN_LOG_COLUMNS
-from firmware_py.experiments.sil import child_process
+from firmware_py.daemon.monitor import fetch_snapshot
+from firmware_py.experiments.sil import child_process, target_command, write_bus_file
 from firmware_py.persistence import weights_file
 from firmware_py.persistence.checkpoint_store import CheckpointStore
+from hal.can_remote_server import RemoteBusServer
 from hal.odrive import can_codec as codec
 
 NODES = (0, 1)
@@ -309,3 +314,81 @@ def test_no_daemon_output_leaks(short_dir: Path) -> None:
 
 #: What this module needs (see the markers in pyproject.toml).
 pytestmark = [pytest.mark.subprocess, pytest.mark.slow]
+
+
+def test_after_the_target_dies_the_daemon_answers_then_rearms_on_a_new_one(
+        short_dir: Path) -> None:
+    """The README's recipe (lockstep paced on the wall clock): the target dies, the daemon
+    keeps serving telemetry and commands in SAFE_STOP, refuses to move and to re-arm while
+    no drive answers; a new target on the same bus is not integrated as motion, and
+    ``rearm`` brings the daemon back to RUNNING from the start pose."""
+    with sil_daemon(short_dir, clock="wall") as run:
+        run.wait_rows(512)
+        run.target.proc.kill()
+        run.target.proc.wait(10.0)
+        snap = run.wait_for(lambda s: s["state"] == "SAFE_STOP", "SAFE_STOP", 30.0)
+        assert snap["faults"]["last"]["kind"] == "feedback_stale"
+        assert any("rearm" in w for w in snap["warnings"])
+        t0 = time.monotonic()
+        for _ in range(5):  # telemetry keeps coming
+            assert run.snapshot(2.0)["state"] == "SAFE_STOP"
+        assert time.monotonic() - t0 < 5.0
+        assert send_request(run.command, {"cmd": "status"}, 2.0)["ok"] is True
+        refused = send_request(run.command, {"cmd": "goto", "x": 1.0, "y": 1.0}, 2.0)
+        assert refused["ok"] is False and "SAFE_STOP" in refused["error"]
+        no = send_request(run.command, {"cmd": "rearm"}, 5.0)
+        assert no["ok"] is False and "heartbeat" in no["error"], no
+        bus_path = str(resolve("can_remote", "bus"))
+        cmd = target_command("can", SCENARIO, bus_path, realtime=False,
+                             channel=run.target.channel, rate_hz=RATE_HZ)
+        with child_process(cmd, short_dir / "target-b.log"):
+            run.wait_for(lambda s: s["odometry_hold"], "the odometry held", 30.0)
+            reply = send_request(run.command, {"cmd": "rearm"}, 10.0)
+            assert reply["ok"] is True and reply["state"] == "RUNNING", reply
+            snap = run.wait_for(lambda s: s["state"] == "RUNNING", "RUNNING", 10.0)
+            x, y = snap["pose"]["x_m"], snap["pose"]["y_m"]
+            assert math.hypot(x - 1.0, y - 3.0) < 0.3  # the start pose, not a 15 m jump
+            run.wait_rows(run.run_log_rows() + 256)
+            assert run.snapshot()["state"] == "RUNNING"
+        assert run.stop() == 0, run.log()
+    assert "command RearmRequest" in run.log()
+
+
+def test_daemon_started_before_its_target_waits_for_it(short_dir: Path) -> None:
+    """No drives yet: the daemon says what it waits for, serves telemetry in CONNECTING,
+    and comes up when the target appears."""
+    with RemoteBusServer("rbfbot_wait", 0) as server:
+        bus = write_bus_file(short_dir / "bus.yaml", str(resolve("can_remote", "bus")),
+                             server.url)
+        cfg = {"scenario": SCENARIO, "rate_hz": RATE_HZ, "bus": str(bus), "timing": "lockstep",
+               "lockstep_clock": "wall", "weights_dir": str(short_dir / "w"),
+               "command_socket": str(short_dir / "c.sock"),
+               "telemetry_socket": str(short_dir / "t.sock"), "run_log": "",
+               "checkpoint_interval_s": 0, "run_for_s": 120, "connect_wait_s": 60}
+        cfg_path = short_dir / "d.yaml"
+        cfg_path.write_text(yaml.safe_dump(cfg))
+        log = short_dir / "d.log"
+        with child_process([sys.executable, "-m", "firmware_py.cli.daemon", "run", "--config",
+                            str(cfg_path)], log) as proc:
+            deadline = time.monotonic() + 20.0
+            snap = None
+            while time.monotonic() < deadline:
+                snap = fetch_snapshot(short_dir / "t.sock", 1.0)
+                if snap is not None and snap["connect"]["attempts"] >= 2:
+                    break
+                time.sleep(0.1)
+            assert snap is not None and snap["state"] == "CONNECTING", log.read_text()
+            assert any("waiting for the drives" in w for w in snap["warnings"])
+            assert "waiting for the drives" in log.read_text()
+            cmd = target_command("can", SCENARIO, str(bus), realtime=False,
+                                 channel=server.url, rate_hz=RATE_HZ)
+            with child_process(cmd, short_dir / "target.log"):
+                deadline = time.monotonic() + 30.0
+                while time.monotonic() < deadline:
+                    snap = fetch_snapshot(short_dir / "t.sock", 1.0)
+                    if snap is not None and snap["state"] == "RUNNING":
+                        break
+                    time.sleep(0.1)
+                assert snap is not None and snap["state"] == "RUNNING", log.read_text()
+                proc.send_signal(signal.SIGTERM)
+                assert proc.wait(20.0) == 0
