@@ -23,6 +23,8 @@ import tempfile
 import time
 from typing import IO, Final
 
+from firmware_py.core.processes import die_with_parent
+
 __all__ = ["RemoteBusServer", "RemoteServerError", "free_port", "port_is_free"]
 
 HOST: Final = "127.0.0.1"
@@ -134,7 +136,8 @@ class RemoteBusServer:
     def _spawn(self, port: int) -> None:
         self._stderr = tempfile.TemporaryFile()
         self.process = subprocess.Popen(self.command(port), stdin=subprocess.DEVNULL,
-                                        stdout=subprocess.DEVNULL, stderr=self._stderr)
+                                        stdout=subprocess.DEVNULL, stderr=self._stderr,
+                                        preexec_fn=die_with_parent())
 
     def _stderr_tail(self, n: int = 2000) -> str:
         f = self._stderr

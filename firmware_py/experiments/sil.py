@@ -22,6 +22,7 @@ from typing import Any
 import yaml
 
 from firmware_py.core.config import resolve
+from firmware_py.core.processes import die_with_parent
 from firmware_py.experiments.runner import RunResult, run_scenario
 from firmware_py.experiments.scenario import SimScenario
 from hal.bus_config import BusConfig, load_bus
@@ -34,10 +35,10 @@ def child_process(cmd: list[str], log_path: Path,
                   stop_timeout_s: float = 5.0) -> Iterator[subprocess.Popen]:
     """A real child process, its stdout and stderr going to ``log_path`` (a file, never a
     pipe nobody reads: a chatty child would block on a full pipe), terminated (then killed)
-    and reaped on exit."""
+    and reaped on exit, and dying with this process even when it is SIGKILLed."""
     with open(log_path, "wb") as log:
         proc = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT,
-                                stdin=subprocess.DEVNULL)
+                                stdin=subprocess.DEVNULL, preexec_fn=die_with_parent())
         try:
             yield proc
         finally:

@@ -26,11 +26,12 @@ pytestmark = [pytest.mark.skipif(shutil.which("tmux") is None, reason="tmux is n
 
 
 class Tmux:
-    """A private tmux server (its own socket) running one command in a 120x50 pane."""
+    """A private tmux server (its own socket) running one command in a pane of the size."""
 
-    def __init__(self, command: str) -> None:
+    def __init__(self, command: str, size: tuple[int, int] = (120, 50)) -> None:
         self.name = f"rbfbot-test-{os.getpid()}"
-        self._tmux("new-session", "-d", "-s", "mon", "-x", "120", "-y", "50", command)
+        self._tmux("new-session", "-d", "-s", "mon", "-x", str(size[0]), "-y", str(size[1]),
+                   command)
 
     def _tmux(self, *args: str) -> str:
         out = subprocess.run(["tmux", "-L", self.name, *args], capture_output=True, text=True,
@@ -82,3 +83,35 @@ def test_monitor_in_tmux_follows_and_reattaches(short_dir: Path) -> None:
     finally:
         tmux.close()
     assert live_children() <= before
+
+
+@pytest.mark.parametrize("size", [(80, 24), (160, 50)], ids=["80x24", "160x50"])
+def test_monitor_fits_the_terminal(short_dir: Path, size: tuple[int, int]) -> None:
+    """State first; at 80x24 everything a user needs, nothing cut at the bottom; 160x50 adds
+    the trends. The daemon is then disarmed on command: the monitor shows SAFE_STOP and why
+    within a telemetry period or so."""
+    from firmware_py.daemon.command_socket import send_request
+
+    sockets = {"telemetry_socket": str(short_dir / "t.sock"),
+               "command_socket": str(short_dir / "c.sock")}
+    monitor = (f"env -u COLUMNS -u LINES {shlex.quote(sys.executable)} "
+               f"-m firmware_py.cli.daemon monitor --socket "
+               f"{shlex.quote(sockets['telemetry_socket'])}")
+    with sil_daemon(short_dir, tag="a", clock="wall", **sockets) as run:
+        tmux = Tmux(monitor, size)
+        try:
+            text = tmux.wait_for(lambda t: "RUNNING" in t and "learn" in t, "the full view")
+            lines = text.splitlines()
+            assert len(lines) <= size[1]
+            assert "RUNNING" in lines[1]
+            for label in ("loop", "right", "left", "CLOSED_LOOP", "error", "torque",
+                          "limit", "weight norm", "Hz"):
+                assert label in text, (label, text)
+            assert ("last 60 s" in text) == (size == (160, 50)), text
+            assert send_request(run.command, {"cmd": "disarm"}, 5.0)["ok"] is True
+            text = tmux.wait_for(lambda t: "SAFE_STOP" in t and "rearm" in t,
+                                 "SAFE_STOP and the hint", 10.0)
+            assert "SAFE_STOP" in text.splitlines()[1]
+        finally:
+            tmux.close()
+        assert run.stop() == 0

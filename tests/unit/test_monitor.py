@@ -17,6 +17,7 @@ from firmware_py.daemon.clock import SimClock
 from firmware_py.daemon.daemon_config import DaemonConfig
 from firmware_py.daemon.loop import ControlDaemon, resolve_for_daemon
 from firmware_py.daemon.monitor import (
+    History,
     follow_snapshots,
     render,
     render_waiting,
@@ -29,7 +30,7 @@ from firmware_py.experiments.runner import make_inprocess
 from firmware_py.experiments.scenario import load_sim_scenario
 
 
-def text_of(renderable: Any, width: int = 100) -> str:
+def text_of(renderable: Any, width: int = 80) -> str:
     console = Console(record=True, width=width, color_system=None)
     console.print(renderable)
     return console.export_text()
@@ -59,14 +60,13 @@ def test_render_live_snapshot(live_snapshot: dict[str, Any]) -> None:
     assert "RUNNING" in text
     assert "Hz (target 500 Hz)" in text
     assert "500.0 Hz" in text
-    assert "jitter" in text and "overruns" in text
+    assert "p99" in text and "overruns" in text
     tq = live_snapshot["torque"]
-    assert f"{tq['r_nm']:+.3f} Nm" in text and f"{tq['l_nm']:+.3f} Nm" in text
+    assert f"{tq['r_nm']:+.3f}" in text and f"{tq['l_nm']:+.3f}" in text and "limit" in text
     assert "right" in text and "left" in text
     assert "CLOSED_LOOP" in text
     assert "weight norm" in text and f"{live_snapshot['rbf']['weight_norm']:.4f}" in text
-    assert "pose" in text and "reference" in text
-    assert any(ch in text for ch in "▁▂▃▄▅▆▇█")  # the RMS sparkline
+    assert "pose" in text and "ref x" in text
     assert "sent" in text and "bus_errors" in text
     assert "sinusoid_push" in text
     assert f"up {live_snapshot['uptime_s']:.1f} s" in text
@@ -75,10 +75,10 @@ def test_render_live_snapshot(live_snapshot: dict[str, Any]) -> None:
 def test_render_bus_load(live_snapshot: dict[str, Any]) -> None:
     snap = json.loads(json.dumps(live_snapshot))
     snap["bus"].update(frames_per_s=4012.4, load_pct_max=54.17)
-    text = text_of(render(snap), width=140)
+    text = text_of(render(snap, 160, 50), width=160)
     assert "4012 frames/s (load <= 54.2 %)" in text
     snap["bus"].update(load_pct_max=None)  # not CAN: no load figure
-    text = text_of(render(snap), width=140)
+    text = text_of(render(snap, 160, 50), width=160)
     assert "4012 frames/s  sent" in text and "load" not in text
 
 
@@ -89,15 +89,16 @@ def test_render_fault_snapshot(live_snapshot: dict[str, Any]) -> None:
     snap["faults"] = {"count": 1, "rearms": 0, "last": {
         "kind": "drive_error", "wheel": 1, "figures": {}, "t_s": 2.0,
         "message": "left drive reports error 0x800"}}
+    snap["faults"]["last_age_s"] = 1.25
     text = text_of(render(snap))
     assert "FAULT" in text
     assert "0x800" in text
-    assert "drive_error: left drive reports error 0x800" in text
+    assert "last fault: drive_error (left) 1.2 s ago: left drive reports error 0x800" in text
 
 
 def test_render_tolerates_missing_and_null_fields() -> None:
     text = text_of(render({}))
-    assert "rbfbot daemon" in text
+    assert "rbfbot monitor" in text
     text = text_of(render({"state": "SAFE_STOP", "loop": {"measured_rate_hz": None},
                            "torque": {"r_nm": None, "l_nm": math.nan, "limit_nm": 2.0},
                            "rms_err_m": {"trend": [None, 0.1, 0.2]}}))
@@ -163,7 +164,7 @@ def test_once_against_a_live_publisher(short_dir: Path, live_snapshot: dict[str,
         doc = json.loads(out)
         assert doc["state"] == "RUNNING" and doc["torque"] == live_snapshot["torque"]
     else:
-        assert "RUNNING" in out and "Torque" in out and "500.0 Hz" in out
+        assert "RUNNING" in out and "torque" in out and "500.0 Hz" in out
 
 
 def _next_where(events: Iterator[tuple[Any, str]], pred: Any, timeout_s: float = 5.0
@@ -197,3 +198,53 @@ def test_follow_waits_and_reattaches_when_the_daemon_restarts(short_dir: Path) -
         snap, msg = _next_where(events, lambda ev: ev[0] is None)
         assert "went away" in msg or "no daemon" in msg
     events.close()
+
+
+def _lines(text: str) -> list[str]:
+    return [ln for ln in text.splitlines() if ln.strip()]
+
+
+def test_80x24_shows_what_matters_first(live_snapshot: dict[str, Any]) -> None:
+    snap = json.loads(json.dumps(live_snapshot))
+    snap["pose"]["theta_rad"] = -4.73  # unwrapped in the snapshot; shown wrapped
+    snap["state"] = "SAFE_STOP"
+    snap["faults"] = {"count": 1, "rearms": 0, "last_age_s": 3.0, "last": {
+        "kind": "feedback_stale", "wheel": 0, "figures": {}, "t_s": 2.0,
+        "message": "right feedback is 0.0200 s old"}}
+    snap["warnings"] = ["not driving: rbfbot ctl rearm when the cause is gone"]
+    snap["bus"]["dropped"] = 3
+    lines = _lines(text_of(render(snap, 80, 24), width=80))
+    assert len(lines) <= 24 and all(len(ln) <= 80 for ln in lines)
+    assert "SAFE_STOP" in lines[1]
+    assert "last fault: feedback_stale (right)" in lines[2]
+    assert "rearm" in lines[3]
+    body = "\n".join(lines)
+    for label in ("loop", "right", "left", "CLOSED_LOOP", "heartbeat", "feedback",
+                  "vel turns/s", "torque", "limit 2.00 Nm", "weight norm", "position",
+                  "dropped 3"):
+        assert label in body, label
+    assert "theta 1.553 rad" in body and "-4.73" not in body
+    assert "last 60 s" not in body  # no trends in 80x24
+
+
+def test_a_wide_terminal_adds_trends_and_counters(live_snapshot: dict[str, Any]) -> None:
+    history = History()
+    for k in range(50):
+        snap = json.loads(json.dumps(live_snapshot))
+        snap["t_s"] = 10.0 + k
+        snap["errors"]["pos_m"] = 0.001 * k
+        history.add(snap)
+    text = text_of(render(snap, 160, 50, history), width=160)
+    lines = _lines(text)
+    assert len(lines) <= 50
+    assert "last 60 s" in text and "position error m" in text and "weight norm" in text
+    assert any(ch in text for ch in "▁▂▃▄▅▆▇█")
+    assert "Counters" in text and "re-arms" in text
+    # the history keeps one minute and restarts with another daemon's clock
+    assert history.rows[0][0] == 10.0
+    snap["t_s"] = 80.0
+    history.add(snap)
+    assert history.rows[0][0] >= 20.0
+    snap["t_s"] = 1.0
+    history.add(snap)
+    assert len(history.rows) == 1
