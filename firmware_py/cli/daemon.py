@@ -31,6 +31,7 @@ import json
 import logging
 import signal
 import sys
+import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
 from types import FrameType
@@ -98,6 +99,29 @@ def default_drives_factory(bus: BusConfig, res: Resolved, cfg: DaemonConfig) -> 
     return hal_open_drives(bus, res.period_s, log_path=cfg.can_log or None)
 
 
+def _open_waiting(cfg: DaemonConfig, res: Resolved, factory: DrivesFactory | None,
+                  source: str) -> tuple[WheelDrives, bool, BusConfig, Any]:
+    """:func:`open_drives`, retried for ``connect_wait_s`` while the bus cannot be opened
+    (e.g. the SIL target's bus server is not up yet), saying what it waits for."""
+    deadline = time.monotonic() + cfg.connect_wait_s
+    attempt = 0
+    while True:
+        try:
+            return open_drives(cfg, res, factory, source)
+        except (OSError, HalError) as exc:
+            attempt += 1
+            bus = cfg.bus or "the bus"
+            if time.monotonic() >= deadline:
+                raise HalError(f"cannot open {bus}: {exc}. Is the bus up? For SIL start the "
+                               "target first (rbfbot sim --bus can --start-bus-server), or "
+                               "check the bus file") from exc
+            if attempt == 1 or attempt % 20 == 0:
+                log.warning("waiting for %s (%s); retrying for %.0f s more. For SIL, start the "
+                            "target: rbfbot sim --bus can --start-bus-server", bus, exc,
+                            deadline - time.monotonic())
+            time.sleep(0.5)
+
+
 def run_daemon(cfg: DaemonConfig, factory: DrivesFactory | None = None,
                clock: Clock | None = None, install_signals: bool = True,
                source: str = "<daemon config>") -> int:
@@ -108,7 +132,7 @@ def run_daemon(cfg: DaemonConfig, factory: DrivesFactory | None = None,
     """
     own = load_scenario(cfg.scenario)
     res = resolve_for_daemon(cfg, own)
-    drives, lockstep, bus, plant = open_drives(cfg, res, factory, source)
+    drives, lockstep, bus, plant = _open_waiting(cfg, res, factory, source)
     if plant is None and lockstep and own.scenario.control_rate_hz != cfg.rate_hz:
         log.info("lockstep at %g Hz while scenario %s says %g Hz: the SIL target must run "
                  "at %g Hz too (rbfbot sim --rate-hz %g), since it advances its plant one "
@@ -164,8 +188,8 @@ def _socket_from(args: argparse.Namespace, kind: str) -> Path:
     return cfg.command_socket_path() if kind == "command" else cfg.telemetry_socket_path()
 
 
-def _config_error(exc: ConfigError) -> int:
-    print(f"rbfbot: config error: {exc}", file=sys.stderr)
+def _config_error(exc: ConfigError, command: str = "run") -> int:
+    print(f"rbfbot {command}: config error: {exc}", file=sys.stderr)
     return 2
 
 
@@ -188,7 +212,7 @@ def cmd_ctl(args: argparse.Namespace) -> int:
     try:
         path = _socket_from(args, "command")
     except ConfigError as exc:
-        return _config_error(exc)
+        return _config_error(exc, "ctl")
     request: dict[str, Any]
     if args.ctl_command == "goto":
         request = {"cmd": "goto", "x": args.x, "y": args.y}
@@ -231,7 +255,7 @@ def cmd_monitor(args: argparse.Namespace) -> int:
     try:
         path = _socket_from(args, "telemetry")
     except ConfigError as exc:
-        return _config_error(exc)
+        return _config_error(exc, "monitor")
     return run_monitor(path, once=args.once, as_json=args.json, timeout_s=args.timeout)
 
 
@@ -269,8 +293,8 @@ def add_daemon_subparsers(subparsers: Any, drives_factory: DrivesFactory | None 
     _ctl_options(common, argparse.SUPPRESS)
     sub = ctl.add_subparsers(dest="ctl_command", metavar="COMMAND", required=True)
     goto = sub.add_parser("goto", parents=[common], help="drive to the point X Y (m) and hold")
-    goto.add_argument("x", type=float, metavar="X")
-    goto.add_argument("y", type=float, metavar="Y")
+    goto.add_argument("x", type=float, metavar="X", help="goal x, m (world frame)")
+    goto.add_argument("y", type=float, metavar="Y", help="goal y, m (world frame)")
     follow = sub.add_parser("follow", parents=[common],
                             help="follow a scenario's reference (or --reference)")
     follow.add_argument("name", nargs="?", metavar="NAME", help="scenario name or path")

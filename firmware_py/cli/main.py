@@ -11,7 +11,8 @@ from rich.console import Console
 
 from firmware_py import __version__
 from firmware_py.cli.daemon import add_daemon_subparsers
-from firmware_py.cli.report import scenario_table, write_overview
+from firmware_py.cli.errors import UsageError, require_module
+from firmware_py.cli.report import check_plot, run_label, scenario_table, write_overview
 from firmware_py.cli.sil import add_sil_subparser
 from firmware_py.cli.weights import add_weights_subparser
 from firmware_py.control.registry import KINEMATIC_LAWS, TORQUE_LAWS
@@ -23,10 +24,6 @@ from sim_target.main import add_sim_subparser
 
 if TYPE_CHECKING:
     from firmware_py.persistence.weights_file import RbfWeights
-
-
-class UsageError(ValueError):
-    """A command line that cannot be carried out as given (exit status 2)."""
 
 
 def _load_weights(path: Path) -> RbfWeights:
@@ -43,6 +40,10 @@ def cmd_scenario(args: argparse.Namespace) -> int:
     from firmware_py.experiments.scenario import load_sim_scenario
     from firmware_py.persistence import weights_file
 
+    if args.format == "parquet":
+        require_module("pyarrow", "--format parquet", "pip install 'rbfbot[parquet]'")
+    if args.plot:
+        check_plot()
     res = load_sim_scenario(args.name)
     init = None
     if args.load_weights:
@@ -55,7 +56,7 @@ def cmd_scenario(args: argparse.Namespace) -> int:
         weights_file.check_fits(init, shape, source=args.load_weights, force=args.force)
     r = run_scenario(res, torque=args.controller, kinematic=args.kinematic, initial_weights=init,
                      force_weights=args.force)
-    out = Path(args.out) if args.out else Path("out") / res.scenario.name / r.torque_law
+    out = Path(args.out) if args.out else Path("out") / res.scenario.name / run_label(r.summary)
     path = r.write(out, args.format)
     Console().print(scenario_table(r.summary))
     print(f"time series: {path}\nsummary: {out / 'summary.json'}")
@@ -70,6 +71,8 @@ def cmd_scenario(args: argparse.Namespace) -> int:
 def cmd_paper(args: argparse.Namespace) -> int:
     from firmware_py.experiments.paper import run_paper
 
+    if not args.no_plot:
+        check_plot()
     run_paper(Path(args.out), plot=not args.no_plot)
     return 0
 
@@ -92,8 +95,10 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--kinematic", choices=sorted(KINEMATIC_LAWS), default=None,
                    help="kinematic law (default: the scenario's): " + ", ".join(
                        f"{k} = {v.summary}" for k, v in KINEMATIC_LAWS.items()))
-    s.add_argument("--out", default=None, help="output folder (default out/SCENARIO/LAW)")
-    s.add_argument("--format", choices=("csv", "parquet"), default="csv")
+    s.add_argument("--out", default=None,
+                   help="output folder (default out/SCENARIO/KINEMATIC-TORQUE)")
+    s.add_argument("--format", choices=("csv", "parquet"), default="csv",
+                   help="time-series format (parquet needs the parquet extra)")
     s.add_argument("--plot", action="store_true", help="write overview.png (needs matplotlib)")
     s.add_argument("--save-weights", default=None, help="save the final RBF weights here")
     s.add_argument("--load-weights", default=None,
@@ -104,8 +109,10 @@ def build_parser() -> argparse.ArgumentParser:
     s.set_defaults(func=cmd_scenario)
 
     pp = sub.add_parser("paper", help="run every experiment of the paper, table + figures")
-    pp.add_argument("--out", default="out/paper")
-    pp.add_argument("--no-plot", action="store_true")
+    pp.add_argument("--out", default="out/paper",
+                    help="folder for summary.json and the figures (default out/paper)")
+    pp.add_argument("--no-plot", action="store_true",
+                    help="skip the figures (no matplotlib needed)")
     pp.set_defaults(func=cmd_paper)
 
     add_weights_subparser(sub)
@@ -120,18 +127,20 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     setup_logging(args.log_level)
     set_config_dir(args.config_dir)
+    cmd = f"rbfbot {args.command}"
     try:
         return int(args.func(args) or 0)
     except ConfigError as exc:
-        print(f"rbfbot: config error: {exc}", file=sys.stderr)
+        print(f"{cmd}: config error: {exc}", file=sys.stderr)
         return 2
     except (UsageError, WeightsError) as exc:
-        print(f"rbfbot {args.command}: {exc}", file=sys.stderr)
+        print(f"{cmd}: {exc}", file=sys.stderr)
         return 2
     except HalError as exc:
-        print(f"rbfbot: {type(exc).__name__}: {exc}", file=sys.stderr)
+        print(f"{cmd}: {type(exc).__name__}: {exc}", file=sys.stderr)
         return 1
     except KeyboardInterrupt:
+        print(f"{cmd}: interrupted", file=sys.stderr)
         return 130
 
 

@@ -11,7 +11,25 @@ from rich.table import Table
 if TYPE_CHECKING:
     from firmware_py.experiments.runner import RunResult
 
-__all__ = ["scenario_table", "write_overview"]
+__all__ = ["check_plot", "run_label", "scenario_table", "write_overview"]
+
+
+def run_label(summary: dict, bus: str | None = None) -> str:
+    """The name of a run's output folder: its laws and, over a bus, the transport, the
+    timing and whether it was logged, so that different runs never overwrite each other."""
+    parts = [str(summary.get("kinematic_law", "?")), str(summary.get("torque_law", "?"))]
+    if bus is not None:
+        parts += [bus, "realtime" if summary.get("realtime") else "lockstep"]
+        if summary.get("can_log"):
+            parts.append("logged")
+    return "-".join(parts)
+
+
+def check_plot() -> None:
+    """Fail before the run when the plot extra is missing (raises UsageError)."""
+    from firmware_py.cli.errors import require_module
+
+    require_module("matplotlib", "plotting", "pip install 'rbfbot[plot]' (or --no-plot)")
 
 
 def scenario_table(summary: dict) -> Table:
@@ -45,6 +63,16 @@ def scenario_table(summary: dict) -> Table:
         p = summary["payload"]
         t.add_row("payload: RMS before / after", f"{p['rms_before_m'] * 1e3:.3g} / "
                   f"{p['rms_after_m'] * 1e3:.3g} mm")
+    if "transport" in summary:  # a run over a bus against the SIL target
+        t.add_row("transport", f"{summary['transport']}, "
+                  + ("real time" if summary.get("realtime") else "lockstep"))
+        t.add_row("overruns", str(summary.get("overruns", 0)))
+        per = summary.get("period_ms")
+        if per:
+            t.add_row("period", f"mean {per['mean']:.3f} ms, std {per['std']:.3f}, "
+                                f"p99 {per['p99']:.3f}, max {per['max']:.3f}")
+        ds = summary.get("drive_stats") or {}
+        t.add_row("bus frames", "  ".join(f"{k} {v}" for k, v in ds.items()))
     return t
 
 

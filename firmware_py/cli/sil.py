@@ -5,14 +5,13 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import json
 from pathlib import Path
 from typing import Any
 
 from rich.console import Console
 
-from firmware_py.cli.report import scenario_table, write_overview
-from firmware_py.control.registry import TORQUE_LAWS
+from firmware_py.cli.report import check_plot, run_label, scenario_table, write_overview
+from firmware_py.control.registry import KINEMATIC_LAWS, TORQUE_LAWS
 from firmware_py.core.config import resolve
 from firmware_py.experiments.scenario import load_sim_scenario
 from firmware_py.experiments.sil import run_sil
@@ -23,37 +22,45 @@ __all__ = ["add_sil_subparser", "cmd_sil"]
 
 def add_sil_subparser(sub: Any) -> None:
     p = sub.add_parser("sil", help="run a scenario over CAN or serial against a SIL target")
-    p.add_argument("--bus", choices=("can", "serial"), required=True)
+    p.add_argument("--bus", choices=("can", "serial"), required=True,
+                   help="CAN (python-can-remote bus server, started here) or serial (a pty)")
     p.add_argument("--bus-config", default=None,
                    help="bus YAML (default config/bus/can_remote.yaml or serial_pty.yaml)")
-    p.add_argument("--scenario", default="lemniscate_short")
+    p.add_argument("--scenario", default="lemniscate_short",
+                   help="scenario name or path (default lemniscate_short)")
     p.add_argument("--controller", choices=sorted(TORQUE_LAWS), default=None,
                    help="torque law (default: the scenario's)")
+    p.add_argument("--kinematic", choices=sorted(KINEMATIC_LAWS), default=None,
+                   help="kinematic law (default: the scenario's)")
     p.add_argument("--realtime", action="store_true", help="wall-clock time instead of lockstep")
-    p.add_argument("--out", default=None)
+    p.add_argument("--out", default=None,
+                   help="output folder (default out/sil/SCENARIO/KINEMATIC-TORQUE-BUS-MODE)")
     p.add_argument("--plot", action="store_true",
                    help="write overview.png (path, error, torques; real time: the periods)")
     p.add_argument("--can-log", default=None, help="record CAN traffic (.asc or .log)")
-    p.add_argument("--fault", action="append", default=[], help="passed to the SIL target")
+    p.add_argument("--fault", action="append", default=[], metavar="SPEC",
+                   help="a fault for the SIL target, KIND:AXIS[:BITS][@SECONDS] "
+                        "(see rbfbot sim --help; repeatable)")
     p.set_defaults(func=cmd_sil)
 
 
 def cmd_sil(args: argparse.Namespace) -> int:
+    if args.plot:
+        check_plot()
     bus_path = str(resolve(args.bus_config or ("can_remote" if args.bus == "can"
                                                else "serial_pty"), "bus"))
     bus = load_bus(bus_path)
     if bus.transport != args.bus:
         bus = dataclasses.replace(bus, transport=args.bus)
-    res = load_sim_scenario(args.scenario)
+    res = load_sim_scenario(args.scenario).with_laws(kinematic=args.kinematic)
     r = run_sil(res, args.scenario, bus, bus_path, realtime=args.realtime, torque=args.controller,
                 can_log=Path(args.can_log) if args.can_log else None, faults=tuple(args.fault))
-    out = Path(args.out) if args.out else Path("out") / "sil" / f"{res.scenario.name}_{args.bus}"
+    r.summary["can_log"] = args.can_log
+    out = (Path(args.out) if args.out else Path("out") / "sil" / res.scenario.name
+           / run_label(r.summary, args.bus))
     r.write(out)
     Console().print(scenario_table(r.summary))
-    print(json.dumps({"transport": args.bus, "realtime": args.realtime,
-                      "overruns": r.summary["overruns"], "period_ms": r.summary.get("period_ms"),
-                      "drive_stats": r.summary["drive_stats"]}))
-    print(f"summary: {out / 'summary.json'}")
+    print(f"time series and summary: {out}")
     if args.plot:
         write_overview(r, out)
     return 0

@@ -59,7 +59,7 @@ class ConfigError(ValueError):
         self.source = source
         self.key = key
         self.message = message
-        super().__init__(f"{source}: {key or '<top>'}: {message}")
+        super().__init__(f"{source}: {key}: {message}" if key else f"{source}: {message}")
 
 
 def rng(lo: float | None = None, hi: float | None = None, *, lo_open: bool = False,

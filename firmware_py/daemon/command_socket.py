@@ -139,7 +139,8 @@ def parse_request(line: bytes | str) -> Request:
             build(ReferenceSpec, fields["reference"], SOURCE, "reference")
         return build(_KINDS[cmd], fields, SOURCE)
     except ConfigError as exc:
-        raise RequestError(f"{cmd}: {exc.key or '<top>'}: {exc.message}") from None
+        raise RequestError(f"{cmd}: {exc.key}: {exc.message}" if exc.key
+                           else f"{cmd}: {exc.message}") from None
 
 
 Handler = Callable[[Request], dict[str, Any]]

@@ -91,7 +91,8 @@ def make_cfg(tmp: Path, **kw: Any) -> DaemonConfig:
                                 rate_hz=RATE, weights_dir=str(tmp / "weights"),
                                 checkpoint_interval_s=0.0,
                                 command_socket=str(tmp / "c.sock"),
-                                telemetry_socket=str(tmp / "t.sock"))
+                                telemetry_socket=str(tmp / "t.sock"),
+                                connect_wait_s=0.0)  # one attempt (the waiting: SIL tests)
     base.update(kw)
     return DaemonConfig(**base)
 

@@ -46,7 +46,8 @@ def _expect(fn: Callable[[], object], path: Path, key: str, *fragments: str) -> 
     assert str(path) in text, text
     assert err.source == str(path)
     assert err.key == key, text
-    assert f": {key or '<top>'}: " in text, text
+    assert (f": {key}: " in text) if key else (text == f"{path}: {err.message}"), text
+    assert "<top>" not in text
     for frag in fragments:
         assert frag in text, (frag, text)
     return err
@@ -273,7 +274,7 @@ def test_bad_yaml_syntax(tmp_path: Path) -> None:
     p = tmp_path / "scenario.yaml"
     p.write_text("name: broken\nreference: {kind: lemniscate, period_s: [60\n", encoding="utf-8")
     err = _expect(lambda: load_sim_scenario(str(p)), p, "", "invalid YAML")
-    assert "<top>" in str(err)
+    assert str(err).startswith(f"{p}: invalid YAML")
     assert "line" in str(err)  # the parser's position is passed on
 
 
