@@ -122,3 +122,10 @@ def test_ctl_without_a_daemon_says_what_to_do(short_dir: Path) -> None:
     assert proc.returncode == 1 and proc.stdout == ""
     lines = proc.stderr.strip().splitlines()
     assert len(lines) == 1 and "no daemon at" in lines[0] and "rbfbot run" in lines[0]
+
+
+def test_readme_lists_every_option() -> None:
+    from firmware_py.cli.options_doc import markdown
+
+    readme = (Path(__file__).resolve().parents[2] / "README.md").read_text()
+    assert markdown() in readme, "regenerate: python -m firmware_py.cli.options_doc"
