@@ -26,7 +26,23 @@ from typing import Any, TypeVar
 
 import yaml
 
+from firmware_py.core.files import FileRefused, read_bounded
+from firmware_py.core.yaml_safe import load_text
+
 T = TypeVar("T")
+
+#: Config files larger than this are refused before parsing, bytes.
+MAX_FILE_BYTES = 1 << 20
+
+
+def short(value: Any, limit: int = 60) -> str:
+    """``repr(value)`` cut to ``limit`` characters: error messages never echo a whole
+    (possibly huge, possibly secret) value."""
+    try:
+        text = repr(value)
+    except Exception:  # noqa: BLE001 - e.g. a huge int's repr limit
+        text = f"<{type(value).__name__}>"
+    return text if len(text) <= limit else text[: limit - 3] + "..."
 
 #: Environment variable naming a folder of the robot's own config files (same layout as
 #: ``config/``: ``bus/``, ``controller/``, ``daemon/``, ``robot/``, ``scenario/``).
@@ -81,15 +97,21 @@ def _range_text(meta: dict[str, Any]) -> str:
 
 
 def _check_range(value: float, meta: dict[str, Any], source: str, key: str) -> None:
-    if not math.isfinite(value):
-        raise ConfigError(source, key, f"must be a finite number, got {value!r}")
+    try:
+        finite = math.isfinite(value)
+    except OverflowError:  # an int beyond any float
+        raise ConfigError(source, key, f"{short(value, 20)} is out of range; allowed "
+                                       f"{_range_text(meta)}") from None
+    if not finite:
+        raise ConfigError(source, key, f"must be a finite number, got {short(value)}")
     lo, hi = meta.get("lo"), meta.get("hi")
     bad = (
         (lo is not None and (value < lo or (meta.get("lo_open") and value == lo)))
         or (hi is not None and (value > hi or (meta.get("hi_open") and value == hi)))
     )
     if bad:
-        raise ConfigError(source, key, f"{value!r} is out of range; allowed {_range_text(meta)}")
+        raise ConfigError(source, key,
+                          f"{short(value)} is out of range; allowed {_range_text(meta)}")
 
 
 def _convert(tp: Any, value: Any, meta: dict[str, Any], source: str, key: str) -> Any:
@@ -128,25 +150,25 @@ def _convert(tp: Any, value: Any, meta: dict[str, Any], source: str, key: str) -
         return dict(value)
     if tp is bool:
         if not isinstance(value, bool):
-            raise ConfigError(source, key, f"must be true or false, got {value!r}")
+            raise ConfigError(source, key, f"must be true or false, got {short(value)}")
         return value
     if tp is int:
         if isinstance(value, bool) or not isinstance(value, int):
-            raise ConfigError(source, key, f"must be an integer, got {value!r}")
+            raise ConfigError(source, key, f"must be an integer, got {short(value)}")
         _check_range(value, meta, source, key)
         return value
     if tp is float:
         if isinstance(value, bool) or not isinstance(value, (int, float)):
-            raise ConfigError(source, key, f"must be a number, got {value!r}")
-        _check_range(float(value), meta, source, key)
+            raise ConfigError(source, key, f"must be a number, got {short(value)}")
+        _check_range(value, meta, source, key)
         return float(value)
     if tp is str:
         if not isinstance(value, str):
-            raise ConfigError(source, key, f"must be a string, got {value!r}")
+            raise ConfigError(source, key, f"must be a string, got {short(value)}")
         allowed = meta.get("choices")
         if allowed and value not in allowed:
             raise ConfigError(source, key,
-                              f"{value!r} is not allowed; choose one of {list(allowed)}")
+                              f"{short(value)} is not allowed; choose one of {list(allowed)}")
         return value
     if tp is Any:
         return value
@@ -169,7 +191,8 @@ def build(cls: type[T], data: dict[str, Any] | None, source: str, prefix: str = 
     unknown = sorted(str(k) for k in set(data) - set(fields) - set(ignore))
     if unknown:
         where = f"{prefix}.{unknown[0]}" if prefix else unknown[0]
-        raise ConfigError(source, where, f"unknown key; allowed keys: {sorted(fields)}")
+        raise ConfigError(source, short(where, 80).strip("'"),
+                          f"unknown key; allowed keys: {sorted(fields)}")
     kwargs: dict[str, Any] = {}
     for name, f in fields.items():
         key = f"{prefix}.{name}" if prefix else name
@@ -193,17 +216,38 @@ def to_dict(obj: Any) -> Any:
     return obj
 
 
-def read_yaml(path: Path) -> dict[str, Any]:
-    """Read a YAML mapping; a missing file or bad syntax is a :class:`ConfigError`."""
-    source = str(path)
+def check_path(path: str | os.PathLike[str], source: str = "") -> Path:
+    """A path from a user: no NUL byte (raises ConfigError)."""
+    text = os.fspath(path)
+    if "\x00" in text:
+        raise ConfigError(source or short(text), "", "the path contains a NUL byte")
+    return Path(text)
+
+
+def read_limited(path: str | os.PathLike[str], limit: int = MAX_FILE_BYTES,
+                 what: str = "file") -> bytes:
+    """:func:`firmware_py.core.files.read_bounded` with errors as :class:`ConfigError`."""
+    p = check_path(path)
     try:
-        text = Path(path).read_text(encoding="utf-8")
+        return read_bounded(p, limit)
+    except FileRefused as exc:
+        raise ConfigError(str(p), "", f"refused: {exc.strerror or exc}") from exc
     except OSError as exc:
-        raise ConfigError(source, "", f"cannot read file: {exc.strerror}") from exc
+        raise ConfigError(str(p), "", f"cannot read {what}: {exc.strerror or exc}") from exc
+
+
+def read_yaml(path: Path) -> dict[str, Any]:
+    """Read a YAML mapping with the strict loader (:mod:`firmware_py.core.yaml_safe`); a
+    missing, oversized or non-regular file, bad syntax, a duplicate key, too many aliases or
+    too deep nesting is a :class:`ConfigError`."""
+    source = str(path)
+    raw = read_limited(path)
+    try:
+        text = raw.decode("utf-8")
     except UnicodeDecodeError as exc:
         raise ConfigError(source, "", f"not UTF-8 text: {exc.reason} at byte {exc.start}") from exc
     try:
-        data = yaml.safe_load(text)
+        data = load_text(text)
     except yaml.YAMLError as exc:
         raise ConfigError(source, "", f"invalid YAML: {exc}") from exc
     if data is None:
@@ -226,7 +270,7 @@ def known_names(kind: str) -> list[str]:
 def resolve(name_or_path: str, kind: str) -> Path:
     """``<dir>/<kind>/<name>.yaml`` for a bare name, from the first of :func:`config_dirs`
     that has it; a path (``*.yaml``, or an existing file) is returned as it is."""
-    p = Path(name_or_path)
+    p = check_path(name_or_path, f"{kind} {short(name_or_path)}")
     if p.suffix in (".yaml", ".yml") or p.exists():
         return p
     for folder in config_dirs():

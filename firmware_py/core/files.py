@@ -11,10 +11,50 @@ from __future__ import annotations
 
 import contextlib
 import os
+import stat
 import tempfile
 from pathlib import Path
 
-__all__ = ["atomic_write", "fsync_dir"]
+__all__ = ["FileRefused", "atomic_write", "fsync_dir", "read_bounded"]
+
+
+class FileRefused(OSError):
+    """A path that is not a regular file, or one larger than allowed."""
+
+
+def read_bounded(path: str | os.PathLike[str], limit: int) -> bytes:
+    """The bytes of the regular file ``path``, at most ``limit`` of them.
+
+    Opened without blocking (a FIFO or a device is refused, never waited on or read
+    forever) and checked before a byte is read; a file that grows past ``limit`` while
+    being read is refused too.
+
+    Raises:
+        FileRefused: not a regular file, or larger than ``limit`` bytes.
+        OSError: it cannot be opened or read (ValueError for a NUL byte in the path is
+            turned into FileRefused too).
+    """
+    flags = os.O_RDONLY | getattr(os, "O_NONBLOCK", 0) | getattr(os, "O_NOCTTY", 0)
+    try:
+        fd = os.open(path, flags)
+    except ValueError as exc:  # embedded NUL
+        raise FileRefused(f"{os.fspath(path)!r}: invalid path: {exc}") from None
+    try:
+        st = os.fstat(fd)
+        if not stat.S_ISREG(st.st_mode):
+            raise FileRefused(f"{os.fspath(path)}: not a regular file (a FIFO, device or "
+                              "folder)")
+        if st.st_size > limit:
+            raise FileRefused(f"{os.fspath(path)}: {st.st_size} bytes; at most {limit}")
+        chunks, size = [], 0
+        while chunk := os.read(fd, 65536):
+            size += len(chunk)
+            if size > limit:
+                raise FileRefused(f"{os.fspath(path)}: larger than {limit} bytes")
+            chunks.append(chunk)
+        return b"".join(chunks)
+    finally:
+        os.close(fd)
 
 
 def fsync_dir(folder: str | os.PathLike[str]) -> None:

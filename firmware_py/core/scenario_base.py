@@ -20,9 +20,10 @@ from firmware_py.core.config import rng
 @dataclass(frozen=True, slots=True)
 class StartSpec:
     #: (x m, y m, theta deg): the paper's start pose by default.
-    pose: tuple[float, float, float] = (1.0, 3.0, 30.0)
+    pose: tuple[float, float, float] = field(default=(1.0, 3.0, 30.0),
+                                             metadata=rng(-1e4, 1e4))
     #: (v m/s, w rad/s): the paper's start velocities by default.
-    velocity: tuple[float, float] = (0.1, 1.0)
+    velocity: tuple[float, float] = field(default=(0.1, 1.0), metadata=rng(-100.0, 100.0))
 
     @property
     def pose_rad(self) -> tuple[float, float, float]:

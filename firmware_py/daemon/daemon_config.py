@@ -173,4 +173,9 @@ def load_daemon_config(name_or_path: str | os.PathLike[str]) -> DaemonConfig:
     if isinstance(data.get("reference"), dict):
         # Built on its own first, so an error names the nested key (reference.xyz).
         cfgmod.build(ReferenceSpec, data["reference"], str(path), "reference")
-    return cfgmod.build(DaemonConfig, data, str(path))
+    cfg = cfgmod.build(DaemonConfig, data, str(path))
+    if "bus" not in data and data.get("transport") != "inprocess":
+        # An empty or near-empty file must not start a daemon on every default.
+        raise cfgmod.ConfigError(str(path), "bus", "required key is missing: name the bus "
+                                 "file (e.g. bus: can_remote), or transport: inprocess")
+    return cfg

@@ -612,7 +612,11 @@ class ControlDaemon:
             sup.request_stop(self.clock.now(), self.stop_reason or "shutdown")
             self._write_zero_and_idle()
         if self.started:
+            errors = self._ckpt.errors
             self.checkpoint(wait=True)
+            if self._ckpt.errors > errors:
+                log.error("the final checkpoint failed: %s", self._ckpt.last_error)
+                self.exit_code = self.exit_code or 1
         self._ckpt.close()
         if self.run_log is not None:
             self.run_log.close()

@@ -48,7 +48,7 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
-from firmware_py.core.files import atomic_write, fsync_dir
+from firmware_py.core.files import atomic_write, fsync_dir, read_bounded
 
 __all__ = [
     "FORMAT_NAME",
@@ -70,6 +70,8 @@ __all__ = [
 ]
 
 FORMAT_NAME = "rbfbot-weights"
+#: A weights file larger than this is refused before it is parsed (a real one is a few kB).
+MAX_FILE_BYTES = 1 << 20
 FORMAT_VERSION = 1
 
 #: Tolerances used by :func:`check_fits` to compare centres and widths. They only absorb
@@ -587,7 +589,7 @@ def load(path: str | os.PathLike[str]) -> RbfWeights:
         OSError: the file cannot be read (for example it does not exist).
     """
     target = Path(path)
-    return loads(target.read_bytes(), source=str(target))
+    return loads(read_bounded(target, MAX_FILE_BYTES), source=str(target))
 
 
 # --------------------------------------------------------------------------- fitting
