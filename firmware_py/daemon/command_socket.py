@@ -15,10 +15,10 @@ Each request gets one JSON line back: ``{"ok": true, ...}`` or ``{"ok": false, "
 "..."}``, with the daemon's ``state``; a motion command in a state that cannot move, or a
 re-arm whose cause is not gone, is ``"ok": false`` with the reason. Requests are validated
 like configuration files (:func:`firmware_py.core.config.build`): an unknown field, a
-wrong type or a value out of range is an error reply naming the field, never a crash.
-Everything is non-blocking: :meth:`CommandServer.poll` is called from the loop in the
-slack of a cycle and handles at most ``max_per_poll`` requests. The socket has mode 0600
-(or 0660 with a group); nothing listens on a network address.
+wrong type or a value out of range is an error reply naming the field, never a crash. A
+thread of its own serves the socket (see :class:`CommandServer`); the loop only runs the
+handler of at most ``max_per_poll`` ready requests per :meth:`CommandServer.poll`. The
+socket has mode 0600 (or 0660 with a group); nothing listens on a network address.
 """
 
 from __future__ import annotations
@@ -27,20 +27,25 @@ import contextlib
 import json
 import logging
 import math
+import os
+import queue
+import select
 import socket
+import threading
 import time
+from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 from firmware_py.control.references import ReferenceSpec
-from firmware_py.core.config import ConfigError, build, rng
+from firmware_py.core.config import ConfigError, build, rng, short
 from firmware_py.daemon.telemetry import bind_unix_listener, encode_line, remove_socket_file
 
-__all__ = ["CommandServer", "DisarmRequest", "FollowRequest", "GotoRequest", "RearmRequest",
-           "Request", "RequestError", "StatusRequest", "StopRequest", "parse_request",
-           "send_request"]
+__all__ = ["CommandServer", "DisarmRequest", "FollowRequest", "GotoRequest", "ReadyFollow",
+           "RearmRequest", "Request", "RequestError", "StatusRequest", "StopRequest",
+           "parse_request", "send_request"]
 
 log = logging.getLogger("rbfbot.command")
 
@@ -107,8 +112,18 @@ class DisarmRequest:
     """Zero torque, IDLE, SAFE_STOP, without a fault (``rearm`` arms again)."""
 
 
+@dataclass(frozen=True, slots=True)
+class ReadyFollow:
+    """A ``follow`` of a scenario, loaded off the loop (by the server's ``prepare``): the
+    loop receives a ready reference, never a file name. Not a request clients can send."""
+
+    reference: ReferenceSpec
+    kinematic: str
+    name: str
+
+
 Request = (GotoRequest | FollowRequest | StopRequest | StatusRequest | RearmRequest
-           | DisarmRequest)
+           | DisarmRequest | ReadyFollow)
 
 _KINDS: dict[str, type] = {"goto": GotoRequest, "follow": FollowRequest, "stop": StopRequest,
                            "status": StatusRequest, "rearm": RearmRequest,
@@ -126,12 +141,14 @@ def parse_request(line: bytes | str) -> Request:
         text = line.decode("utf-8") if isinstance(line, bytes) else line
         doc = json.loads(text)
     except (UnicodeDecodeError, ValueError) as exc:
-        raise RequestError(f"request is not valid JSON: {exc}") from None
+        raise RequestError(f"request is not valid JSON: {str(exc)[:80]}") from None
+    except RecursionError:
+        raise RequestError("request is not valid JSON: nested too deeply") from None
     if not isinstance(doc, dict):
         raise RequestError("request must be a JSON object")
     cmd = doc.get("cmd")
     if not isinstance(cmd, str) or cmd not in _KINDS:
-        raise RequestError(f"cmd: {cmd!r} is not allowed; choose one of {sorted(_KINDS)}")
+        raise RequestError(f"cmd: {short(cmd)} is not allowed; choose one of {sorted(_KINDS)}")
     fields = {k: v for k, v in doc.items() if k != "cmd"}
     try:
         if cmd == "follow" and isinstance(fields.get("reference"), dict):
@@ -144,45 +161,96 @@ def parse_request(line: bytes | str) -> Request:
 
 
 Handler = Callable[[Request], dict[str, Any]]
+#: Off-loop preparation of a valid request (e.g. a ``follow`` by scenario name loaded into
+#: a ready reference); may raise :class:`RequestError`.
+Preparer = Callable[[Request], Request]
 
 
 class _Client:
-    __slots__ = ("sock", "buf")
+    """One connection: its input buffer, its replies in request order, its rate budget."""
 
-    def __init__(self, sock: socket.socket) -> None:
+    __slots__ = ("sock", "buf", "slots", "out", "last_s", "tokens", "closing")
+
+    def __init__(self, sock: socket.socket, now: float, burst: float) -> None:
         self.sock = sock
         self.buf = b""
+        #: One entry per request, in order: the reply once known, else None.
+        self.slots: deque[list[dict[str, Any] | None]] = deque()
+        self.out = b""
+        self.last_s = now
+        self.tokens = burst
+        self.closing = False
 
 
 class CommandServer:
-    """Non-blocking request server. ``handler(request) -> dict`` gives the reply fields
-    (``ok`` is added); it may raise :class:`RequestError` or ``ConfigError`` for an error
-    reply. Any other exception is logged and answered as an internal error.
+    """The command socket, served by a thread of its own (``rbfbot-commands``).
+
+    The thread accepts clients, reads and splits lines, parses and validates them
+    (:func:`parse_request`), prepares them (``prepare``, e.g. file reading for ``follow``)
+    and answers errors itself; valid requests wait in a bounded queue for :meth:`poll`,
+    which the control loop calls in its slack: there ``handler(request) -> dict`` runs (it
+    may touch the loop's state) and its reply goes back to the thread, which sends the
+    replies of each client in the order of its requests. So the loop never blocks on a
+    socket, a file or a parser, and a request costs it only the handler.
+
+    Limits: ``max_line`` bytes per request (longer: an error reply, the client dropped),
+    ``rate_per_s`` requests per second per client (a burst of as many; beyond: an error
+    reply), ``idle_timeout_s`` without a request (closed), ``max_clients`` at once (a new
+    client evicts the one idle the longest, if it has been idle ``evict_idle_s``; else it is
+    refused), ``max_queue`` requests waiting for the loop (beyond: "busy").
 
     Attributes (counters): ``requests``, ``errors``, ``dropped`` (clients closed for
-    overlong lines or unsendable replies).
+    overlong lines, unsendable replies, idleness or eviction).
     """
 
     def __init__(self, path: Path | str, handler: Handler, group: str = "",
-                 max_clients: int = 8, max_line: int = 4096, max_per_poll: int = 4) -> None:
+                 max_clients: int = 8, max_line: int = 4096, max_per_poll: int = 4,
+                 prepare: Preparer | None = None, rate_per_s: float = 50.0,
+                 idle_timeout_s: float = 60.0, evict_idle_s: float = 1.0,
+                 max_queue: int = 32) -> None:
         self.path = Path(path)
         self.handler = handler
+        self.prepare = prepare
         self.group = group
         self.max_clients = max_clients
         self.max_line = max_line
         self.max_per_poll = max_per_poll
+        self.rate_per_s = rate_per_s
+        self.idle_timeout_s = idle_timeout_s
+        self.evict_idle_s = evict_idle_s
         self._listener: socket.socket | None = None
         self._clients: list[_Client] = []
+        self._inbox: queue.Queue[tuple[_Client, list[dict[str, Any] | None], Request]] = (
+            queue.Queue(maxsize=max_queue))
+        self._lock = threading.Lock()
+        self._thread: threading.Thread | None = None
+        self._stop = threading.Event()
+        self._wake_r, self._wake_w = -1, -1
         self.requests = 0
         self.errors = 0
         self.dropped = 0
 
+    # ------------------------------------------------------------------ life
+
     def open(self) -> None:
-        if self._listener is None:
-            self._listener = bind_unix_listener(self.path, self.group)
-            log.info("commands on %s", self.path)
+        if self._listener is not None:
+            return
+        self._listener = bind_unix_listener(self.path, self.group)
+        self._wake_r, self._wake_w = os.pipe()
+        os.set_blocking(self._wake_r, False)
+        os.set_blocking(self._wake_w, False)
+        self._stop.clear()
+        self._thread = threading.Thread(target=self._serve, name="rbfbot-commands",
+                                        daemon=True)
+        self._thread.start()
+        log.info("commands on %s", self.path)
 
     def close(self) -> None:
+        if self._thread is not None:
+            self._stop.set()
+            self._wake()
+            self._thread.join(5.0)
+            self._thread = None
         for c in self._clients:
             with contextlib.suppress(OSError):
                 c.sock.close()
@@ -192,6 +260,11 @@ class CommandServer:
                 self._listener.close()
             self._listener = None
             remove_socket_file(self.path)
+        for fd in (self._wake_r, self._wake_w):
+            if fd >= 0:
+                with contextlib.suppress(OSError):
+                    os.close(fd)
+        self._wake_r = self._wake_w = -1
 
     def __enter__(self) -> CommandServer:
         self.open()
@@ -204,7 +277,83 @@ class CommandServer:
     def clients(self) -> int:
         return len(self._clients)
 
-    def _accept(self) -> None:
+    # ------------------------------------------------------------------ the loop's side
+
+    def poll(self) -> int:
+        """Run the handler for up to ``max_per_poll`` waiting requests (in the caller's
+        thread, which owns the state the handler touches); returns how many."""
+        handled = 0
+        while handled < self.max_per_poll:
+            try:
+                client, slot, req = self._inbox.get_nowait()
+            except queue.Empty:
+                break
+            handled += 1
+            slot[0] = self._run_handler(req)
+        if handled:
+            self._wake()
+        return handled
+
+    def _run_handler(self, req: Request) -> dict[str, Any]:
+        try:
+            reply = dict(self.handler(req))
+        except RequestError as exc:
+            self._count_error()
+            return {"ok": False, "error": str(exc)}
+        except ConfigError as exc:
+            self._count_error()
+            return {"ok": False, "error": f"{exc.key or 'request'}: {exc.message}"}
+        except Exception as exc:  # noqa: BLE001 - a request must never kill the daemon
+            self._count_error()
+            log.exception("command handler failed")
+            return {"ok": False, "error": f"internal error: {type(exc).__name__}"}
+        reply.setdefault("ok", True)
+        return reply
+
+    def _count_error(self) -> None:
+        with self._lock:
+            self.errors += 1
+
+    def _wake(self) -> None:
+        if self._wake_w >= 0:
+            with contextlib.suppress(OSError):
+                os.write(self._wake_w, b"x")
+
+    # ------------------------------------------------------------------ the thread's side
+
+    def _serve(self) -> None:
+        while not self._stop.is_set():
+            try:
+                self._serve_once(0.05)
+            except Exception:  # noqa: BLE001 - the thread must outlive any one client
+                log.exception("command socket: unexpected error")
+                time.sleep(0.05)
+
+    def _serve_once(self, timeout_s: float) -> None:
+        assert self._listener is not None
+        rd = [self._listener, self._wake_r, *(c.sock for c in self._clients)]
+        wr = [c.sock for c in self._clients if c.out or (c.slots and c.slots[0][0])]
+        readable, writable, _ = select.select(rd, wr, [], timeout_s)
+        now = time.monotonic()
+        if self._wake_r in readable:
+            with contextlib.suppress(OSError):
+                os.read(self._wake_r, 4096)
+        if self._listener in readable:
+            self._accept(now)
+        by_sock = {c.sock: c for c in self._clients}
+        for s in readable:
+            c = by_sock.get(s)
+            if c is not None:
+                self._read(c, now)
+        for c in list(self._clients):
+            self._flush(c)
+            if c.closing and not c.out and not c.slots:
+                self._drop(c)
+            elif now - c.last_s > self.idle_timeout_s and not c.slots:
+                self.dropped += 1
+                self._drop(c)
+
+    def _accept(self, now: float) -> None:
         assert self._listener is not None
         while True:
             try:
@@ -215,94 +364,108 @@ class CommandServer:
                 log.warning("command accept failed: %s", exc)
                 return
             if len(self._clients) >= self.max_clients:
-                self._reply_once(sock, {"ok": False, "error": "too many clients"})
-                sock.close()
-                continue
+                idlest = min(self._clients, key=lambda c: c.last_s)
+                if now - idlest.last_s >= self.evict_idle_s and not idlest.slots:
+                    self.dropped += 1
+                    self._send_now(idlest.sock, {"ok": False, "error": "closed: idle, and "
+                                                 "another client needed the place"})
+                    self._drop(idlest)
+                else:
+                    self._send_now(sock, {"ok": False, "error": "too many clients"})
+                    sock.close()
+                    continue
             sock.setblocking(False)
-            self._clients.append(_Client(sock))
+            self._clients.append(_Client(sock, now, max(1.0, self.rate_per_s)))
+
+    def _read(self, c: _Client, now: float) -> None:
+        try:
+            chunk = c.sock.recv(self.max_line + 1)
+        except (BlockingIOError, InterruptedError):
+            return
+        except OSError:
+            self._drop(c)
+            return
+        if not chunk:
+            if c.buf.strip():
+                self._line(c, c.buf, now)  # a last request without its newline
+            c.buf = b""
+            c.closing = True
+            return
+        c.buf += chunk
+        while b"\n" in c.buf and not c.closing:
+            line, c.buf = c.buf.split(b"\n", 1)
+            if line.strip():
+                self._line(c, line, now)
+        if len(c.buf) > self.max_line:
+            self._error(c, f"request longer than {self.max_line} bytes")
+            c.buf = b""
+            c.closing = True
+            self.dropped += 1
+
+    def _line(self, c: _Client, line: bytes, now: float) -> None:
+        with self._lock:
+            self.requests += 1
+        c.tokens = min(max(1.0, self.rate_per_s),
+                       c.tokens + (now - c.last_s) * self.rate_per_s)
+        c.last_s = now
+        if len(line) > self.max_line:
+            self._error(c, f"request longer than {self.max_line} bytes")
+            return
+        if c.tokens < 1.0:
+            self._error(c, f"too many requests: at most {self.rate_per_s:g} per second")
+            return
+        c.tokens -= 1.0
+        try:
+            req = parse_request(line)
+            if self.prepare is not None:
+                req = self.prepare(req)
+        except RequestError as exc:
+            self._error(c, str(exc))
+            return
+        except Exception as exc:  # noqa: BLE001 - a bad request must not stop the thread
+            log.warning("command preparation failed: %s", type(exc).__name__)
+            self._error(c, f"internal error: {type(exc).__name__}")
+            return
+        slot: list[dict[str, Any] | None] = [None]
+        try:
+            self._inbox.put_nowait((c, slot, req))
+        except queue.Full:
+            self._error(c, "busy: too many requests waiting for the control loop")
+            return
+        c.slots.append(slot)
+
+    def _error(self, c: _Client, message: str) -> None:
+        self._count_error()
+        c.slots.append([{"ok": False, "error": message}])
+
+    def _flush(self, c: _Client) -> None:
+        while c.slots and c.slots[0][0] is not None:
+            c.out += encode_line(c.slots.popleft()[0])
+        if not c.out:
+            return
+        try:
+            n = c.sock.send(c.out, socket.MSG_DONTWAIT)
+        except (BlockingIOError, InterruptedError):
+            n = 0
+        except OSError:
+            self.dropped += 1
+            self._drop(c)
+            return
+        c.out = c.out[n:]
+        if len(c.out) > 1 << 20:  # a client that does not read its replies
+            self.dropped += 1
+            self._drop(c)
 
     @staticmethod
-    def _reply_once(sock: socket.socket, reply: dict[str, Any]) -> bool:
-        try:
-            data = encode_line(reply)
-            return sock.send(data, socket.MSG_DONTWAIT) == len(data)
-        except OSError:
-            return False
+    def _send_now(sock: socket.socket, reply: dict[str, Any]) -> None:
+        with contextlib.suppress(OSError):
+            sock.send(encode_line(reply), socket.MSG_DONTWAIT)
 
     def _drop(self, c: _Client) -> None:
         with contextlib.suppress(ValueError):
             self._clients.remove(c)
         with contextlib.suppress(OSError):
             c.sock.close()
-
-    def poll(self) -> int:
-        """Accept, read and answer without blocking; returns the requests handled."""
-        if self._listener is None:
-            return 0
-        self._accept()
-        handled = 0
-        for c in list(self._clients):
-            if handled >= self.max_per_poll:
-                break
-            try:
-                chunk: bytes | None = c.sock.recv(self.max_line + 1)
-            except (BlockingIOError, InterruptedError):
-                chunk = None
-            except OSError:
-                self._drop(c)
-                continue
-            closed = chunk == b""
-            if chunk:
-                c.buf += chunk
-            elif closed and c.buf.strip():
-                c.buf += b"\n"  # a last request without its newline
-            alive = True
-            while alive and b"\n" in c.buf and handled < self.max_per_poll:
-                line, c.buf = c.buf.split(b"\n", 1)
-                if not line.strip():
-                    continue
-                handled += 1
-                if len(line) > self.max_line:
-                    reply: dict[str, Any] = {
-                        "ok": False, "error": f"request longer than {self.max_line} bytes"}
-                    self.requests += 1
-                    self.errors += 1
-                else:
-                    reply = self._answer(line)
-                if not self._reply_once(c.sock, reply):
-                    self.dropped += 1
-                    self._drop(c)
-                    alive = False
-            if not alive:
-                continue
-            if b"\n" not in c.buf and len(c.buf) > self.max_line:
-                self._reply_once(c.sock, {"ok": False,
-                                          "error": f"request longer than {self.max_line} bytes"})
-                self.requests += 1
-                self.errors += 1
-                self.dropped += 1
-                self._drop(c)
-            elif closed and b"\n" not in c.buf:
-                self._drop(c)
-        return handled
-
-    def _answer(self, line: bytes) -> dict[str, Any]:
-        self.requests += 1
-        try:
-            req = parse_request(line)
-            reply = dict(self.handler(req))
-        except RequestError as exc:
-            self.errors += 1
-            return {"ok": False, "error": str(exc)}
-        except ConfigError as exc:
-            self.errors += 1
-            return {"ok": False, "error": f"{exc.key or exc.source}: {exc.message}"}
-        except Exception as exc:  # noqa: BLE001 - a request must never kill the daemon
-            self.errors += 1
-            log.exception("command handler failed")
-            return {"ok": False, "error": f"internal error: {type(exc).__name__}: {exc}"}
-        reply.setdefault("ok", True)
-        return reply
 
 
 def send_request(path: Path | str, request: dict[str, Any], timeout_s: float = 2.0

@@ -48,14 +48,17 @@ from firmware_py.control.laws import KinematicLaw
 from firmware_py.control.references import ReferenceSpec
 from firmware_py.control.registry import KINEMATIC_LAWS, make_kinematic
 from firmware_py.control.stack import ControlStack
+from firmware_py.core import config as cfgmod
 from firmware_py.daemon.clock import Clock, MonotonicClock
 from firmware_py.daemon.command_socket import (
     CommandServer,
     DisarmRequest,
     FollowRequest,
     GotoRequest,
+    ReadyFollow,
     RearmRequest,
     Request,
+    RequestError,
     StatusRequest,
     StopRequest,
 )
@@ -305,7 +308,7 @@ class ControlDaemon:
         if sockets:
             self.telemetry = TelemetryPublisher(cfg.telemetry_socket_path(), cfg.socket_group)
             self.commands = CommandServer(cfg.command_socket_path(), self._handle,
-                                          cfg.socket_group)
+                                          cfg.socket_group, prepare=self.prepare_request)
         self.gc: GcInSlack | None = None
         self.realtime_report: dict[str, list[str]] = {"applied": [], "refused": []}
         self.run_log: RunLog | None = None
@@ -397,7 +400,7 @@ class ControlDaemon:
                 return {"ok": False, "error": f"nothing to disarm in state {sup.state.value}"}
             self._write_zero_and_idle()
             return {"ok": True}
-        moving = isinstance(req, GotoRequest | FollowRequest)
+        moving = isinstance(req, GotoRequest | FollowRequest | ReadyFollow)
         if moving and sup.state is not SafetyState.RUNNING:
             hint = ("rbfbot ctl rearm" if sup.state in (SafetyState.FAULT, SafetyState.SAFE_STOP)
                     else "wait for RUNNING")
@@ -407,17 +410,42 @@ class ControlDaemon:
             self._set_hold(req.x, req.y, f"goto ({req.x:g}, {req.y:g})", mode="goto")
         elif isinstance(req, StopRequest):
             self._set_hold(self.odo.x, self.odo.y, "stopped")
+        elif isinstance(req, ReadyFollow):
+            self._set_reference(req.reference, req.kinematic, "follow", req.name)
         elif isinstance(req, FollowRequest):
-            if req.reference is not None:
-                spec = req.reference
-                law = "positioning_pd" if spec.kind == "setpoint" else self.res.controller.kinematic
-                self._set_reference(spec, law, "follow", f"reference {spec.kind}")
-            else:
-                other = load_scenario(req.scenario)
-                spec = other.scenario.reference
-                law = other.controller.kinematic
-                self._set_reference(spec, law, "follow", other.scenario.name)
+            if req.reference is None:  # a server without prepare_request: refuse, never
+                return {"ok": False, "error": "follow by name is not prepared"}  # read here
+            spec = req.reference
+            law = "positioning_pd" if spec.kind == "setpoint" else self.res.controller.kinematic
+            self._set_reference(spec, law, "follow", f"reference {spec.kind}")
         return {"ok": True}
+
+    def prepare_request(self, req: Request) -> Request:
+        """In the command server's thread: a ``follow`` by scenario name becomes a
+        :class:`ReadyFollow` (file reading stays off the loop). Only names from the config
+        folders, or paths inside them, are followed; the reply never quotes the file.
+
+        Raises:
+            RequestError: the scenario is not allowed or not valid.
+        """
+        if not isinstance(req, FollowRequest) or not req.scenario:
+            return req
+        name = req.scenario
+        try:
+            path = cfgmod.resolve(name, "scenario")
+            real = path.resolve()
+            allowed = [d.resolve() for d in cfgmod.config_dirs()]
+            if not any(real.is_relative_to(d) for d in allowed):
+                raise RequestError(f"follow: {cfgmod.short(name)} is outside the config "
+                                   "folders; give a scenario name (rbfbot scenario --help)")
+            other = load_scenario(str(path))
+        except cfgmod.ConfigError as exc:
+            log.warning("follow %r refused: %s", name[:200], exc)
+            where = f" (key {exc.key})" if exc.key else ""
+            raise RequestError(f"follow: scenario {cfgmod.short(name)} cannot be used"
+                               f"{where}; the daemon's log says why") from None
+        return ReadyFollow(other.scenario.reference, other.controller.kinematic,
+                           other.scenario.name)
 
     def _rearm(self, pose: tuple[float, float, float] | None = None) -> None:
         """Arm again (state ARMING already); the odometry restarts from ``pose`` (x m, y m,

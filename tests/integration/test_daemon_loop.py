@@ -7,6 +7,7 @@ import gc
 import json
 import math
 import os
+import select
 import signal
 import subprocess
 import sys
@@ -26,6 +27,7 @@ from firmware_py.daemon.command_socket import (
     FollowRequest,
     GotoRequest,
     RearmRequest,
+    RequestError,
     StatusRequest,
     StopRequest,
     send_request,
@@ -490,13 +492,32 @@ def test_commands_change_the_task(tmp_path: Path) -> None:
     assert r["mode"] == "goto" and d.law == "positioning_pd"
     run_cycles(d, 5)
     assert (d.rs.x, d.rs.y) == (1.0, 0.5)
-    d._handle(FollowRequest(scenario="lemniscate"))
+    d._handle(d.prepare_request(FollowRequest(scenario="lemniscate")))
     assert d.mode == "follow" and d.target == "lemniscate" and d.law == "kanayama"
     d._handle(StopRequest())
     assert d.mode == "hold" and d.law == "positioning_pd"
-    with pytest.raises(ConfigError):
-        d._handle(FollowRequest(scenario="no-such-scenario"))
+    with pytest.raises(RequestError, match="cannot be used"):
+        d.prepare_request(FollowRequest(scenario="no-such-scenario"))
     assert d._handle(StatusRequest())["status"]["state"] == "RUNNING"
+    d.shutdown()
+
+
+def test_follow_reads_only_scenarios_of_the_config_folders(tmp_path: Path) -> None:
+    """A path outside the config folders, a FIFO or /dev/zero is refused in the command
+    thread, the loop never sees a file name, and no file content is echoed."""
+    d, _, _ = make_daemon(make_cfg(tmp_path), checkpoint_thread=False)
+    secret = tmp_path / "secret.yaml"
+    secret.write_text("name: top secret line\n")
+    fifo = tmp_path / "fifo.yaml"
+    os.mkfifo(fifo)
+    for path in (secret, fifo, Path("/dev/zero"), Path("/etc/passwd")):
+        with pytest.raises(RequestError) as info:
+            d.prepare_request(FollowRequest(scenario=str(path)))
+        assert "secret line" not in str(info.value) and "root:" not in str(info.value)
+    # a request that reaches the handler unprepared is refused, never read in the loop
+    d.start()
+    reply = d._handle(FollowRequest(scenario="lemniscate"))
+    assert reply["ok"] is False and d.target != "lemniscate"
     d.shutdown()
 
 
@@ -511,7 +532,12 @@ def test_sockets_in_the_loop(short_dir: Path) -> None:
     with socketmod.socket(socketmod.AF_UNIX, socketmod.SOCK_STREAM) as c:
         c.connect(str(short_dir / "c.sock"))
         c.sendall(b'{"cmd": "goto", "x": 0.5, "y": 0.25}\n')
-        run_cycles(d, 2)
+        # the command thread parses it, a cycle's slack applies it, the thread replies
+        for _ in range(2000):
+            run_cycles(d, 1)
+            if select.select([c], [], [], 0.001)[0]:
+                break
+        c.settimeout(5.0)
         reply = json.loads(c.recv(65536).split(b"\n")[0])
     assert reply == {"ok": True, "state": "RUNNING", "mode": "goto", "target": "goto (0.5, 0.25)"}
     with socketmod.socket(socketmod.AF_UNIX, socketmod.SOCK_STREAM) as r:

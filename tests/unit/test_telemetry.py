@@ -12,6 +12,7 @@ import shutil
 import socket
 import stat
 import tempfile
+import threading
 import time
 from collections.abc import Iterator
 from pathlib import Path
@@ -256,11 +257,25 @@ def test_parse_invalid_requests(line: str, needle: str) -> None:
     assert needle in str(e.value)
 
 
-def test_command_server_replies_and_never_crashes(sock_dir: Path) -> None:
+def replies_of(c: socket.socket, srv: CommandServer, n: int,
+               timeout_s: float = 5.0) -> list[dict[str, Any]]:
+    """Poll the server (as the loop does) until ``n`` replies arrived on ``c``."""
+    got: list[dict[str, Any]] = []
+    deadline = time.monotonic() + timeout_s
+    while len(got) < n and time.monotonic() < deadline:
+        srv.poll()
+        got += drain(c)
+        time.sleep(0.005)
+    return got
+
+
+def test_command_server_replies_in_order_and_never_crashes(sock_dir: Path) -> None:
     seen: list[Request] = []
+    threads: set[str] = set()
 
     def handler(req: Request) -> dict[str, Any]:
         seen.append(req)
+        threads.add(threading.current_thread().name)
         if isinstance(req, StopRequest):
             raise RuntimeError("boom")
         return {"echo": type(req).__name__}
@@ -271,35 +286,28 @@ def test_command_server_replies_and_never_crashes(sock_dir: Path) -> None:
         c = connect(path)
         c.sendall(b'{"cmd": "goto", "x": 1, "y": 2}\n{"cmd": "goto", "x": 1}\n'
                   b'{"cmd": "stop"}\n\n{"cmd": "status"}')  # the last one has no newline yet
-        t = time.perf_counter()
-        while srv.poll() == 0 and time.perf_counter() - t < 2.0:
-            pass
-        time.sleep(0.01)
-        srv.poll()
-        replies = drain(c)
+        replies = replies_of(c, srv, 3)
         assert replies[0] == {"echo": "GotoRequest", "ok": True}
         assert replies[1]["ok"] is False and "goto: y: required" in replies[1]["error"]
-        assert replies[2]["ok"] is False and "internal error" in replies[2]["error"]
+        assert replies[2] == {"ok": False, "error": "internal error: RuntimeError"}
         c.sendall(b"\n")
-        srv.poll()
-        replies = drain(c)
-        assert replies == [{"echo": "StatusRequest", "ok": True}]
+        assert replies_of(c, srv, 1) == [{"echo": "StatusRequest", "ok": True}]
         assert [type(r).__name__ for r in seen] == ["GotoRequest", "StopRequest",
                                                     "StatusRequest"]
+        assert threads == {threading.current_thread().name}  # the handler: the poller's
         # an overlong line: error reply, client dropped, server fine
         c.sendall(b"x" * 600)
-        time.sleep(0.01)
-        srv.poll()
-        srv.poll()
-        c.settimeout(1.0)
+        c.settimeout(2.0)
         data = c.recv(4096)
         assert b"longer than 256 bytes" in data
+        deadline = time.monotonic() + 2.0
+        while srv.clients and time.monotonic() < deadline:
+            time.sleep(0.01)
         assert srv.clients == 0
         c.close()
         # a client that connects and leaves without a word
         connect(path).close()
-        srv.poll()
-        srv.poll()
+        time.sleep(0.1)
         assert srv.clients == 0
         # poll with an idle client does not block
         idle = connect(path)
@@ -309,6 +317,37 @@ def test_command_server_replies_and_never_crashes(sock_dir: Path) -> None:
         assert time.perf_counter() - t < 2.0  # a blocking read would wait for ever
         idle.close()
         assert srv.errors >= 2
+
+
+def test_command_server_limits(sock_dir: Path) -> None:
+    """Deep JSON, huge numbers, floods, idle clients that would lock others out."""
+    path = sock_dir / "c.sock"
+    with CommandServer(path, lambda req: {"echo": type(req).__name__}, max_clients=3,
+                       rate_per_s=20.0, evict_idle_s=0.2, idle_timeout_s=1.0) as srv:
+        c = connect(path)
+        c.sendall(b"[" * 2000 + b"\n")
+        c.sendall(b'{"cmd": "goto", "x": 1' + b"0" * 400 + b', "y": 0}\n')
+        r = replies_of(c, srv, 2)
+        assert "nested too deeply" in r[0]["error"]
+        assert r[1]["ok"] is False and "out of range" in r[1]["error"]
+        # a flood: beyond the burst, refused; the loop handled only what was allowed
+        c.sendall(b'{"cmd": "status"}\n' * 100)
+        r = replies_of(c, srv, 100)
+        ok = sum(1 for x in r if x.get("ok"))
+        assert 15 <= ok <= 30 and all("too many requests" in x["error"] for x in r
+                                      if not x.get("ok"))
+        # idle clients do not lock a new one out: the idlest is evicted
+        idle = [connect(path) for _ in range(2)]
+        time.sleep(0.3)
+        late = connect(path)
+        late.sendall(b'{"cmd": "status"}\n')
+        assert replies_of(late, srv, 1) == [{"echo": "StatusRequest", "ok": True}]
+        assert srv.clients <= 3
+        # and idle ones are closed after idle_timeout_s
+        time.sleep(1.3)
+        assert srv.clients == 0
+        for s in (c, late, *idle):
+            s.close()
 
 
 def test_send_request_client(sock_dir: Path) -> None:
