@@ -25,6 +25,9 @@ Faults checked (each becomes a typed :class:`Fault` record):
   more than ``max_missed_deadlines`` deadlines missed by one late cycle, or a period longer
   than ``max_period_s``. In lockstep a late wall-clock cycle harms nothing (the plant waits
   for the SYNC) and is only counted; the lockstep timeout is the fault there;
+* ``feedback_implausible``: a finite but physically impossible estimate (a wheel speed
+  beyond ``max_wheel_speed_turns_s``, a position beyond :data:`MAX_POSITION_TURNS`);
+  like a jump, the odometry is held and adaptation stops with the torque;
 * ``encoder_jump``: a wheel position moved further between two encoder messages than
   ``max_wheel_speed_turns_s`` allows (a drive reboot, a new target, a corrupted value);
   the loop then holds the odometry (:meth:`SafetySupervisor.screen_feedback`) until a
@@ -83,6 +86,7 @@ class FaultKind(StrEnum):
     CONNECT_FAILED = "connect_failed"
     ARM_FAILED = "arm_failed"
     ENCODER_JUMP = "encoder_jump"
+    FEEDBACK_IMPLAUSIBLE = "feedback_implausible"
 
 
 @dataclass(frozen=True, slots=True)
@@ -169,6 +173,8 @@ class LoopFigures:
 
 
 _WHEEL = ("right", "left")
+#: No wheel turns this far in the daemon's life (a billion turns), turns.
+MAX_POSITION_TURNS = 1e9
 
 
 class SafetySupervisor:
@@ -363,6 +369,19 @@ class SafetySupervisor:
             if fb.stamp_s == stamp:
                 continue
             self._fb_prev[i] = (fb.stamp_s, fb.pos_turns)
+            if (abs(fb.vel_turns_s) > vmax or abs(fb.pos_turns) > MAX_POSITION_TURNS) and (
+                    math.isfinite(fb.vel_turns_s) and math.isfinite(fb.pos_turns)):
+                ok = False
+                self.odometry_hold = True
+                f = Fault(FaultKind.FEEDBACK_IMPLAUSIBLE, i,
+                          {"pos_turns": fb.pos_turns, "vel_turns_s": fb.vel_turns_s,
+                           "limit_turns_s": vmax}, t_s,
+                          f"{_WHEEL[i]} feedback is implausible (position "
+                          f"{fb.pos_turns:.3g} turns, speed {fb.vel_turns_s:.3g} turns/s, "
+                          f"limit {vmax:g}): odometry held until re-arm")
+                (self._pending.append if self.state is SafetyState.RUNNING
+                 else self._record)(f)
+                continue
             if not (math.isfinite(stamp) and math.isfinite(pos)
                     and math.isfinite(fb.pos_turns)):
                 continue

@@ -736,3 +736,34 @@ def test_encoder_jump_holds_odometry_until_rearm_resets_it(tmp_path: Path) -> No
     assert d.odo.theta == pytest.approx(math.pi / 2, abs=0.05)
     assert not d.supervisor.odometry_hold
     d.shutdown()
+
+
+@pytest.mark.parametrize("pos, vel", [(0.0, 3.4e38), (0.0, 65504.0), (1e30, 0.0)])
+def test_finite_but_absurd_feedback_is_never_driven_on(tmp_path: Path, pos: float,
+                                                       vel: float) -> None:
+    """Huge finite estimates: a fault in the same cycle, zero torque after it, the
+    odometry untouched, the weights frozen."""
+    d, drives, _ = make_daemon(make_cfg(tmp_path), checkpoint_thread=False)
+    d.start()
+    run_cycles(d, 100)
+    pose = (d.odo.x, d.odo.y)
+    assert d.stack.rbf is not None
+    weights = d.stack.rbf.weights.copy()
+    real_poll = drives.poll
+
+    def absurd(now_s: float) -> None:
+        real_poll(now_s)
+        for fb in drives.state.feedback:
+            fb.pos_turns += pos
+            fb.vel_turns_s = vel or fb.vel_turns_s
+
+    drives.poll = absurd  # type: ignore[method-assign]
+    n = len(drives.events)
+    run_cycles(d, 50)
+    f = d.supervisor.last_fault
+    assert f is not None and f.kind in (FaultKind.FEEDBACK_IMPLAUSIBLE, FaultKind.ENCODER_JUMP)
+    sends = [e for e in drives.events[n:] if e[0] == "send"]
+    assert all(e[2:] == (0.0, 0.0) for e in sends)  # the detecting cycle already wrote 0
+    assert math.hypot(d.odo.x - pose[0], d.odo.y - pose[1]) < 0.01
+    assert np.array_equal(d.stack.rbf.weights, weights)
+    d.shutdown()
