@@ -18,7 +18,7 @@ from firmware_py.scenario.spec import ScenarioConfig
 
 pytestmark = pytest.mark.timeout(300)
 
-SETTINGS = settings(max_examples=300, deadline=None, derandomize=True,
+SETTINGS = settings(max_examples=300, deadline=None, derandomize=True, database=None,
                     suppress_health_check=[HealthCheck.function_scoped_fixture])
 
 json_values = st.recursive(
