@@ -2,12 +2,20 @@
 
 from __future__ import annotations
 
+import atexit
+import os
 import shutil
 import tempfile
 from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
+
+# hypothesis keeps caches in .hypothesis/ of the working folder: give it a folder of its own
+# that goes with the session, so that no test leaves a file behind.
+_HYPOTHESIS_DIR = tempfile.mkdtemp(prefix="rbf-hypothesis-")
+os.environ["HYPOTHESIS_STORAGE_DIRECTORY"] = _HYPOTHESIS_DIR
+atexit.register(shutil.rmtree, _HYPOTHESIS_DIR, True)
 
 
 @pytest.fixture
