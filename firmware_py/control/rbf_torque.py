@@ -12,7 +12,7 @@ The printed sign (+F phi e^T) makes V of eq. (16) grow (PAPER_NOTES.md); it stay
 selectable as ``paper_sign`` for the Lyapunov test. Options beyond the paper:
 sigma-modification W' = -F (phi e^T + sigma W), and projection of W onto |W|_F <= bound.
 
-The step is allocation-light: all arrays are preallocated and updated in place.
+The step runs in plain floats on preallocated buffers (see :class:`RbfTorqueController`).
 """
 
 from __future__ import annotations
@@ -59,83 +59,139 @@ class RbfConfig:
 
 
 class RbfTorqueController:
-    """Adaptive torque law; ``weights`` (n_units x 2) is the learnt state."""
+    """Adaptive torque law; ``weights`` (n_units x 2, W of eq. 12) is the learnt state.
+
+    The step is the lean hot path of the control loop: plain floats, one pass over the
+    units, no numpy call and no allocation but a few floats per step. W lives in one
+    two-float list per unit (``_rows``); ``weights`` gives it as a numpy array, a fresh
+    read-only copy on each access (so it is always in sync, and an in-place write to it
+    fails loudly instead of being lost): change W with :meth:`load_weights` or
+    :meth:`reset_weights`. ``phi`` holds phi(X) of the last :meth:`features` call.
+    """
 
     N_IN = 2
     N_OUT = 2
 
     def __init__(self, cfg: RbfConfig, nominal: RobotParams) -> None:
         self.cfg = cfg
+        n = cfg.n_units
         self.centres = np.array(cfg.centres, dtype=float)
         self.inv_widths = 1.0 / np.array(cfg.widths, dtype=float)
         bu = np.array(nominal.bu, dtype=float)
         self.bu_inv = np.linalg.inv(bu)
         self.k = np.array(cfg.gain_k, dtype=float)
-        self.weights = np.full((cfg.n_units, self.N_OUT), cfg.initial_weight, dtype=float)
+        #: Row i of W as [W_i1, W_i2], one list per unit, updated in place.
+        self._rows = [[float(cfg.initial_weight)] * self.N_OUT for _ in range(n)]
+        self.phi = np.zeros(n)
         self.update_count = 0
         self._sign = 1.0 if cfg.paper_sign else -1.0
-        # Preallocated work arrays.
-        self.phi = np.zeros(cfg.n_units)
-        self._z = np.zeros((cfg.n_units, self.N_IN))
-        self._x = np.zeros(self.N_IN)
-        self._e = np.zeros(self.N_OUT)
-        self._a = np.zeros(self.N_OUT)
-        self._dw = np.zeros_like(self.weights)
-        self.f_hat = np.zeros(self.N_OUT)
+        # Constants of the step as floats: the centres (c_i1, c_i2), 1/s_j, K, Bu^-1.
+        self._units = tuple((float(c[0]), float(c[1])) for c in self.centres)
+        self._iv, self._iw = float(self.inv_widths[0]), float(self.inv_widths[1])
+        self._k0, self._k1 = float(self.k[0]), float(self.k[1])
+        bi = self.bu_inv
+        self._bi = (float(bi[0, 0]), float(bi[0, 1]), float(bi[1, 0]), float(bi[1, 1]))
+        self._rate = float(cfg.learning_rate)
+        self._decay_rate = float(cfg.learning_rate * cfg.sigma)
+        self._bound = float(cfg.weight_bound)
+
+    @property
+    def weights(self) -> np.ndarray:
+        """W (n_units x 2), a read-only copy of the current weights."""
+        a = np.array(self._rows, dtype=float)
+        a.setflags(write=False)
+        return a
 
     def reset_weights(self) -> None:
-        self.weights.fill(self.cfg.initial_weight)
+        w0 = float(self.cfg.initial_weight)
+        for row in self._rows:
+            row[0] = row[1] = w0
         self.update_count = 0
 
     def load_weights(self, w: np.ndarray, update_count: int = 0) -> None:
-        if w.shape != self.weights.shape:
-            raise ValueError(f"weights shape {w.shape} does not fit {self.weights.shape}")
-        self.weights[...] = w
+        shape = (len(self._rows), self.N_OUT)
+        if w.shape != shape:
+            raise ValueError(f"weights shape {w.shape} does not fit {shape}")
+        for row, src in zip(self._rows, np.asarray(w, dtype=float).tolist()):
+            row[0], row[1] = src
         self.update_count = update_count
 
     def features(self, v: float, w: float) -> np.ndarray:
-        """phi(X) into the preallocated ``self.phi``."""
-        x, z, phi = self._x, self._z, self.phi
-        x[0], x[1] = v, w
-        np.subtract(x, self.centres, out=z)
-        z *= self.inv_widths
-        np.square(z, out=z)
-        np.sum(z, axis=1, out=phi)
-        phi *= -0.5
-        np.exp(phi, out=phi)
+        """phi(X) of Sec. V.A into ``self.phi`` (and returned): for X = (v m/s, w rad/s),
+        phi_i = exp(-((v - c_i1)^2/s_1^2 + (w - c_i2)^2/s_2^2) / 2)."""
+        iv, iw, ex, phi = self._iv, self._iw, math.exp, self.phi
+        for i, (cv, cw) in enumerate(self._units):
+            zv = (v - cv) * iv
+            zw = (w - cw) * iw
+            phi[i] = ex((zv * zv + zw * zw) * -0.5)
         return phi
 
     def update(self, v: float, w: float, vd: float, wd: float, dvd: float, dwd: float,
                dt_s: float, adapt: bool = True) -> tuple[float, float]:
-        """(tau_R, tau_L) in Nm for measured (v, w), desired (v_d, w_d) and X_d'."""
-        phi = self.features(v, w)
-        e, a, W = self._e, self._a, self.weights
-        e[0], e[1] = vd - v, wd - w
-        np.dot(phi, W, out=self.f_hat)  # f^ = W^T phi
-        # a = -f^ + X_d' + K e
-        a[0] = -self.f_hat[0] + dvd + self.k[0] * e[0]
-        a[1] = -self.f_hat[1] + dwd + self.k[1] * e[1]
-        bi = self.bu_inv
-        tau_r = bi[0, 0] * a[0] + bi[0, 1] * a[1]
-        tau_l = bi[1, 0] * a[0] + bi[1, 1] * a[1]
-        if adapt:
-            self._adapt(phi, e, dt_s)
-        return tau_r, tau_l
+        """(tau_R, tau_L) in Nm for measured X = (v m/s, w rad/s), desired X_d = (v_d, w_d)
+        and X_d' (m/s^2, rad/s^2): U = Bu^-1 (-W^T phi(X) + X_d' + K e), eq. (12) with
+        e = X_d - X; then, when ``adapt``, W <- W - F dt phi e^T, eq. (22) (the options:
+        sigma-modification, projection, the printed sign).
 
-    def _adapt(self, phi: np.ndarray, e: np.ndarray, dt_s: float) -> None:
-        """W <- W + sign F dt (phi e^T) - F dt sigma W, then the optional projection."""
-        cfg, W, dw = self.cfg, self.weights, self._dw
-        np.outer(phi, e, out=dw)
-        dw *= self._sign * cfg.learning_rate * dt_s
-        if cfg.sigma > 0.0:
-            W *= 1.0 - cfg.learning_rate * cfg.sigma * dt_s
-        W += dw
-        if cfg.weight_bound > 0.0:
-            n = math.sqrt(float(np.vdot(W, W)))
-            if n > cfg.weight_bound:
-                W *= cfg.weight_bound / n
-        self.update_count += 1
+        One pass over the units computes phi_i, adds its share to f^ = W^T phi with the
+        weights before the update, and updates row i (eq. 22 at row i reads only row i).
+        """
+        ev, ew = vd - v, wd - w
+        iv, iw, ex = self._iv, self._iw, math.exp
+        f0 = f1 = 0.0
+        if not adapt:
+            for (cv, cw), row in zip(self._units, self._rows):
+                zv = (v - cv) * iv
+                zw = (w - cw) * iw
+                p = ex((zv * zv + zw * zw) * -0.5)
+                f0 += p * row[0]
+                f1 += p * row[1]
+        elif self._decay_rate > 0.0:  # sigma-modification: W' = -F (phi e^T + sigma W)
+            g = self._sign * self._rate * dt_s  # -F dt (+F dt with the printed sign)
+            keep = 1.0 - self._decay_rate * dt_s
+            for (cv, cw), row in zip(self._units, self._rows):
+                zv = (v - cv) * iv
+                zw = (w - cw) * iw
+                p = ex((zv * zv + zw * zw) * -0.5)
+                w0, w1 = row
+                f0 += p * w0
+                f1 += p * w1
+                row[0] = w0 * keep + p * ev * g
+                row[1] = w1 * keep + p * ew * g
+        else:
+            g = self._sign * self._rate * dt_s
+            for (cv, cw), row in zip(self._units, self._rows):
+                zv = (v - cv) * iv
+                zw = (w - cw) * iw
+                p = ex((zv * zv + zw * zw) * -0.5)
+                w0, w1 = row
+                f0 += p * w0
+                f1 += p * w1
+                row[0] = w0 + p * ev * g
+                row[1] = w1 + p * ew * g
+        if adapt:
+            if self._bound > 0.0:
+                self._project()
+            self.update_count += 1
+        # a = -f^ + X_d' + K e, then U = Bu^-1 a
+        a0 = -f0 + dvd + self._k0 * ev
+        a1 = -f1 + dwd + self._k1 * ew
+        b00, b01, b10, b11 = self._bi
+        return b00 * a0 + b01 * a1, b10 * a0 + b11 * a1
+
+    def _project(self) -> None:
+        """Projection of W onto |W|_F <= weight_bound (an option beyond the paper)."""
+        n = self.weight_norm
+        if n > self._bound:
+            k = self._bound / n
+            for row in self._rows:
+                row[0] *= k
+                row[1] *= k
 
     @property
     def weight_norm(self) -> float:
-        return math.sqrt(float(np.vdot(self.weights, self.weights)))
+        """|W|_F, the Frobenius norm of the weights (plain floats, no allocation)."""
+        n2 = 0.0
+        for w0, w1 in self._rows:
+            n2 += w0 * w0 + w1 * w1
+        return math.sqrt(n2)

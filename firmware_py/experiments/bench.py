@@ -1,7 +1,10 @@
 """`make bench`: what one control step costs, against baselines run in the same process.
 
 Prints microseconds per call (best of 5 repeats) and the ratio to the stable PD torque
-law's full stack step, so figures compare across machines.
+law's full stack step, so figures compare across machines, and a second baseline: a bare
+Python call with the step's arguments. Writes ``out/bench/steps.json``. The simulation
+rows (our runner against scipy and python-control) are
+:mod:`firmware_py.experiments.bench_sim`.
 Run: ``python -m firmware_py.experiments.bench`` (``--quick``: a few calls each, to prove it
 works; the figures then mean nothing).
 """
@@ -9,6 +12,7 @@ works; the figures then mean nothing).
 from __future__ import annotations
 
 import argparse
+import json
 import logging
 import tempfile
 import timeit
@@ -16,7 +20,7 @@ from pathlib import Path
 
 from firmware_py.control.references import Reference, RefSample
 from firmware_py.control.stack import ControlStack
-from firmware_py.experiments.scenario import load_sim_scenario
+from firmware_py.experiments.scenario import SimScenario, load_sim_scenario
 from hal.odrive import can_codec as codec
 from sim_target.physics.plant import Plant
 
@@ -37,22 +41,27 @@ def _daemon_rows() -> list[tuple[str, float]]:
     from firmware_py.daemon.telemetry import encode_line
     from firmware_py.experiments.runner import make_inprocess
 
-    logging.getLogger("rbfbot").setLevel(logging.ERROR)  # the cold-start warning
-    with tempfile.TemporaryDirectory() as tmp:
-        cfg = DaemonConfig(scenario="lemniscate", transport="inprocess", bus="",
-                           rate_hz=1000.0, weights_dir=str(Path(tmp) / "w"),
-                           checkpoint_interval_s=0.0)
-        res = resolve_for_daemon(cfg, load_sim_scenario(cfg.scenario))
-        _, drives = make_inprocess(res)
-        d = ControlDaemon(cfg, drives, res, SimClock(), lockstep=True, sockets=False,
-                          checkpoint_thread=False)
-        d.start()
-        for _ in range(max(16, int(4096 * _SCALE["n"]))):  # fill the statistics windows
-            d.cycle()
-        rows = [("daemon cycle, in-process (plant included)", _per_call_us(d.cycle, 2000)),
-                ("telemetry snapshot + JSON line", _per_call_us(
-                    lambda: encode_line(d.snapshot()), 500))]
-        d.shutdown()
+    log = logging.getLogger("rbfbot")
+    level = log.level
+    log.setLevel(logging.ERROR)  # the cold-start warning; restored after (the caller's)
+    try:
+        with tempfile.TemporaryDirectory() as tmp:
+            cfg = DaemonConfig(scenario="lemniscate", transport="inprocess", bus="",
+                               rate_hz=1000.0, weights_dir=str(Path(tmp) / "w"),
+                               checkpoint_interval_s=0.0)
+            res = resolve_for_daemon(cfg, load_sim_scenario(cfg.scenario))
+            _, drives = make_inprocess(res)
+            d = ControlDaemon(cfg, drives, res, SimClock(), lockstep=True, sockets=False,
+                              checkpoint_thread=False)
+            d.start()
+            for _ in range(max(16, int(4096 * _SCALE["n"]))):  # fill the statistics windows
+                d.cycle()
+            rows = [("daemon cycle, in-process (plant included)", _per_call_us(d.cycle, 2000)),
+                    ("telemetry snapshot + JSON line", _per_call_us(
+                        lambda: encode_line(d.snapshot()), 500))]
+            d.shutdown()
+    finally:
+        log.setLevel(level)
     return rows
 
 
@@ -60,7 +69,10 @@ def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="python -m firmware_py.experiments.bench")
     p.add_argument("--quick", action="store_true",
                    help="a few calls per row: proves the bench runs, measures nothing")
-    if p.parse_args(argv).quick:
+    p.add_argument("--out", type=Path, default=None,
+                   help="folder for steps.json (default out/bench; --quick: none)")
+    args = p.parse_args(argv)
+    if args.quick:
         _SCALE.update(n=0.005, repeat=1)
     res = load_sim_scenario("lemniscate")
     ref = Reference(res.scenario.reference)
@@ -83,11 +95,40 @@ def main(argv: list[str] | None = None) -> int:
     arb, data = codec.encode(1, codec.EncoderEstimates(1.5, 0.25))
     rows.append(("CAN decode Encoder_Estimates", _per_call_us(lambda: codec.decode(arb, data))))
     rows += _daemon_rows()
+    bare = _per_call_us(_bare_call)
     base = rows[0][1]
     print(f"{'what':48s} {'us/call':>9s} {'x pd step':>10s}")
     for name, us in rows:
         print(f"{name:48s} {us:9.2f} {us / base:10.2f}")
+    rbf = dict(rows)["control step, rbf torque law (kanayama)"]
+    law = _rbf_law_us(res)
+    print(f"baseline, a bare Python call with 7 arguments: {bare:.3f} us; the Kanayama + RBF "
+          f"step is {rbf / bare:.0f} of them, the RBF law alone {law:.2f} us = "
+          f"{law / bare:.0f} (bar for the step: 3 us)")
+    if args.out is not None or not args.quick:
+        out = args.out if args.out is not None else Path("out/bench")
+        out.mkdir(parents=True, exist_ok=True)
+        doc = {"rows": [{"what": n, "us_per_call": us, "x_pd_step": us / base,
+                         "x_bare_call": us / bare} for n, us in rows],
+               "bare_call_us": bare, "rbf_law_us": law}
+        (out / "steps.json").write_text(json.dumps(doc, indent=2) + "\n")
+        print(f"wrote {out / 'steps.json'}")
     return 0
+
+
+def _rbf_law_us(res: SimScenario) -> float:
+    """us per call of the RBF law's update alone (eq. 12 and 22)."""
+    law = ControlStack(res.with_laws("rbf").controller, res.nominal).torque
+    return _per_call_us(lambda: law.update(0.2, 0.1, 0.25, 0.05, 0.01, 0.0, 1e-3))
+
+
+def _bare_call() -> None:
+    """The baseline: one call of an empty function with a step's 7 arguments."""
+    _empty(1.0, 3.0, 0.5, 0.2, 0.1, None, 1e-3)
+
+
+def _empty(*_args: object) -> None:
+    return None
 
 
 if __name__ == "__main__":

@@ -6,6 +6,7 @@ torques for one control period and integrates with ``substeps`` RK4 steps.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 
@@ -24,8 +25,15 @@ class PlantOptions:
     substeps: int = field(default=2, metadata=rng(1, 1000))
 
 
-def _clip(x: float, lim: float) -> float:
-    return lim if x > lim else -lim if x < -lim else x
+_NO_FORCE = (0.0, 0.0)
+
+
+def _pulse_loads(e: EventSpec) -> tuple[float, float, float, float]:
+    """(F_long N, F_lat N, extra tau_R Nm, extra tau_L Nm) of a pulse event."""
+    if e.kind == "force":
+        f_long, f_lat = e.force_body_n
+        return f_long, f_lat, 0.0, 0.0
+    return 0.0, 0.0, e.right_nm, e.left_nm
 
 
 class Plant:
@@ -42,8 +50,14 @@ class Plant:
         self.t_s = 0.0
         self.state: State = (float(pose[0]), float(pose[1]), float(pose[2]),
                              float(velocity[0]), float(velocity[1]), 0.0, 0.0)
-        self._pulses = [e for e in events if e.kind in ("force", "wheel_torque")]
+        #: Pulses as (start s, end s, F_long N, F_lat N, extra tau_R Nm, extra tau_L Nm), in
+        #: the order of the scenario file, and the window test of EventSpec.active inlined.
+        self._pulses: tuple[tuple[float, float, float, float, float, float], ...] = tuple(
+            (e.at_s, e.at_s + e.duration_s, *_pulse_loads(e))
+            for e in events if e.kind in ("force", "wheel_torque"))
         self._payloads = sorted((e for e in events if e.kind == "payload"), key=lambda e: e.at_s)
+        #: Time of the next payload change (inf: none left), so a step tests one float.
+        self._next_payload_s = self._payloads[0].at_s if self._payloads else math.inf
         spec = encoder or EncoderSpec()
         self.encoders = (Encoder(spec, encoder_signs[0], 0), Encoder(spec, encoder_signs[1], 1))
         self.applied_torque_nm = (0.0, 0.0)
@@ -55,36 +69,42 @@ class Plant:
             e = self._payloads.pop(0)
             self.params = self.params.with_payload(e.mass_kg, e.inertia_kgm2)
             self.dynamics = Dynamics(self.params, self.options.offset_terms)
+        self._next_payload_s = self._payloads[0].at_s if self._payloads else math.inf
 
     def _disturbance(self) -> tuple[float, float, float, float]:
         """(extra tau_R, extra tau_L, F_long, F_lat) acting at the current time."""
         tr = tl = fl = ft = 0.0
-        for e in self._pulses:
-            if e.active(self.t_s):
-                if e.kind == "force":
-                    a, b = e.force_body_n
-                    fl += a
-                    ft += b
-                else:
-                    tr += e.right_nm
-                    tl += e.left_nm
+        t = self.t_s
+        for t0, t1, a, b, er, el in self._pulses:
+            if t0 <= t < t1:  # EventSpec.active
+                fl += a
+                ft += b
+                tr += er
+                tl += el
         return tr, tl, fl, ft
 
     def step(self, tau_r_nm: float, tau_l_nm: float, dt_s: float) -> None:
-        """Advance ``dt_s`` seconds holding the commanded wheel torques (Nm)."""
-        self._apply_due_payloads()
+        """Advance ``dt_s`` seconds holding the commanded wheel torques (Nm).
+
+        Torques are clipped to the motor limit, the pulses acting at the step's start are
+        added, and the dynamics (eq. 7-10 plus the offset terms) advance ``substeps`` RK4
+        steps (:meth:`~firmware_py.core.dynamics.Dynamics.rk4_steps`, plain floats).
+        """
+        if self._next_payload_s <= self.t_s + 1e-12:
+            self._apply_due_payloads()
         lim = self.params.torque_limit_nm
-        tr, tl = _clip(tau_r_nm, lim), _clip(tau_l_nm, lim)
+        tr = lim if tau_r_nm > lim else -lim if tau_r_nm < -lim else tau_r_nm
+        tl = lim if tau_l_nm > lim else -lim if tau_l_nm < -lim else tau_l_nm
         self.applied_torque_nm = (tr, tl)
-        xr, xl, fl, ft = self._disturbance()
-        self.external_force_n = (fl, ft)
+        if self._pulses:
+            xr, xl, fl, ft = self._disturbance()
+            self.external_force_n = (fl, ft)
+            tr, tl = tr + xr, tl + xl
+        else:
+            fl = ft = 0.0
+            self.external_force_n = _NO_FORCE
         n = self.options.substeps
-        h = dt_s / n
-        s = self.state
-        rk4 = self.dynamics.rk4
-        for _ in range(n):
-            s = rk4(s, h, tr + xr, tl + xl, fl, ft)
-        self.state = s
+        self.state = self.dynamics.rk4_steps(self.state, dt_s / n, n, tr, tl, fl, ft)
         self.t_s += dt_s
 
     # --- outputs ---------------------------------------------------------------------------

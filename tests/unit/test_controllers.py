@@ -17,6 +17,7 @@ from firmware_py.control.kanayama import Kanayama, KanayamaGains
 from firmware_py.control.odometry import Odometry
 from firmware_py.control.pd_torque import PdConfig, PdTorqueController
 from firmware_py.control.positioning_pd import PositioningPd, PositioningPdGains
+from firmware_py.control.rbf_torque import RbfConfig, RbfTorqueController
 from firmware_py.control.references import Reference, ReferenceSpec, RefSample
 from firmware_py.control.torque_guard import guard_torques
 from firmware_py.core.robot import RobotParams
@@ -354,3 +355,89 @@ def test_odometry_reset_keeps_no_stale_wheel_position() -> None:
     odo.reset((0.0, 0.0, 0.0))
     odo.update(9.0, 9.0, 0.0, 0.0)  # first sample after reset: no jump
     assert (odo.x, odo.y, odo.theta) == (0.0, 0.0, 0.0)
+
+
+# --- RBF law, eq. (12)-(22): the lean float step against the numpy reference ----------------
+
+
+class _NumpyRbf:
+    """The RBF law as it was written on numpy arrays (eq. 12, 20, 22 with the options):
+    the reference the plain-float :class:`RbfTorqueController` is checked against."""
+
+    def __init__(self, cfg: RbfConfig, nominal: RobotParams) -> None:
+        self.cfg = cfg
+        self.centres = np.array(cfg.centres, dtype=float)
+        self.inv_widths = 1.0 / np.array(cfg.widths, dtype=float)
+        self.bu_inv = np.linalg.inv(np.array(nominal.bu, dtype=float))
+        self.k = np.array(cfg.gain_k, dtype=float)
+        self.weights = np.full((cfg.n_units, 2), cfg.initial_weight, dtype=float)
+        self.sign = 1.0 if cfg.paper_sign else -1.0
+
+    def features(self, v: float, w: float) -> np.ndarray:
+        z = (np.array([v, w]) - self.centres) * self.inv_widths
+        return np.exp(np.sum(z * z, axis=1) * -0.5)
+
+    def update(self, v: float, w: float, vd: float, wd: float, dvd: float, dwd: float,
+               dt_s: float, adapt: bool = True) -> tuple[float, float]:
+        phi = self.features(v, w)
+        e = np.array([vd - v, wd - w])
+        a = -(phi @ self.weights) + np.array([dvd, dwd]) + self.k * e
+        tau = self.bu_inv @ a
+        if adapt:
+            cfg = self.cfg
+            dw = np.outer(phi, e) * (self.sign * cfg.learning_rate * dt_s)
+            if cfg.sigma > 0.0:
+                self.weights *= 1.0 - cfg.learning_rate * cfg.sigma * dt_s
+            self.weights += dw
+            if cfg.weight_bound > 0.0:
+                n = float(np.linalg.norm(self.weights))
+                if n > cfg.weight_bound:
+                    self.weights *= cfg.weight_bound / n
+        return float(tau[0]), float(tau[1])
+
+
+@pytest.mark.parametrize("cfg", [
+    RbfConfig(),
+    RbfConfig(sigma=0.05, initial_weight=0.1),
+    RbfConfig(weight_bound=0.8, learning_rate=400.0),
+    RbfConfig(paper_sign=True, learning_rate=5.0),
+    RbfConfig(centres=((0.0, 0.0), (0.5, -2.0), (-0.1, 0.7)), widths=(0.2, 0.5),
+              gain_k=(2.0, 0.7)),
+], ids=["default", "sigma", "projection", "paper_sign", "three_units"])
+def test_rbf_float_step_equals_the_numpy_reference(cfg: RbfConfig) -> None:
+    """Torques, weights, |W| and phi agree to 1e-12 over 3000 steps of random inputs,
+    with adaptation on and (every 7th step) off."""
+    lean, ref = RbfTorqueController(cfg, P), _NumpyRbf(cfg, P)
+    g = np.random.default_rng(3)
+    for k in range(3000):
+        v, w, vd, wd = (float(x) for x in g.uniform(-1.5, 1.5, 4))
+        dvd, dwd = (float(x) for x in g.uniform(-3, 3, 2))
+        adapt = k % 7 != 3
+        t_lean = lean.update(v, w, vd, wd, dvd, dwd, DT, adapt)
+        t_ref = ref.update(v, w, vd, wd, dvd, dwd, DT, adapt)
+        assert t_lean == pytest.approx(t_ref, rel=1e-12, abs=1e-12)
+    np.testing.assert_allclose(lean.weights, ref.weights, rtol=1e-12, atol=1e-12)
+    assert lean.weight_norm == pytest.approx(float(np.linalg.norm(ref.weights)), rel=1e-12)
+    np.testing.assert_allclose(lean.features(0.1, -0.4), ref.features(0.1, -0.4), rtol=1e-15)
+    assert lean.update_count == sum(1 for k in range(3000) if k % 7 != 3)
+    if cfg.weight_bound > 0.0:
+        assert lean.weight_norm <= cfg.weight_bound * (1 + 1e-12)
+
+
+def test_rbf_weights_array_is_a_read_only_view_of_the_state() -> None:
+    """``weights`` is a numpy snapshot of W, always current; writing into it fails loudly,
+    and load_weights / reset_weights change the state."""
+    ctrl = RbfTorqueController(RbfConfig(initial_weight=0.25), P)
+    assert ctrl.weights.shape == (6, 2) and np.all(ctrl.weights == 0.25)
+    ctrl.update(0.1, 0.2, 0.3, 0.4, 0.0, 0.0, DT)
+    w1 = ctrl.weights
+    assert not np.all(w1 == 0.25) and ctrl.weight_norm == pytest.approx(np.linalg.norm(w1))
+    with pytest.raises(ValueError):
+        w1[0, 0] = 1.0
+    new = np.arange(12.0).reshape(6, 2)
+    ctrl.load_weights(new, 7)
+    assert np.array_equal(ctrl.weights, new) and ctrl.update_count == 7
+    with pytest.raises(ValueError, match="does not fit"):
+        ctrl.load_weights(np.zeros((5, 2)))
+    ctrl.reset_weights()
+    assert np.all(ctrl.weights == 0.25) and ctrl.update_count == 0

@@ -6,11 +6,12 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from collections.abc import Callable
 
 import numpy as np
 import pytest
 
-from firmware_py.core.dynamics import Dynamics, wheel_accel_mass_matrix
+from firmware_py.core.dynamics import Dynamics, State, wheel_accel_mass_matrix
 from firmware_py.core.robot import RobotParams, wheels_from_body
 from sim_target.physics.encoder import Encoder, EncoderSpec
 from sim_target.physics.events import EventSpec
@@ -138,14 +139,52 @@ def test_offset_terms_do_no_work() -> None:
             assert abs(p_v) > 1e-3
 
 
-def _integrate(dyn: Dynamics, v0: float, w0: float, t_end: float, dt: float
+def reference_rk4(dyn: Dynamics, s: State, dt: float, tau_r: float, tau_l: float,
+                  f_long: float = 0.0, f_lat: float = 0.0) -> State:
+    """The textbook RK4 on :meth:`Dynamics.derivative` (the product's former, generic
+    form): the reference the lean :meth:`Dynamics.rk4_steps` is checked against."""
+    f = dyn.derivative
+    k1 = f(s, tau_r, tau_l, f_long, f_lat)
+    h = 0.5 * dt
+    k2 = f(tuple(a + h * b for a, b in zip(s, k1)), tau_r, tau_l, f_long, f_lat)
+    k3 = f(tuple(a + h * b for a, b in zip(s, k2)), tau_r, tau_l, f_long, f_lat)
+    k4 = f(tuple(a + dt * b for a, b in zip(s, k3)), tau_r, tau_l, f_long, f_lat)
+    c = dt / 6.0
+    return tuple(a + c * (b1 + 2.0 * b2 + 2.0 * b3 + b4)
+                 for a, b1, b2, b3, b4 in zip(s, k1, k2, k3, k4))  # type: ignore[return-value]
+
+
+@pytest.mark.parametrize("offset_terms", [True, False])
+def test_lean_rk4_equals_the_reference_rk4(offset_terms: bool) -> None:
+    """rk4_steps (plain floats, stages on (theta, v, w) only) gives the reference RK4's
+    numbers: bit for bit here, and within 1e-12 is the contract."""
+    dyn = Dynamics(P, offset_terms)
+    g = np.random.default_rng(5)
+    for _ in range(300):
+        s = tuple(float(x) for x in g.uniform(-3, 3, 7))
+        tr, tl, fl, ft = (float(x) for x in g.uniform(-2, 2, 4))
+        n = int(g.integers(1, 5))
+        h = float(g.uniform(1e-4, 5e-3))
+        ref = s
+        for _ in range(n):
+            ref = reference_rk4(dyn, ref, h, tr, tl, fl, ft)
+        lean = dyn.rk4_steps(s, h, n, tr, tl, fl, ft)  # type: ignore[arg-type]
+        assert lean == pytest.approx(ref, rel=1e-12, abs=1e-12)
+        assert lean == ref  # the same operations in the same order
+        assert dyn.rk4(s, h, tr, tl, fl, ft) == reference_rk4(dyn, s, h, tr, tl, fl, ft)  # type: ignore[arg-type]
+
+
+def _integrate(dyn: Dynamics, v0: float, w0: float, t_end: float, dt: float,
+               stepper: Callable[..., State] | None = None
                ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    s = (0.0, 0.0, 0.3, v0, w0, 0.0, 0.0)
+    """Energy and speeds along a torque-free run; ``stepper`` (default ``dyn.rk4``)."""
+    step = stepper or dyn.rk4
+    s: State = (0.0, 0.0, 0.3, v0, w0, 0.0, 0.0)
     n = int(round(t_end / dt))
     energy, vs, ws = np.empty(n + 1), np.empty(n + 1), np.empty(n + 1)
     energy[0], vs[0], ws[0] = dyn.kinetic_energy(v0, w0), v0, w0
     for k in range(1, n + 1):
-        s = dyn.rk4(s, dt, 0.0, 0.0)
+        s = step(s, dt, 0.0, 0.0)
         energy[k], vs[k], ws[k] = dyn.kinetic_energy(s[3], s[4]), s[3], s[4]
     return energy, vs, ws
 
@@ -164,7 +203,8 @@ def test_energy_conserved_without_torque_and_friction() -> None:
 
 
 def test_energy_not_conserved_if_an_offset_term_had_the_wrong_sign() -> None:
-    """The energy check has teeth: flipping the -M d v w term makes energy drift."""
+    """The energy check has teeth: flipping the -M d v w term makes energy drift (the
+    reference RK4 integrates the flipped body_accel; the lean rk4 inlines the model)."""
 
     class Flipped(Dynamics):
         __slots__ = ()
@@ -173,7 +213,9 @@ def test_energy_not_conserved_if_an_offset_term_had_the_wrong_sign() -> None:
             dv, dw = super().body_accel(v, w, tau_r, tau_l, f_long, f_lat)
             return dv, dw + 2.0 * self._md * v * w * self._inv_j
 
-    energy, _, _ = _integrate(Flipped(FRICTIONLESS, True), 0.3, 1.5, 0.5, 2e-3)
+    flipped = Flipped(FRICTIONLESS, True)
+    energy, _, _ = _integrate(flipped, 0.3, 1.5, 0.5, 2e-3,
+                              lambda s, dt, tr, tl: reference_rk4(flipped, s, dt, tr, tl))
     assert np.all(np.isfinite(energy))
     assert np.max(np.abs(energy / energy[0] - 1.0)) > 1e-3
 
@@ -394,3 +436,40 @@ def test_plant_encoder_readings_repeat_across_runs() -> None:
     assert pr == pytest.approx(phr / (2 * math.pi), abs=1.0 / 4096 + 1e-12)
     assert pl == pytest.approx(-phl / (2 * math.pi), abs=1.0 / 4096 + 1e-12)
     assert phr > 0 and phl > 0
+
+
+def test_lean_plant_step_equals_the_reference_step() -> None:
+    """Plant.step (pulses as float tuples, payload time cached, lean RK4) gives exactly
+    what the generic step gives: EventSpec.active per pulse, a payload check every step,
+    the reference RK4 per substep."""
+    events = (EventSpec(at_s=0.05, kind="force", duration_s=0.05, magnitude_n=4.0,
+                        direction_deg=60.0),
+              EventSpec(at_s=0.08, kind="wheel_torque", duration_s=0.1, right_nm=0.3,
+                        left_nm=-0.1),
+              EventSpec(at_s=0.12, kind="payload", mass_kg=2.0, inertia_kgm2=0.01))
+    plant = Plant(P, PlantOptions(substeps=3), events, pose=(0.5, -0.2, 0.4),
+                  velocity=(0.1, 0.3))
+    params, dyn, s, t, dt = P, Dynamics(P), plant.state, 0.0, 1e-3
+    payloads = [events[2]]
+    for k in range(300):
+        tau = (1.5 * math.sin(k * 0.05), 2.5 * math.cos(k * 0.03))  # clips at 2 Nm
+        plant.step(*tau, dt)
+        if payloads and payloads[0].at_s <= t + 1e-12:
+            params = params.with_payload(payloads[0].mass_kg, payloads[0].inertia_kgm2)
+            dyn = Dynamics(params)
+            payloads.pop(0)
+        lim = params.torque_limit_nm
+        tr, tl = (min(max(x, -lim), lim) for x in tau)
+        xr = xl = fl = ft = 0.0
+        for e in events:
+            if e.kind != "payload" and e.active(t):
+                if e.kind == "force":
+                    fl, ft = fl + e.force_body_n[0], ft + e.force_body_n[1]
+                else:
+                    xr, xl = xr + e.right_nm, xl + e.left_nm
+        for _ in range(3):
+            s = reference_rk4(dyn, s, dt / 3, tr + xr, tl + xl, fl, ft)
+        t += dt
+        assert plant.state == s, k
+        assert plant.applied_torque_nm == (tr, tl) and plant.external_force_n == (fl, ft)
+    assert plant.params.mass_kg == P.mass_kg + 2.0

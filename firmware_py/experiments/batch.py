@@ -1,0 +1,226 @@
+"""Batch simulation: N independent robots advanced together, numpy over the batch axis.
+
+:func:`run_batch` runs N scenarios of one shape (same duration, rate, laws, reference
+kind, RBF size, plant substeps) as the in-process runner (:mod:`firmware_py.experiments.
+runner`) runs one, but with each period done once for all N robots:
+
+    read encoders -> odometry -> reference at t -> kinematic law (Kanayama or the
+    positioning PD, eq. 4-6) -> limits -> torque law (RBF eq. 12, 22, PD or computed
+    torque) -> guard -> plant step (RK4, eq. 7-10 with the offset terms)
+
+Each robot keeps its own true and nominal parameters, gains, events (pushes, wheel
+torque pulses, payload changes) and encoder seed, so robot i gives the numbers of
+``run_scenario(scenarios[i])`` (``tests/unit/test_batch_runner.py``: to 1e-9). The laws
+are :mod:`firmware_py.control.batch`, the plant :mod:`sim_target.physics.batch_plant`.
+Throughput is reported in robot-seconds of simulated time per wall-clock second.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from firmware_py.control.batch import BatchControl
+from firmware_py.core.robot import RobotParams
+from firmware_py.core.scenario_base import StartSpec
+from firmware_py.experiments.metrics import summarise
+from firmware_py.experiments.runner import COLUMNS
+from firmware_py.experiments.scenario import SimScenario, load_sim_scenario
+from sim_target.physics.batch_plant import BatchPlant
+from sim_target.physics.encoder import EncoderSpec
+from sim_target.physics.events import EventSpec
+
+__all__ = ["BatchResult", "add_batch_subparser", "run_batch", "variant"]
+
+
+def variant(res: SimScenario, *, true_robot: RobotParams | None = None,
+            nominal: RobotParams | None = None, controller: Any = None,
+            events: tuple[EventSpec, ...] | None = None, encoder: EncoderSpec | None = None,
+            start: StartSpec | None = None) -> SimScenario:
+    """``res`` with one robot's own parameters replaced (the rest shared)."""
+    out = res if start is None else res.with_start(start)
+    plant_cfg = out.plant.config
+    if events is not None:
+        plant_cfg = dataclasses.replace(plant_cfg, events=tuple(events))
+    if encoder is not None:
+        plant_cfg = dataclasses.replace(plant_cfg, encoder=encoder)
+    plant = dataclasses.replace(out.plant, config=plant_cfg,
+                                true_robot=true_robot or out.plant.true_robot)
+    return dataclasses.replace(out, plant=plant, nominal=nominal or out.nominal,
+                               controller=controller or out.controller)
+
+
+@dataclass
+class BatchResult:
+    """What :func:`run_batch` gives back."""
+
+    scenarios: list[SimScenario]
+    #: (steps, N, len(COLUMNS)) full-rate records (the runner's columns), or None.
+    data: np.ndarray | None
+    #: Per robot: the runner's summary (with ``record``) or the streamed figures.
+    summaries: list[dict[str, Any]]
+    control: BatchControl
+    plant: BatchPlant
+    wall_s: float
+
+    @property
+    def n(self) -> int:
+        return len(self.scenarios)
+
+    @property
+    def robot_seconds_per_s(self) -> float:
+        """Simulated robot-seconds per wall-clock second."""
+        return self.n * self.scenarios[0].scenario.duration_s / self.wall_s
+
+    def col(self, name: str) -> np.ndarray:
+        """(steps, N) of one column of the record."""
+        if self.data is None:
+            raise ValueError("run_batch(record=True) keeps the time series")
+        return self.data[:, :, COLUMNS.index(name)]
+
+
+def _check_shape(scs: Sequence[SimScenario]) -> None:
+    first = scs[0]
+    for i, s in enumerate(scs):
+        for what, a, b in (("duration_s", s.scenario.duration_s, first.scenario.duration_s),
+                           ("control_rate_hz", s.scenario.control_rate_hz,
+                            first.scenario.control_rate_hz),
+                           ("settle_s", s.scenario.metrics.settle_s,
+                            first.scenario.metrics.settle_s)):
+            if a != b:
+                raise ValueError(f"batch robot {i}: {what} {a} differs from robot 0's {b}")
+
+
+def run_batch(scenarios: Sequence[SimScenario], record: bool = False,
+              torque: str | None = None, kinematic: str | None = None) -> BatchResult:
+    """Run N scenarios together, in lockstep, in-process.
+
+    ``record`` keeps the full-rate time series of every robot ((steps, N, 20) floats:
+    for small N) and gives each robot the runner's summary
+    (:func:`~firmware_py.experiments.metrics.summarise`); without it, each summary has the
+    streamed figures only: RMS position error after ``settle_s`` (m), maximum position
+    error (m), peak |torque| (Nm), final |W|_F.
+
+    Raises:
+        ValueError: the scenarios differ in shape, or use a law without a batch form.
+    """
+    scs = [s.with_laws(torque, kinematic) for s in scenarios]
+    if not scs:
+        raise ValueError("run_batch needs at least one scenario")
+    _check_shape(scs)
+    first = scs[0]
+    dt = first.period_s
+    n_steps = int(round(first.scenario.duration_s / dt))
+    n = len(scs)
+    offsets = {s.plant.config.plant.offset_terms for s in scs}
+    ctl = BatchControl([s.controller for s in scs], [s.nominal for s in scs],
+                       [s.scenario.reference for s in scs],
+                       [s.scenario.start.pose_rad for s in scs],
+                       truths=[s.true_robot for s in scs], offset_terms=offsets.pop())
+    plant = BatchPlant([s.plant.make_plant() for s in scs])
+    rec = np.full((n_steps, n, len(COLUMNS)), np.nan) if record else None
+    settle = first.scenario.metrics.settle_s
+    sq_sum = np.zeros(n)
+    n_after = 0
+    err_max = np.zeros(n)
+    tau_max = np.zeros(n)
+    t0 = time.perf_counter()
+    for k in range(n_steps):
+        t = k * dt
+        pos, vel = plant.read_encoders(dt)
+        ctl.observe(pos[0], pos[1], vel[0], vel[1], t)
+        o = ctl.act(dt)
+        ex, ey = ctl.rx - ctl.x, ctl.ry - ctl.y
+        e2 = ex * ex + ey * ey
+        np.maximum(err_max, e2, out=err_max)
+        if t >= settle:
+            sq_sum += e2
+            n_after += 1
+        np.maximum(tau_max, np.maximum(np.abs(o.tau_r), np.abs(o.tau_l)), out=tau_max)
+        if rec is not None:
+            px, py, pth = plant.pose
+            row = rec[k]
+            for j, col in enumerate((t, ctl.x, ctl.y, ctl.theta, ctl.rx, ctl.ry, ex, ey,
+                                     ctl.v, ctl.w, o.vd, o.wd, o.tau_r, o.tau_l, o.e_1,
+                                     o.e_theta, ctl.weight_norm, px, py, pth)):
+                row[:, j] = col
+        plant.step(o.tau_r, o.tau_l, dt)
+    wall = time.perf_counter() - t0
+    norms = ctl.weight_norm
+    summaries: list[dict[str, Any]] = []
+    for i, s in enumerate(scs):
+        if rec is not None:
+            cols = {c: rec[:, i, j] for j, c in enumerate(COLUMNS)}
+            summ = summarise(cols, s.scenario.metrics, s.plant.config.events,
+                             s.scenario.duration_s)
+        else:
+            summ = {"rms_pos_err_after_settle_m":
+                    float(np.sqrt(sq_sum[i] / n_after)) if n_after else float("nan"),
+                    "max_pos_err_m": float(np.sqrt(err_max[i])),
+                    "peak_torque_nm": float(tau_max[i])}
+        summ.update(scenario=s.scenario.name, torque_law=s.controller.torque,
+                    kinematic_law=s.controller.kinematic, final_weight_norm=float(norms[i]))
+        summaries.append(summ)
+    return BatchResult(scs, rec, summaries, ctl, plant, wall)
+
+
+def spread(res: SimScenario, n: int, seed: int = 0) -> list[SimScenario]:
+    """``n`` robots around ``res``: true mass and yaw inertia scaled by U(0.8, 1.2), start
+    pose offset by U(-0.2, 0.2) m, encoder noise seed i (for benchmarks and examples)."""
+    g = np.random.default_rng(seed)
+    out = []
+    base = res.plant.true_robot
+    for i in range(n):
+        m, j = (float(x) for x in g.uniform(0.8, 1.2, 2))
+        dx, dy = (float(x) for x in g.uniform(-0.2, 0.2, 2))
+        x0, y0, th0 = res.scenario.start.pose
+        out.append(variant(res, true_robot=dataclasses.replace(
+            base, mass_kg=base.mass_kg * m, yaw_inertia_kgm2=base.yaw_inertia_kgm2 * j),
+            start=dataclasses.replace(res.scenario.start, pose=(x0 + dx, y0 + dy, th0)),
+            encoder=dataclasses.replace(res.plant.config.encoder, seed=i + 1)))
+    return out
+
+
+def add_batch_subparser(sub: Any) -> None:
+    """``rbfbot batch SCENARIO -n N``: N robots spread around one scenario (see
+    :func:`spread`), in one batch; prints throughput and the spread of the figures."""
+    p = sub.add_parser("batch", help="run N robots of one scenario at once (numpy batch)")
+    p.add_argument("scenario", help="scenario name or path")
+    p.add_argument("-n", "--robots", type=int, default=100, help="number of robots")
+    p.add_argument("--seed", type=int, default=0, help="seed of the parameter spread")
+    p.add_argument("--duration", type=float, default=0.0,
+                   help="override the scenario's duration_s (s)")
+    p.add_argument("--json", type=Path, default=None, help="write the summaries here")
+    p.set_defaults(func=run_batch_command)
+
+
+def run_batch_command(args: argparse.Namespace) -> int:
+    """The ``rbfbot batch`` command."""
+    res = load_sim_scenario(args.scenario)
+    if args.duration > 0.0:
+        res = dataclasses.replace(
+            res, scenario=dataclasses.replace(res.scenario, duration_s=args.duration),
+            plant=dataclasses.replace(res.plant, config=dataclasses.replace(
+                res.plant.config, duration_s=args.duration)))
+    out = run_batch(spread(res, args.robots, args.seed))
+    rms = np.array([s["rms_pos_err_after_settle_m"] for s in out.summaries])
+    print(f"{out.n} robots x {res.scenario.duration_s:g} s in {out.wall_s:.2f} s wall: "
+          f"{out.robot_seconds_per_s:.3g} robot-s/s")
+    if np.isnan(rms).all():
+        print(f"the run is shorter than settle_s ({res.scenario.metrics.settle_s:g} s): no "
+              f"RMS position error after settling")
+    else:
+        print(f"RMS position error after settling: median {np.median(rms) * 1e3:.2f} mm, "
+              f"max {np.max(rms) * 1e3:.2f} mm")
+    if args.json is not None:
+        args.json.parent.mkdir(parents=True, exist_ok=True)
+        args.json.write_text(json.dumps(out.summaries, indent=2) + "\n")
+    return 0
