@@ -6,7 +6,7 @@ VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 
-.PHONY: demo test lint bench clean
+.PHONY: demo test lint bench faults clean
 
 $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
@@ -26,6 +26,9 @@ bench: $(STAMP)
 	$(BIN)/python -m firmware_py.experiments.bench
 	$(BIN)/python -m firmware_py.experiments.bench_sim
 	$(BIN)/python -m firmware_py.experiments.bench_daemon
+
+faults: $(STAMP)
+	$(BIN)/python -m firmware_py.experiments.fault_campaign
 
 clean:
 	rm -rf out .pytest_cache

@@ -73,6 +73,9 @@ def scenario_table(summary: dict) -> Table:
                                 f"p99 {per['p99']:.3f}, max {per['max']:.3f}")
         ds = summary.get("drive_stats") or {}
         t.add_row("bus frames", "  ".join(f"{k} {v}" for k, v in ds.items()))
+        lf = summary.get("link_faults")
+        if lf:
+            t.add_row("link faults", "  ".join(f"{k} {v}" for k, v in lf.items() if v))
     return t
 
 

@@ -12,7 +12,8 @@ from rich.console import Console
 
 from firmware_py.cli.report import check_plot, run_label, scenario_table, write_overview
 from firmware_py.control.registry import KINEMATIC_LAWS, TORQUE_LAWS
-from firmware_py.core.config import resolve
+from firmware_py.core.config import check_path, resolve
+from firmware_py.experiments.fault_link import load_link_faults
 from firmware_py.experiments.scenario import load_sim_scenario
 from firmware_py.experiments.sil import run_sil
 from hal.bus_config import load_bus
@@ -38,6 +39,10 @@ def add_sil_subparser(sub: Any) -> None:
     p.add_argument("--plot", action="store_true",
                    help="write overview.png (path, error, torques; real time: the periods)")
     p.add_argument("--can-log", default=None, help="record CAN traffic (.asc or .log)")
+    p.add_argument("--faults", metavar="FILE", default=None,
+                   help="a fault-injecting link between controller and target, from a seeded "
+                        "schedule (YAML: seed, rules of drop|delay|duplicate|reorder|corrupt|"
+                        "truncate|inject|cut)")
     p.add_argument("--fault", action="append", default=[], metavar="SPEC",
                    help="a fault for the SIL target, KIND:AXIS[:BITS][@SECONDS] "
                         "(see rbfbot sim --help; repeatable)")
@@ -52,9 +57,11 @@ def cmd_sil(args: argparse.Namespace) -> int:
     bus = load_bus(bus_path)
     if bus.transport != args.bus:
         bus = dataclasses.replace(bus, transport=args.bus)
+    link = load_link_faults(check_path(args.faults)) if args.faults else None
     res = load_sim_scenario(args.scenario).with_laws(kinematic=args.kinematic)
     r = run_sil(res, args.scenario, bus, bus_path, realtime=args.realtime, torque=args.controller,
-                can_log=Path(args.can_log) if args.can_log else None, faults=tuple(args.fault))
+                can_log=Path(args.can_log) if args.can_log else None, faults=tuple(args.fault),
+                link_faults=link)
     r.summary["can_log"] = args.can_log
     out = (Path(args.out) if args.out else Path("out") / "sil" / res.scenario.name
            / run_label(r.summary, args.bus))

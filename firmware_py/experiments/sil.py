@@ -23,6 +23,12 @@ import yaml
 
 from firmware_py.core.config import resolve
 from firmware_py.core.processes import die_with_parent
+from firmware_py.experiments.fault_link import (
+    CanFaultRelay,
+    LinkFaults,
+    LinkFaultsConfig,
+    SerialFaultRelay,
+)
 from firmware_py.experiments.runner import RunResult, run_scenario
 from firmware_py.experiments.scenario import SimScenario
 from hal.bus_config import BusConfig, load_bus
@@ -108,6 +114,8 @@ class SilTarget:
     log_path: Path
     channel: str | None = None
     serial_port: str | None = None
+    #: The fault-injecting link between the host and the target, when there is one.
+    link: LinkFaults | None = None
 
     def log_tail(self, lines: int = 15) -> str:
         return log_tail(self.log_path, lines)
@@ -116,12 +124,16 @@ class SilTarget:
 @contextlib.contextmanager
 def sil_target(bus: BusConfig, bus_path: str, scenario_arg: str, workdir: Path, *,
                realtime: bool = False, faults: tuple[str, ...] = (),
-               rate_hz: float | None = None) -> Iterator[SilTarget]:
+               rate_hz: float | None = None,
+               link_faults: LinkFaultsConfig | None = None) -> Iterator[SilTarget]:
     """Start what a SIL run over ``bus`` needs, the target last; stop and reap it all.
 
     CAN with ``interface: remote``: a python-can-remote server on a free 127.0.0.1 port
     first. Serial: waits for the target to publish its pty. ``workdir`` holds the target's
     log (and the pty file). ``rate_hz`` overrides the scenario's control rate.
+    ``link_faults``: a fault-injecting link (:mod:`firmware_py.experiments.fault_link`)
+    between the host and the target: on CAN a second bus server for the host, bridged to
+    the target's; on serial a pty of its own in front of the target's.
     """
     bus = dataclasses.replace(bus, lockstep=not realtime)
     log_path = workdir / "target.log"
@@ -134,20 +146,33 @@ def sil_target(bus: BusConfig, bus_path: str, scenario_arg: str, workdir: Path, 
                 server = stack.enter_context(RemoteBusServer("rbfbot_sil",
                                                              bus.can.remote_server_port))
                 channel = server.url
-                bus = dataclasses.replace(bus, can=dataclasses.replace(bus.can,
-                                                                        channel=channel))
+            elif link_faults is not None:
+                raise ValueError("a fault-injecting link needs interface: remote")
             cmd = target_command("can", scenario_arg, bus_path, realtime=realtime,
                                  channel=channel, faults=faults, rate_hz=rate_hz)
             proc = stack.enter_context(child_process(cmd, log_path))
-            yield SilTarget(proc, bus, log_path, channel=channel)
+            link = None
+            if link_faults is not None:
+                host = stack.enter_context(RemoteBusServer("rbfbot_host", 0))
+                link = LinkFaults(link_faults)
+                stack.enter_context(CanFaultRelay(host.url, channel, link))
+                channel = host.url
+            if bus.can.interface == "remote":
+                bus = dataclasses.replace(bus, can=dataclasses.replace(bus.can,
+                                                                        channel=channel))
+            yield SilTarget(proc, bus, log_path, channel=channel, link=link)
         elif bus.transport == "serial":
             pty_file = workdir / "pty"
             cmd = target_command("serial", scenario_arg, bus_path, realtime=realtime,
                                  pty_file=pty_file, faults=faults, rate_hz=rate_hz)
             proc = stack.enter_context(child_process(cmd, log_path))
             port = _wait_file(pty_file, proc, log_path, 10.0)
+            link = None
+            if link_faults is not None:
+                link = LinkFaults(link_faults)
+                port = stack.enter_context(SerialFaultRelay(port, link)).host_port
             bus = dataclasses.replace(bus, serial=dataclasses.replace(bus.serial, port=port))
-            yield SilTarget(proc, bus, log_path, serial_port=port)
+            yield SilTarget(proc, bus, log_path, serial_port=port, link=link)
         else:
             raise ValueError(f"a SIL target needs a can or serial bus, not {bus.transport!r}")
 
@@ -182,6 +207,7 @@ class SilDaemon:
 def sil_daemon(folder: Path, *, tag: str = "a", scenario: str = "lemniscate_short",
                rate_hz: float = 500.0, timing: str = "lockstep", clock: str = "simulated",
                faults: tuple[str, ...] = (), bus_name: str = "can_remote",
+               link_faults: LinkFaultsConfig | None = None,
                **overrides: Any) -> Iterator[SilDaemon]:
     """Bus server, SIL target at ``rate_hz`` and a daemon process over the CAN bus
     ``bus_name``, started in that order and stopped (and reaped) in the reverse order.
@@ -195,7 +221,8 @@ def sil_daemon(folder: Path, *, tag: str = "a", scenario: str = "lemniscate_shor
     work = folder / f"target-{tag}"
     work.mkdir(exist_ok=True)
     with sil_target(load_bus(bus_path), bus_path, scenario, work,
-                    realtime=timing == "realtime", faults=faults, rate_hz=rate_hz) as tgt:
+                    realtime=timing == "realtime", faults=faults, rate_hz=rate_hz,
+                    link_faults=link_faults) as tgt:
         bus_file = (write_bus_file(folder / f"bus-{tag}.yaml", bus_path, tgt.channel)
                     if tgt.channel else Path(bus_path))
         cfg: dict[str, Any] = {
@@ -225,10 +252,13 @@ def sil_daemon(folder: Path, *, tag: str = "a", scenario: str = "lemniscate_shor
 
 def run_sil(res: SimScenario, scenario_arg: str, bus: BusConfig, bus_path: str, *,
             realtime: bool = False, torque: str | None = None, can_log: Path | None = None,
-            faults: tuple[str, ...] = ()) -> RunResult:
-    """Run ``res`` over ``bus`` against a SIL target child process."""
+            faults: tuple[str, ...] = (),
+            link_faults: LinkFaultsConfig | None = None) -> RunResult:
+    """Run ``res`` over ``bus`` against a SIL target child process (through a
+    fault-injecting link when ``link_faults`` is given)."""
     with tempfile.TemporaryDirectory() as tmp, sil_target(
-            bus, bus_path, scenario_arg, Path(tmp), realtime=realtime, faults=faults) as tgt:
+            bus, bus_path, scenario_arg, Path(tmp), realtime=realtime, faults=faults,
+            link_faults=link_faults) as tgt:
         drives = open_drives(tgt.bus, res.period_s, serial_port=tgt.serial_port,
                              can_channel=tgt.channel, log_path=can_log)
         try:
@@ -246,4 +276,6 @@ def run_sil(res: SimScenario, scenario_arg: str, bus: BusConfig, bus_path: str, 
             drives.close()
         result.summary["transport"] = bus.transport
         result.summary["target_pid"] = tgt.proc.pid
+        if tgt.link is not None:
+            result.summary["link_faults"] = tgt.link.stats.as_dict()
         return result
