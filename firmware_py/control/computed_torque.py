@@ -20,12 +20,19 @@ class CtConfig:
 
 
 class ComputedTorqueController:
-    __slots__ = ("cfg", "dyn", "_bi")
+    __slots__ = ("cfg", "dyn", "_bi", "params", "_offset_terms")
 
     def __init__(self, cfg: CtConfig, true_params: RobotParams, offset_terms: bool = True
                  ) -> None:
         self.cfg = cfg
-        self.dyn = Dynamics(true_params, offset_terms)
+        self._offset_terms = offset_terms
+        self.follow(true_params)
+
+    def follow(self, true_params: RobotParams) -> None:
+        """Use these true parameters from now on: the oracle follows the plant through its
+        events (a payload changes mass and inertia, hence f(X) and Bu)."""
+        self.params = true_params
+        self.dyn = Dynamics(true_params, self._offset_terms)
         (bv, _), (bw, _) = true_params.bu
         self._bi = (0.5 / bv, 0.5 / bw)  # Bu^-1 = [[1/(2bv), 1/(2bw)], [1/(2bv), -1/(2bw)]]
 

@@ -88,7 +88,8 @@ def make_inprocess(res: SimScenario) -> tuple[Plant, InProcessDrives]:
 def run_loop(res: SimScenario, drives: WheelDrives, stack: ControlStack,
              truth: Callable[[], tuple[float, float, float]] | None = None,
              on_step: Callable[[int], None] | None = None, realtime: bool = False,
-             timing: dict[str, Any] | None = None) -> np.ndarray:
+             timing: dict[str, Any] | None = None,
+             true_params: Callable[[], Any] | None = None) -> np.ndarray:
     """The fixed-period loop; returns the full-rate record.
 
     Lockstep (default): time is k dt, each cycle waits for the feedback of the previous
@@ -106,6 +107,9 @@ def run_loop(res: SimScenario, drives: WheelDrives, stack: ControlStack,
     odo, rs = cycle.odo, cycle.rs
     kin = stack.kinematic
     rbf = stack.rbf
+    # The computed-torque oracle follows the plant's true parameters (payload events).
+    oracle = getattr(stack.torque, "follow", None) if true_params is not None else None
+    params_seen = true_params() if oracle is not None else None
     fb = drives.state.feedback
     sched = FixedRateScheduler(dt, MonotonicClock(0.0), max(16, n)) if realtime else None
     t0 = time.monotonic()
@@ -123,6 +127,11 @@ def run_loop(res: SimScenario, drives: WheelDrives, stack: ControlStack,
             t = k * dt
             step_dt = dt
             drives.wait_feedback(t, k, 1.0)
+        if oracle is not None:
+            params = true_params()
+            if params is not params_seen:
+                oracle(params)
+                params_seen = params
         cycle.observe(fb, t)
         o = cycle.act(step_dt)
         drives.send_torques(o.tau_r, o.tau_l)
@@ -174,6 +183,7 @@ def run_scenario(res: SimScenario, torque: str | None = None, kinematic: str | N
             "source", "initial weights"), force=force_weights)
         stack.rbf.load_weights(np.array(initial_weights.weights), initial_weights.update_count)
     truth = None
+    true_params = None
     if drives is None:
         plant, drives = make_inprocess(res)
         drives.connect(1.0)
@@ -182,9 +192,13 @@ def run_scenario(res: SimScenario, torque: str | None = None, kinematic: str | N
         def truth() -> tuple[float, float, float]:
             return plant.pose
 
+        def true_params() -> Any:
+            return plant.params
+
     t0 = time.perf_counter()
     timing: dict[str, Any] = {}
-    rec = run_loop(res, drives, stack, truth, realtime=realtime, timing=timing)
+    rec = run_loop(res, drives, stack, truth, realtime=realtime, timing=timing,
+                   true_params=true_params)
     wall = time.perf_counter() - t0
     has_truth = truth is not None
     names = COLUMNS if has_truth else tuple(c for c in COLUMNS if c not in TRUTH_COLUMNS)
