@@ -12,7 +12,9 @@ Wiring (in the main CLI)::
 With ``--config DAEMON_FILE`` (which also gives the folder, ``weights_dir``) or
 ``--scenario NAME``, each generation must also fit that controller's network and robot
 (:func:`~firmware_py.persistence.weights_file.check_fits`, the policy of the daemon's warm
-start); without, only integrity is checked.
+start); without, only integrity is checked. ``verify`` and ``show`` also judge the health
+each generation records (:mod:`firmware_py.persistence.health`; the daemon file's
+``checkpoint_health`` with ``--config``) and say why a generation is refused.
 Exit status: 0 success; 1 ``verify`` found the newest generation (or the file) invalid, or
 there is no generation at all; 2 the path does not exist or ``reset`` was given a file.
 """
@@ -30,6 +32,7 @@ from rich.table import Table
 from rich.text import Text
 
 from firmware_py.persistence.checkpoint_store import CheckpointStore, GenerationInfo, inspect_file
+from firmware_py.persistence.health import HealthPolicy
 from firmware_py.persistence.weights_file import NetworkShape
 
 __all__ = ["add_weights_subparser", "run_weights", "format_time"]
@@ -87,14 +90,17 @@ def format_time(unix_s: float | None) -> str:
         return f"{unix_s!r} (out of range)"
 
 
-def _infos(path: Path, shape: NetworkShape | None = None) -> list[GenerationInfo]:
+def _infos(path: Path, shape: NetworkShape | None = None,
+           health: HealthPolicy | None = None) -> list[GenerationInfo]:
     if path.is_dir():
-        return CheckpointStore(path).verify(shape)
-    return [inspect_file(path, shape)]
+        return CheckpointStore(path).verify(shape, health)
+    return [inspect_file(path, shape, health)]
 
 
-def _shape_and_dir(args: argparse.Namespace) -> tuple[NetworkShape | None, Path | None]:
-    """The network to fit (from ``--config`` or ``--scenario``) and the folder."""
+def _shape_and_dir(args: argparse.Namespace
+                   ) -> tuple[NetworkShape | None, Path | None, HealthPolicy]:
+    """The network to fit (from ``--config`` or ``--scenario``), the folder, and the
+    health policy (the daemon file's ``checkpoint_health``, else the default)."""
     from firmware_py.scenario.spec import load_scenario
 
     folder = Path(args.dir) if getattr(args, "dir", None) else None
@@ -106,14 +112,15 @@ def _shape_and_dir(args: argparse.Namespace) -> tuple[NetworkShape | None, Path 
 
         cfg = load_daemon_config(config)
         shape = resolve_for_daemon(cfg).network_shape()
-        return shape, folder or cfg.weights_path()
+        return shape, folder or cfg.weights_path(), cfg.checkpoint_health
     if scenario:
-        return load_scenario(scenario).network_shape(), folder
-    return None, folder
+        return load_scenario(scenario).network_shape(), folder, HealthPolicy()
+    return None, folder, HealthPolicy()
 
 
-def _show(path: Path, console: Console, shape: NetworkShape | None = None) -> int:
-    infos = _infos(path, shape)
+def _show(path: Path, console: Console, shape: NetworkShape | None = None,
+          health: HealthPolicy | None = None) -> int:
+    infos = _infos(path, shape, health)
     table = Table(
         title=f"RBF weights in {path}",
         title_justify="left",
@@ -168,8 +175,9 @@ def _show(path: Path, console: Console, shape: NetworkShape | None = None) -> in
     return 0
 
 
-def _verify(path: Path, console: Console, shape: NetworkShape | None = None) -> int:
-    infos = _infos(path, shape)
+def _verify(path: Path, console: Console, shape: NetworkShape | None = None,
+            health: HealthPolicy | None = None) -> int:
+    infos = _infos(path, shape, health)
     if not infos:
         console.print(Text(f"FAIL: no generations in {path}", style="bold red"))
         return 1
@@ -205,7 +213,7 @@ def run_weights(args: argparse.Namespace, console: Console | None = None) -> int
     """Run ``weights show|verify|reset`` for parsed ``args``; return the exit status."""
     out = console if console is not None else Console()
     command = getattr(args, "weights_command", None)
-    shape, path = _shape_and_dir(args)
+    shape, path, health = _shape_and_dir(args)
     if path is None:
         out.print(Text("error: give --dir (or --config with a weights_dir)", style="bold red"))
         return 2
@@ -213,9 +221,9 @@ def run_weights(args: argparse.Namespace, console: Console | None = None) -> int
         out.print(Text(f"error: {path} does not exist", style="bold red"))
         return 2
     if command == "show":
-        return _show(path, out, shape)
+        return _show(path, out, shape, health)
     if command == "verify":
-        return _verify(path, out, shape)
+        return _verify(path, out, shape, health)
     if command == "reset":
         return _reset(path, out)
     out.print(Text(f"error: unknown weights command {command!r}", style="bold red"))

@@ -18,6 +18,7 @@ from firmware_py.core import config as cfgmod
 from firmware_py.core.config import ConfigError, choice, rng
 from firmware_py.daemon.safety import SafetyConfig
 from firmware_py.daemon.telemetry import group_id
+from firmware_py.persistence.health import HealthPolicy
 
 __all__ = ["DaemonConfig", "RealtimeOptions", "default_socket_dir", "load_daemon_config",
            "COMMAND_SOCKET_NAME", "TELEMETRY_SOCKET_NAME"]
@@ -90,6 +91,8 @@ class DaemonConfig:
     keep_generations: int = field(default=5, metadata=rng(1, 100_000))
     #: Warm start from the newest valid checkpoint.
     warm_start: bool = True
+    #: When weights are worth a checkpoint, and a generation worth a warm start.
+    checkpoint_health: HealthPolicy = HealthPolicy()
     #: Command socket path; empty = <socket dir>/command.sock.
     command_socket: str = ""
     #: Telemetry socket path; empty = <socket dir>/telemetry.sock.

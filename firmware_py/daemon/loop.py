@@ -68,6 +68,7 @@ from firmware_py.daemon.safety import FaultKind, LoopFigures, SafetyState, Safet
 from firmware_py.daemon.scheduler import FixedRateScheduler
 from firmware_py.daemon.telemetry import TelemetryPublisher
 from firmware_py.persistence.checkpoint_store import CheckpointStore
+from firmware_py.persistence.health import Health, HealthPolicy, judge
 from firmware_py.persistence.weights_file import RbfWeights
 from firmware_py.scenario.spec import Resolved, load_scenario
 from hal.errors import HalError
@@ -331,6 +332,9 @@ class ControlDaemon:
         self.late_lockstep_cycles = 0
         self._fb_misses = 0
         self._fb_missed_before = False
+        self._last_running_s = -math.inf
+        #: Checkpoints not written because the weights were not worth keeping.
+        self.checkpoints_refused = 0
         self._stop_requests = 0
         #: Longest feedback age [s] seen in a RUNNING cycle, per wheel.
         self.feedback_age_max_s = [0.0, 0.0]
@@ -460,13 +464,47 @@ class ControlDaemon:
 
     # ------------------------------------------------------------------ weights
 
-    def current_weights(self) -> RbfWeights | None:
-        """The RBF network's state as a weights record (None without an RBF law)."""
+    def current_weights(self, health: Health | None = None) -> RbfWeights | None:
+        """The RBF network's state as a weights record (None without an RBF law), with the
+        health it is taken in."""
         rbf, shape = self.stack.rbf, self.shape
         if rbf is None or shape is None:
             return None
+        meta = {"scenario": self.res.scenario.name, "source": "daemon"}
+        if health is not None:
+            meta.update(health.as_meta())
         return shape.record(rbf.weights, rbf.update_count, created_unix_s=self._created_unix_s,
-                            meta={"scenario": self.res.scenario.name, "source": "daemon"})
+                            meta=meta)
+
+    def health(self) -> Health | None:
+        """How healthy the controller is now, for a checkpoint (None before any tracking
+        figure): over the last ``checkpoint_health.window_s`` (or as much of it as there
+        is), the state (RUNNING if it was running until this very stop),
+        the RMS tracking error over ``checkpoint_health.window_s``, the weight norm and the
+        faults in that window."""
+        policy = self.cfg.checkpoint_health
+        now = self.clock.now()
+        n = min(len(self.rms_trend), max(1, math.ceil(policy.window_s / self.cfg.rms_window_s)))
+        if n:
+            rms = math.sqrt(sum(v * v for v in list(self.rms_trend)[-n:]) / n)
+            window = n * self.cfg.rms_window_s
+        elif self._rms_n:  # a short run: the RMS window in progress
+            rms = math.sqrt(self._rms_sum / self._rms_n)
+            window = max(self.t_ctrl - self._rms_t0, self.period_s)
+        else:
+            return None
+        recent = now - self._last_running_s <= max(0.5, 10.0 * self.period_s)
+        state = "RUNNING" if recent else self.supervisor.state.value
+        faults = sum(1 for f in self.supervisor.faults if f.t_s >= now - window)
+        return Health(state, rms, self.weight_norm, faults, window)
+
+    def _policy(self) -> HealthPolicy:
+        """The health policy, its weight bound tightened to the RBF projection bound."""
+        p = self.cfg.checkpoint_health
+        bound = self.res.controller.rbf.weight_bound
+        if bound > 0.0 and bound < p.max_weight_norm:
+            p = replace(p, max_weight_norm=bound)
+        return p
 
     def warm_start(self) -> Path | None:
         """Load the newest valid checkpoint into the RBF network; None = cold start."""
@@ -474,7 +512,7 @@ class ControlDaemon:
         if rbf is None or shape is None or not self.cfg.warm_start:
             return None
         try:
-            found = self.store.load_newest(shape)
+            found = self.store.load_newest(shape, self._policy())
         except OSError as exc:
             log.warning("cold start: cannot read checkpoints in %s: %s", self.store.folder, exc)
             return None
@@ -493,8 +531,19 @@ class ControlDaemon:
         return path
 
     def checkpoint(self, wait: bool = False) -> bool:
-        """Save the weights now (``wait``: in this thread, after any pending save)."""
-        w = self.current_weights()
+        """Save the weights now (``wait``: in this thread, after any pending save), if they
+        are worth keeping (:func:`~firmware_py.persistence.health.judge`); the generation
+        records the health it was taken in."""
+        if self.stack.rbf is None:
+            return False
+        health = self.health()
+        why = judge(health, replace(self._policy(), require_record=True))
+        if why is not None:
+            self.checkpoints_refused += 1
+            self._last_ckpt_t = self.clock.now()
+            log.warning("checkpoint skipped, not worth keeping: %s", why)
+            return False
+        w = self.current_weights(health)
         if w is None:
             return False
         if not np.all(np.isfinite(w.weights)):
@@ -719,6 +768,8 @@ class ControlDaemon:
         fig.measured_period_s = info.measured_period_s
         allowed = sup.check(now, drives.state, (odo.x, odo.y, odo.theta, odo.v, odo.w),
                             self._figures)
+        if allowed:
+            self._last_running_s = now
         if allowed:  # the longest feedback gap seen while RUNNING, per wheel (telemetry)
             for i in (0, 1):
                 age = now - max(fb[i].stamp_s, sup.running_since_s)
@@ -919,6 +970,7 @@ class ControlDaemon:
             "checkpoint": {"age_s": now - self._last_ckpt_t,
                            "last": self._ckpt.last_path.name if self._ckpt.last_path else None,
                            "written": self._ckpt.written, "errors": self._ckpt.errors,
+                           "refused_unhealthy": self.checkpoints_refused,
                            "warm_start_from": self.warm_start_from,
                            "dir": str(self.store.folder)},
             "faults": {"count": sup.fault_count, "rearms": sup.rearms,

@@ -24,6 +24,7 @@ from firmware_py.daemon.scheduler import FixedRateScheduler
 from firmware_py.experiments.metrics import summarise
 from firmware_py.experiments.scenario import SimScenario
 from firmware_py.persistence import weights_file
+from firmware_py.persistence.health import Health
 from hal.inprocess import InProcessDrives
 from hal.interface import WheelDrives
 from sim_target.physics.plant import Plant
@@ -57,7 +58,20 @@ class RunResult:
         if rbf is None or shape is None:
             raise ValueError("this run has no RBF network")
         return shape.record(rbf.weights, rbf.update_count,
-                            meta=meta or {"scenario": self.resolved.scenario.name})
+                            meta={**(meta or {"scenario": self.resolved.scenario.name}),
+                                  **self.health().as_meta()})
+
+    def health(self, window_s: float = 10.0) -> Health:
+        """The run's health at its end, as a checkpoint records it: the RMS position error
+        over the last ``window_s`` (or the whole run), the final weight norm."""
+        t = self.col("t_s")
+        keep = t >= t[-1] - window_s if t.size else t.astype(bool)
+        err2 = self.col("ex_m")[keep] ** 2 + self.col("ey_m")[keep] ** 2
+        rms = float(np.sqrt(np.mean(err2))) if err2.size else math.nan
+        window = float(t[-1] - t[keep][0]) if t.size else 0.0
+        norm = self.stack.rbf.weight_norm if self.stack.rbf is not None else 0.0
+        return Health("RUNNING" if math.isfinite(rms) else "DIVERGED", rms, norm, 0,
+                      max(window, self.resolved.period_s))
 
     def write(self, out_dir: Path, fmt: str = "csv") -> Path:
         """Decimated time series (CSV with units in the header) and summary.json."""

@@ -46,6 +46,7 @@ from pathlib import Path
 
 from firmware_py.core.files import fsync_dir
 from firmware_py.persistence import weights_file
+from firmware_py.persistence.health import Health, HealthPolicy, judge
 from firmware_py.persistence.weights_file import (
     NetworkShape,
     RbfWeights,
@@ -126,7 +127,8 @@ class Rejection:
     reason: str
 
 
-def inspect_file(path: Path, shape: NetworkShape | None = None) -> GenerationInfo:
+def inspect_file(path: Path, shape: NetworkShape | None = None,
+                 health: HealthPolicy | None = None) -> GenerationInfo:
     """Check one weights file without moving it.
 
     Integrity is always checked; the fit (:func:`~firmware_py.persistence.weights_file.
@@ -152,6 +154,10 @@ def inspect_file(path: Path, shape: NetworkShape | None = None) -> GenerationInf
             weights_file.check_fits(w, shape, source=str(path))
         except WeightsError as exc:
             reason, code = exc.detail, exc.code
+    if reason is None and health is not None:
+        why = judge(Health.from_meta(w.meta), health)
+        if why is not None:
+            reason, code = f"not worth keeping: {why}", "unhealthy"
     return GenerationInfo(
         generation,
         path,
@@ -333,8 +339,10 @@ class CheckpointStore:
 
     # ------------------------------------------------------------------ reading
 
-    def load_newest(self, shape: NetworkShape) -> tuple[RbfWeights, Path] | None:
-        """Load the newest generation that is intact and fits the network ``shape``.
+    def load_newest(self, shape: NetworkShape, health: HealthPolicy | None = None
+                    ) -> tuple[RbfWeights, Path] | None:
+        """Load the newest generation that is intact, fits the network ``shape`` and (given
+        ``health``) was taken while the controller was healthy.
 
         Generations that are damaged, unreadable or do not fit are moved into
         ``rejected/`` (see :attr:`last_rejections`) and the next older one is tried.
@@ -350,6 +358,10 @@ class CheckpointStore:
             try:
                 w = weights_file.load(path)
                 weights_file.check_fits(w, shape, source=str(path))
+                why = judge(Health.from_meta(w.meta), health) if health is not None else None
+                if why is not None:
+                    self._reject(path, "unhealthy", f"not worth keeping: {why}")
+                    continue
             except WeightsError as exc:
                 self._reject(path, exc.code, exc.detail)
                 continue
@@ -363,13 +375,14 @@ class CheckpointStore:
         log.info("no valid generation in %s", self.folder)
         return None
 
-    def verify(self, shape: NetworkShape | None = None) -> list[GenerationInfo]:
+    def verify(self, shape: NetworkShape | None = None, health: HealthPolicy | None = None
+               ) -> list[GenerationInfo]:
         """Check every generation, oldest first, without moving anything.
 
         Without ``shape`` only integrity is checked (parse, checksum, values); with it the
-        fit as well.
+        fit as well; with ``health`` also the health the generation records.
         """
-        return [inspect_file(path, shape) for _generation, path in self.generations()]
+        return [inspect_file(path, shape, health) for _generation, path in self.generations()]
 
     # ------------------------------------------------------------------ reset
 

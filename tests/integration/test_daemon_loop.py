@@ -19,6 +19,7 @@ from typing import Any
 
 import numpy as np
 import pytest
+import yaml
 
 from firmware_py.core.config import ConfigError
 from firmware_py.daemon.clock import SimClock
@@ -767,3 +768,38 @@ def test_finite_but_absurd_feedback_is_never_driven_on(tmp_path: Path, pos: floa
     assert math.hypot(d.odo.x - pose[0], d.odo.y - pose[1]) < 0.01
     assert np.array_equal(d.stack.rbf.weights, weights)
     d.shutdown()
+
+
+def test_weights_learnt_while_diverging_are_never_kept(tmp_path: Path) -> None:
+    """The paper's printed update sign makes the network diverge. The daemon keeps
+    checkpointing while it tracks well, refuses to once it does not, and the next start
+    loads only a generation taken while healthy (or starts cold)."""
+    ctrl = yaml.safe_load((REPO / "config" / "controller" / "default.yaml").read_text())
+    ctrl.setdefault("rbf", {})["paper_sign"] = True
+    (tmp_path / "diverging.yaml").write_text(yaml.safe_dump(ctrl))
+    scen = yaml.safe_load((REPO / "config" / "scenario" / "lemniscate.yaml").read_text())
+    scen["controller"] = str(tmp_path / "diverging.yaml")
+    (tmp_path / "scen.yaml").write_text(yaml.safe_dump(scen))
+    cfg = make_cfg(tmp_path, scenario=str(tmp_path / "scen.yaml"), checkpoint_interval_s=1.0)
+    d, _, _ = make_daemon(cfg, checkpoint_thread=False)
+    d.start()
+    norms = []
+    for _ in range(60):
+        run_cycles(d, 500)  # 1 s
+        norms.append(d.weight_norm)
+        if d.supervisor.state is not SafetyState.RUNNING:
+            break
+    d.shutdown()
+    assert max(norms) > 50.0  # it did diverge (a healthy run stays under 5)
+    assert d.checkpoints_refused >= 30  # one a second, and the final one
+    policy = cfg.checkpoint_health
+    infos = CheckpointStore(cfg.weights_path()).verify(d.shape, policy)
+    assert all(i.valid for i in infos), [i.reason for i in infos]
+    d2, _, _ = make_daemon(cfg, checkpoint_thread=False)
+    d2.start()
+    if d2.warm_start_from is not None:
+        w = CheckpointStore(cfg.weights_path()).load_newest(d2.shape, policy)
+        assert w is not None
+        assert float(w[0].meta["health_rms_err_m"]) <= policy.max_rms_err_m
+        assert w[0].frobenius_norm < max(norms)
+    d2.shutdown()

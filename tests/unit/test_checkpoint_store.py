@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import io
 import json
 import os
@@ -22,6 +23,7 @@ from firmware_py.cli.weights import add_weights_subparser, run_weights
 from firmware_py.persistence import checkpoint_store as cs
 from firmware_py.persistence import weights_file as wf
 from firmware_py.persistence.checkpoint_store import CheckpointStore, generation_of, inspect_file
+from firmware_py.persistence.health import Health, HealthPolicy
 from firmware_py.persistence.weights_file import NetworkShape, RbfWeights
 
 CENTRES = np.linspace(-1.0, 1.0, 12).reshape(6, 2)
@@ -320,10 +322,18 @@ def run_cli(*argv: str) -> tuple[int, str]:
     return code, buffer.getvalue()
 
 
+HEALTHY = Health("RUNNING", 0.002, 1.5, 0, 10.0).as_meta()
+
+
+def healthy_weights(seed: int) -> RbfWeights:
+    w = make_weights(seed)
+    return dataclasses.replace(w, meta={**w.meta, **HEALTHY})
+
+
 def test_cli_show_verify_reset(tmp_path: Path) -> None:
     store = CheckpointStore(tmp_path)
     for i in range(1, 4):
-        store.save(make_weights(i))
+        store.save(healthy_weights(i))
     code, out = run_cli("weights", "show", "--dir", str(tmp_path))
     assert code == 0
     assert FP[:10] in out and "6,2->2" in out and f"{make_weights(3).frobenius_norm:.5g}" in out
@@ -512,3 +522,35 @@ def test_sigkill_between_file_system_steps(tmp_path: Path) -> None:
     for seed in range(SELF_KILLS):
         checker.run(1000 + seed, kill_at=rng.randint(1, 60))
     assert checker.kills_with_data >= SELF_KILLS // 2
+
+
+
+def test_only_healthy_generations_are_verified_and_warm_started(tmp_path: Path) -> None:
+    """A generation records the health it was taken in; verify and the warm start judge
+    it: a diverged one (huge error, huge norm), one taken outside RUNNING or one without a
+    record is refused with the reason, and the newest good one is loaded instead."""
+    store = CheckpointStore(tmp_path)
+    good = healthy_weights(1)
+    store.save(good)
+    bad = {
+        "diverged": Health("RUNNING", 0.9, 423.0, 0, 10.0),
+        "faulted": Health("RUNNING", 0.002, 1.0, 2, 10.0),
+        "stopped": Health("SAFE_STOP", 0.002, 1.0, 0, 10.0),
+    }
+    for i, h in enumerate(bad.values(), start=2):
+        w = make_weights(i)
+        store.save(dataclasses.replace(w, meta={**w.meta, **h.as_meta()}))
+    store.save(make_weights(9))  # no record at all
+    policy = HealthPolicy()
+    infos = store.verify(SHAPE, policy)
+    assert [i.valid for i in infos] == [True, False, False, False, False]
+    reasons = [i.reason or "" for i in infos]
+    assert "RMS tracking error 0.9 m" in reasons[1]
+    assert "fault(s)" in reasons[2] and "SAFE_STOP" in reasons[3]
+    assert "no health record" in reasons[4]
+    code, out = run_cli("weights", "verify", "--dir", str(tmp_path))
+    assert code == 1 and "not worth keeping" in out
+    found = store.load_newest(SHAPE, policy)
+    assert found is not None and np.array_equal(found[0].weights, good.weights)
+    assert found[0].meta == good.meta
+    assert sorted(r.code for r in store.last_rejections) == ["unhealthy"] * 4
