@@ -372,6 +372,8 @@ class SafetySupervisor:
             if (abs(fb.vel_turns_s) > vmax or abs(fb.pos_turns) > MAX_POSITION_TURNS) and (
                     math.isfinite(fb.vel_turns_s) and math.isfinite(fb.pos_turns)):
                 ok = False
+                if self.odometry_hold and self.state is not SafetyState.RUNNING:
+                    continue
                 self.odometry_hold = True
                 f = Fault(FaultKind.FEEDBACK_IMPLAUSIBLE, i,
                           {"pos_turns": fb.pos_turns, "vel_turns_s": fb.vel_turns_s,
@@ -399,6 +401,8 @@ class SafetySupervisor:
             else:
                 continue
             ok = False
+            if self.odometry_hold and self.state is not SafetyState.RUNNING:
+                continue  # already held: one record per discontinuity, not one per frame
             self.odometry_hold = True
             f = Fault(FaultKind.ENCODER_JUMP, i,
                       {"step_turns": step, "limit_turns": limit, "dt_s": dt}, t_s, why)

@@ -2,11 +2,12 @@
 
 For each fault kind and rate, the control daemon (a real process) drives the SIL target
 (another) over the cross-process virtual CAN bus through
-:class:`~firmware_py.experiments.fault_link.CanFaultRelay`, in lockstep on plant time, for a
-few seconds of the lemniscate. From the daemon's own CAN log and telemetry each row says:
-the state it ended in and the faults it raised, the tracking error while it drove, and
-what went on the wire: the largest torque and whether any torque was non-finite or over
-the limit (it must never be). Run: ``python -m firmware_py.experiments.fault_campaign
+:class:`~firmware_py.experiments.fault_link.CanFaultRelay`, in lockstep on plant time, for
+a few seconds of the lemniscate. From the daemon's own CAN log and telemetry each row
+says: the state it ended in and the faults it raised, the last tracking error seen while
+RUNNING, and what went on the wire: the largest torque and whether any torque was non-
+finite or over the limit (it must never be).
+Run: ``python -m firmware_py.experiments.fault_campaign
 [--quick] [--seconds S] [--out DIR]``.
 """
 
@@ -63,7 +64,7 @@ def run_row(kind: str, direction: str, rate: float, seconds: float, seed: int = 
                         link_faults=link, run_for_s=seconds) as d:
             sock = Path(d.cfg["telemetry_socket"])
             last: dict[str, Any] | None = None
-            max_err = 0.0
+            final_err = math.nan
             deadline = time.monotonic() + 60.0 + 10.0 * seconds
             while d.proc.poll() is None and time.monotonic() < deadline:
                 snap = fetch_snapshot(sock, 1.0)
@@ -72,7 +73,7 @@ def run_row(kind: str, direction: str, rate: float, seconds: float, seed: int = 
                     if snap["state"] == "RUNNING":
                         err = snap["errors"]["pos_m"]
                         if isinstance(err, float) and math.isfinite(err):
-                            max_err = max(max_err, err)
+                            final_err = err
                 time.sleep(0.05)
             if d.proc.poll() is None:
                 d.proc.terminate()
@@ -85,7 +86,7 @@ def run_row(kind: str, direction: str, rate: float, seconds: float, seed: int = 
         return {"kind": kind, "direction": direction, "rate": rate,
                 "state": (last or {}).get("state"), "faults": faults.get("count", 0),
                 "last_fault": (faults.get("last") or {}).get("kind"),
-                "max_tracking_error_m": max_err, "torque_frames": len(taus),
+                "last_tracking_error_m": final_err, "torque_frames": len(taus),
                 "max_abs_torque_nm": max((abs(t) for t in taus if math.isfinite(t)),
                                          default=0.0),
                 "bad_torque_frames": len(bad), "link": stats}
@@ -97,21 +98,21 @@ def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="python -m firmware_py.experiments.fault_campaign")
     p.add_argument("--quick", action="store_true",
                    help="one family at two rates (what make test runs)")
-    p.add_argument("--seconds", type=float, default=4.0,
+    p.add_argument("--seconds", type=float, default=12.0,
                    help="run time of each daemon, s of plant time")
     p.add_argument("--out", default="out/faults", help="folder for campaign.json")
     args = p.parse_args(argv)
     plan = QUICK if args.quick else tuple((f, RATES) for f in FAMILIES)
     rows = []
     print(f"{'fault':>10s} {'to':>9s} {'rate':>6s} {'state':>10s} {'faults':>6s} "
-          f"{'last fault':>20s} {'max err m':>10s} {'max |tau|':>9s} {'bad tau':>7s}")
+          f"{'last fault':>20s} {'err m':>8s} {'max |tau|':>9s} {'bad tau':>7s}")
     for (kind, direction), rates in plan:
         for rate in rates:
             r = run_row(kind, direction, rate, args.seconds)
             rows.append(r)
             print(f"{kind:>10s} {direction:>9s} {rate:6.3f} {r['state']!s:>10s} "
                   f"{r['faults']:6d} {r['last_fault']!s:>20s} "
-                  f"{r['max_tracking_error_m']:10.4f} {r['max_abs_torque_nm']:9.3f} "
+                  f"{r['last_tracking_error_m']:8.4f} {r['max_abs_torque_nm']:9.3f} "
                   f"{r['bad_torque_frames']:7d}", flush=True)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
