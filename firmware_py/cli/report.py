@@ -59,10 +59,14 @@ def scenario_table(summary: dict) -> Table:
         t.add_row(f"{d['kind']} at {d['at_s']:g} s: recovery to band / peak error",
                   f"{'never' if rec is None else f'{rec:.2f} s'} / "
                   f"{d['peak_err_after_m'] * 1e3:.1f} mm")
-    if "payload" in summary:
-        p = summary["payload"]
-        t.add_row("payload: RMS before / after", f"{p['rms_before_m'] * 1e3:.3g} / "
-                  f"{p['rms_after_m'] * 1e3:.3g} mm")
+    for p in summary.get("payloads", [summary["payload"]] if "payload" in summary else []):
+        t.add_row(f"payload at {p['at_s']:g} s: RMS before / after",
+                  f"{p['rms_before_m'] * 1e3:.3g} / {p['rms_after_m'] * 1e3:.3g} mm")
+    drift = summary.get("odometry_drift_final_m")
+    if drift is not None and drift > 0.03:  # the odometry is off: say the true figure too
+        t.add_row(f"TRUE RMS position error after {summary['settle_s']:g} s",
+                  f"{summary['rms_pos_err_true_after_settle_m'] * 1e3:.4g} mm")
+        t.add_row("odometry drift at the end", f"{drift * 1e3:.4g} mm")
     if "transport" in summary:  # a run over a bus against the SIL target
         t.add_row("transport", f"{summary['transport']}, "
                   + ("real time" if summary.get("realtime") else "lockstep"))

@@ -242,14 +242,24 @@ class BatchControl:
 
     def _init_ct(self, controllers: Sequence[Any], truths: Sequence[RobotParams],
                  offset_terms: bool) -> None:
-        coef = np.array([Dynamics(p, offset_terms).coefficients() for p in truths]).T
-        self._ct_fv, self._ct_fw, self._ct_md = coef[4], coef[5], coef[6]
-        self._ct_im, self._ct_ij = coef[2], coef[3]
+        self._ct_offset_terms = offset_terms
+        self._init_ct_model(truths)
         self._ct_k0 = _col([c.ct.gain_k[0] for c in controllers])
         self._ct_k1 = _col([c.ct.gain_k[1] for c in controllers])
+
+    def _init_ct_model(self, truths: Sequence[RobotParams]) -> None:
+        coef = np.array([Dynamics(p, self._ct_offset_terms).coefficients() for p in truths]).T
+        self._ct_fv, self._ct_fw, self._ct_md = coef[4], coef[5], coef[6]
+        self._ct_im, self._ct_ij = coef[2], coef[3]
         bu = [p.bu for p in truths]
         self._ct_bv = _col([0.5 / b[0][0] for b in bu])  # Bu^-1 = [[1/(2bv), 1/(2bw)],
         self._ct_bw = _col([0.5 / b[1][0] for b in bu])  # [1/(2bv), -1/(2bw)]]
+
+    def follow(self, truths: Sequence[RobotParams]) -> None:
+        """The computed-torque oracle uses these true parameters from now on (the plant's,
+        after a payload change), as :meth:`ComputedTorqueController.follow` does."""
+        if hasattr(self, "_ct_offset_terms"):  # the torque law is ct
+            self._init_ct_model(truths)
 
     def load_weights(self, i: int, w: np.ndarray, update_count: int = 0) -> None:
         """Robot ``i`` starts from the weights ``w`` (n_units x 2)."""

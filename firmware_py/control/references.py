@@ -46,12 +46,15 @@ class ReferenceSpec:
 
     - ``setpoint``: fixed target ``centre``.
     - ``lemniscate``: Gerono, x = cx + a sin(W t), y = cy + (a/2) sin(2 W t), W = 2 pi/T.
+    - ``lemniscate_bernoulli``: Bernoulli, x = cx + a cos(W t)/D, y = cy + a sin(W t)
+      cos(W t)/D, D = 1 + sin^2(W t); it starts at (cx + a, cy) heading along +y.
     - ``sinusoid``: x = cx + speed t, y = cy + a sin(2 pi t/T).
     - ``circle``: x = cx + a sin(W t), y = cy + a (1 - cos(W t)), counter-clockwise, so the
       reference starts at the centre point heading along +x.
     """
 
-    kind: str = field(metadata=choice("setpoint", "lemniscate", "sinusoid", "circle"))
+    kind: str = field(metadata=choice("setpoint", "lemniscate", "lemniscate_bernoulli",
+                                      "sinusoid", "circle"))
     centre: tuple[float, float] = (0.0, 0.0)
     amplitude_m: float = field(default=1.0, metadata=rng(0.0, 100.0))
     period_s: float = field(default=60.0, metadata=rng(0.0, 1e5, lo_open=True))
@@ -83,6 +86,18 @@ class Reference:
             s.x, s.y = cx + a * sn, cy + 0.5 * a * s2
             s.dx, s.dy = a * w * cs, a * w * c2
             s.ddx, s.ddy = -a * w * w * sn, -2.0 * a * w * w * s2
+        elif kind == "lemniscate_bernoulli":
+            # theta = W t; with s = sin, c = cos, D = 1 + s^2 (derivatives in theta):
+            # x/a = c/D, x' = -s (3 - s^2)/D^2, x'' = c (-3 + 12 s^2 - s^4)/D^3
+            # y/a = s c/D, y' = (1 - 3 s^2)/D^2, y'' = s c (6 s^2 - 10)/D^3
+            sn, cs = math.sin(w * t), math.cos(w * t)
+            s2 = sn * sn
+            d = 1.0 + s2
+            s.x, s.y = cx + a * cs / d, cy + a * sn * cs / d
+            s.dx = a * w * (-sn * (3.0 - s2)) / (d * d)
+            s.dy = a * w * (1.0 - 3.0 * s2) / (d * d)
+            s.ddx = a * w * w * cs * (-3.0 + 12.0 * s2 - s2 * s2) / (d * d * d)
+            s.ddy = a * w * w * sn * cs * (6.0 * s2 - 10.0) / (d * d * d)
         elif kind == "sinusoid":
             vx = self.spec.speed_m_s
             sn, cs = math.sin(w * t), math.cos(w * t)

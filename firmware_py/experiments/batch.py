@@ -133,8 +133,12 @@ def run_batch(scenarios: Sequence[SimScenario], record: bool = False,
     err_max = np.zeros(n)
     tau_max = np.zeros(n)
     t0 = time.perf_counter()
+    changes = plant.payload_changes
     for k in range(n_steps):
         t = k * dt
+        if plant.payload_changes != changes:  # the oracle follows the plant's payloads
+            changes = plant.payload_changes
+            ctl.follow(plant.params)
         pos, vel = plant.read_encoders(dt)
         ctl.observe(pos[0], pos[1], vel[0], vel[1], t)
         o = ctl.act(dt)

@@ -95,15 +95,33 @@ def summarise(cols: dict[str, np.ndarray], spec: MetricsSpec, events: tuple[Even
                                                          np.abs(tl[sel]).max()))
                        if sel.any() else 0.0})
     out["disturbances"] = pushes
-    for e in events:
-        if e.kind == "payload":
-            before = (t >= spec.settle_s) & (t < e.at_s)
-            post = t >= e.at_s
-            out["payload"] = {"at_s": e.at_s, "mass_kg": e.mass_kg,
-                              "rms_before_m": rms_pos(ex[before], ey[before]),
-                              "rms_after_m": rms_pos(ex[post], ey[post]),
-                              "rms_vel_err_after_m_s": rms(ev[post])}
+    loads = sorted((e for e in events if e.kind == "payload"), key=lambda e: e.at_s)
+    payloads = []
+    for i, e in enumerate(loads):
+        start = max(spec.settle_s, loads[i - 1].at_s) if i else spec.settle_s
+        stop = loads[i + 1].at_s if i + 1 < len(loads) else math.inf
+        before = (t >= start) & (t < e.at_s)
+        post = (t >= e.at_s) & (t < stop)
+        payloads.append({"at_s": e.at_s, "mass_kg": e.mass_kg,
+                         "rms_before_m": rms_pos(ex[before], ey[before]),
+                         "rms_after_m": rms_pos(ex[post], ey[post]),
+                         "rms_vel_err_after_m_s": rms(ev[post])})
+    if payloads:  # each change: before it (since the previous one) and after (to the next)
+        out["payload"] = payloads[0]
+        out["payloads"] = payloads
     return out
+
+
+def json_ready(value: Any) -> Any:
+    """``value`` with every non-finite float as None: a figure over no samples is ``null``
+    in summary.json, never a bare NaN (which is not JSON)."""
+    if isinstance(value, float):
+        return value if math.isfinite(value) else None
+    if isinstance(value, dict):
+        return {k: json_ready(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [json_ready(v) for v in value]
+    return value
 
 
 def rms_trend(t: np.ndarray, ex: np.ndarray, ey: np.ndarray) -> np.ndarray:

@@ -18,7 +18,7 @@ from firmware_py.control.references import ReferenceSpec
 from firmware_py.control.registry import KINEMATIC_LAWS, TORQUE_LAWS
 from firmware_py.control.stack import ControllerConfig
 from firmware_py.core import config as cfgmod
-from firmware_py.core.config import build, choice, read_yaml, rng, to_dict
+from firmware_py.core.config import ConfigError, build, choice, read_yaml, rng, to_dict
 from firmware_py.core.robot import RobotParams, load_robot
 from firmware_py.core.scenario_base import ScenarioBase, StartSpec
 from firmware_py.persistence.weights_file import NetworkShape
@@ -59,6 +59,19 @@ class ScenarioConfig(ScenarioBase):
     metrics: MetricsSpec = MetricsSpec()
     #: Every n-th control step goes to the written time series (metrics use all steps).
     output_decimation: int = field(default=10, metadata=rng(1, 100000))
+
+    def validate(self, source: str, prefix: str) -> None:
+        """Settle times and windows inside the run: a figure over no samples means nothing."""
+        m, end = self.metrics, self.duration_s
+        for key in ("settle_s", "vel_settle_s"):
+            v = getattr(m, key)
+            if v >= end:
+                raise ConfigError(source, f"metrics.{key}", f"{v:g} is not before the end of "
+                                  f"the run; allowed [0, {end:g})")
+        for i, (t0, t1) in enumerate(m.windows_s):
+            if not 0.0 <= t0 < t1 <= end:
+                raise ConfigError(source, f"metrics.windows_s[{i}]", f"[{t0:g}, {t1:g}) is "
+                                  f"not a window inside the run; need 0 <= t0 < t1 <= {end:g}")
 
 
 @dataclass(frozen=True, slots=True)

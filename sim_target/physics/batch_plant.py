@@ -60,6 +60,8 @@ class BatchPlant:
         self._p_idx = pulses[:, 0].astype(np.intp)
         self._p_t0, self._p_t1 = pulses[:, 1], pulses[:, 2]
         self._p_loads = pulses[:, 3:7].T.copy()  # (4, P)
+        #: Payload changes applied so far (the oracle follows them).
+        self.payload_changes = 0
         self._payloads = [sorted(p._payloads, key=lambda e: e.at_s) for p in plants]
         times = [q[0].at_s for q in self._payloads if q]
         self._next_payload_s = min(times) if times else math.inf
@@ -90,6 +92,7 @@ class BatchPlant:
             while queue and queue[0].at_s <= t:
                 e = queue.pop(0)
                 self.params[i] = self.params[i].with_payload(e.mass_kg, e.inertia_kgm2)
+                self.payload_changes += 1
                 changed = True
             if changed:
                 self._coef[:, i] = Dynamics(self.params[i], self.offset_terms).coefficients()

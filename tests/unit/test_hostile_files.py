@@ -13,7 +13,8 @@ from firmware_py.core.config import ConfigError, read_yaml
 from firmware_py.daemon.daemon_config import load_daemon_config
 from firmware_py.experiments.scenario import load_sim_scenario
 
-BASE = "name: s\nduration_s: 1\nreference: {kind: setpoint}\n"
+BASE = ("name: s\nduration_s: 1\nreference: {kind: setpoint}\n"
+        "metrics: {settle_s: 0, vel_settle_s: 0}\n")
 
 
 def _scenario(tmp_path: Path, extra: str) -> Path:

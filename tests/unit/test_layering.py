@@ -49,9 +49,11 @@ def test_a_key_neither_side_knows_is_an_error_on_both(tmp_path) -> None:
     from firmware_py.core.config import ConfigError
 
     p = tmp_path / "s.yaml"
-    p.write_text("name: s\nduration_s: 1\nreference: {kind: setpoint}\nencodr: {}\n")
+    base = ("name: s\nduration_s: 1\nreference: {kind: setpoint}\n"
+            "metrics: {settle_s: 0, vel_settle_s: 0}\n")
+    p.write_text(base + "encodr: {}\n")
     for load in (load_scenario, load_plant_scenario):
         with pytest.raises(ConfigError, match="encodr"):
             load(str(p))
-    p.write_text("name: s\nduration_s: 1\nreference: {kind: setpoint}\nencoder: {}\n")
+    p.write_text(base + "encoder: {}\n")
     assert load_scenario(str(p)).scenario.name == load_plant_scenario(str(p)).config.name
