@@ -1,12 +1,12 @@
 """`make bench`, part 2: the control daemon in real time over the SIL CAN bus.
 
-Runs the daemon (`rbfbot run`) and the SIL target as real processes over the
-cross-process virtual CAN bus (python-can-remote), in real time, at 500 Hz and 1 kHz,
-each with the normal scheduler and with SCHED_FIFO (where the system allows it), and
-prints what the loop measured of itself over the whole run: achieved rate, overruns,
-execution time, the longest period and the longest gap in the encoder feedback, from the
-daemon's own telemetry. The safety limits on stale feedback and
-overruns are widened to 50 ms so that a run goes through and its timing is measured (the
+Runs the daemon (`rbfbot run`) and the SIL target as real processes over the cross-process
+virtual CAN bus (python-can-remote), in real time, at 500 Hz and 1 kHz, each with the
+normal scheduler and with SCHED_FIFO (where the system allows it), and prints what the
+loop measured of itself over the whole run: achieved rate, overruns, execution time, the
+longest period and the longest gap in the encoder feedback, from the daemon's own
+telemetry. The safety limits on stale feedback, overruns, missed deadlines and the longest
+period are widened to 50 ms so that a run goes through and its timing is measured (the
 daemon would otherwise stop the robot at the first long stall, as it should).
 
 Run: ``python -m firmware_py.experiments.bench_daemon [--seconds S] [--quick]`` (``--quick``:
@@ -34,7 +34,8 @@ def measure(rate_hz: float, fifo: int, seconds: float) -> dict:
                         run_log="", realtime={"sched_fifo_priority": fifo},
                         stats_window=round(rate_hz * (seconds + 30.0)),  # the whole run
                         safety={"feedback_stale_periods": limit,
-                                "max_consecutive_overruns": limit}) as d:
+                                "max_consecutive_overruns": limit,
+                                "max_missed_deadlines": limit, "max_period_s": 0.05}) as d:
             sock = Path(d.cfg["telemetry_socket"])
             deadline = time.monotonic() + 30.0
             while True:
