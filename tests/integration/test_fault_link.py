@@ -79,7 +79,7 @@ def test_relays_pass_traffic_unchanged_without_faults(tmp_path: Path, transport:
 @pytest.mark.timeout(240)
 def test_short_campaign_never_puts_garbage_on_the_wire(tmp_path: Path) -> None:
     assert fault_campaign.main(["--quick", "--seconds", "2", "--out", str(tmp_path)]) == 0
-    clean, faulty = json.loads((tmp_path / "campaign.json").read_text())
+    clean, faulty = json.loads((tmp_path / "campaign.json").read_text())["link"]
     assert clean["faults"] == 0 and clean["state"] == "RUNNING"
     assert clean["link"]["corrupt"] == 0 and faulty["link"]["corrupt"] > 0
     assert faulty["faults"] >= 1 and faulty["state"] == "SAFE_STOP"
