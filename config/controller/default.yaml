@@ -26,8 +26,8 @@ rbf:                         # eq. (12)-(22)
   widths: [0.3, 1.0]         # Gaussian widths per input (m/s, rad/s)
   learning_rate: 50.0        # F = learning_rate * I
   initial_weight: 0.0
-  sigma: 0.0                 # sigma-modification (0 = off)
-  weight_bound: 0.0          # projection bound on |W|_F (0 = off)
+  sigma: 0.002               # sigma-modification W' = -F (phi e^T + sigma W) (0 = off)
+  weight_bound: 10.0         # projection of W onto |W|_F <= bound (0 = off)
   paper_sign: false          # true = the paper's printed (diverging) update sign
 pd:                          # dynamic PD baseline, Section VI.B
   form: stable               # stable | literal (literal is unstable, see docs/paper.md)

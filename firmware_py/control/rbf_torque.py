@@ -37,9 +37,9 @@ class RbfConfig:
     #: F = learning_rate * I.
     learning_rate: float = field(default=50.0, metadata=rng(0.0, 1e6))
     initial_weight: float = field(default=0.0, metadata=rng(-1e3, 1e3))
-    sigma: float = field(default=0.0, metadata=rng(0.0, 1e3))
+    sigma: float = field(default=0.002, metadata=rng(0.0, 1e3))
     #: Projection bound on the Frobenius norm of W; 0 turns projection off.
-    weight_bound: float = field(default=0.0, metadata=rng(0.0, 1e6))
+    weight_bound: float = field(default=10.0, metadata=rng(0.0, 1e6))
     #: Use the paper's printed update sign (+F phi e^T): unstable, for demonstrations.
     paper_sign: bool = False
 

@@ -775,7 +775,7 @@ def test_weights_learnt_while_diverging_are_never_kept(tmp_path: Path) -> None:
     checkpointing while it tracks well, refuses to once it does not, and the next start
     loads only a generation taken while healthy (or starts cold)."""
     ctrl = yaml.safe_load((REPO / "config" / "controller" / "default.yaml").read_text())
-    ctrl.setdefault("rbf", {})["paper_sign"] = True
+    ctrl.setdefault("rbf", {}).update(paper_sign=True, sigma=0.0, weight_bound=0.0)
     (tmp_path / "diverging.yaml").write_text(yaml.safe_dump(ctrl))
     scen = yaml.safe_load((REPO / "config" / "scenario" / "lemniscate.yaml").read_text())
     scen["controller"] = str(tmp_path / "diverging.yaml")

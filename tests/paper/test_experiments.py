@@ -96,11 +96,9 @@ def test_literal_pd_is_unstable(disturbance):
 def test_payload_no_retuning(payload):
     summary, _ = payload
     rbf, pd = summary["rbf"]["payload"], summary["pd"]["payload"]
-    # Issue bar: after < 2 x before. Measured 2.14 (see README "Results"): the network learns
-    # f(X) but Bu is nominal, so a 1.6x heavier robot cuts the effective K and adaptation
-    # gain by 1.6. We assert the measured behaviour with a margin and that it stays far
-    # better than PD in absolute terms; the miss of the bar is reported, not hidden.
-    assert rbf["ratio_after_before"] < 2.5
+    # The bar: after < 2 x before, met with the default leak (1.25; 2.14 without it, see
+    # README "Results"), and far better than PD in absolute terms.
+    assert rbf["ratio_after_before"] < 2.0
     assert rbf["rms_after_m"] < 0.01
     assert rbf["rms_after_m"] < 0.2 * pd["rms_after_m"]
 
