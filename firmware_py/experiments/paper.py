@@ -112,6 +112,25 @@ def exp_reboot(folder: Path | None = None) -> tuple[dict[str, Any], dict[str, Ru
     return out, {"cold": cold, "warm": warm}
 
 
+def exp_warm_payload() -> tuple[dict[str, Any], dict[str, RunResult]]:
+    """Warm start that shows its worth: on the path from t = 0, carrying a payload; a cold
+    run of the same robot learns the weights, a warm run starts from them."""
+    res = load_sim_scenario("warm_payload")
+    cold = run_scenario(res, torque="rbf")
+    warm = run_scenario(res, torque="rbf", initial_weights=cold.weights())
+    out: dict[str, Any] = {}
+    for name, r in (("cold", cold), ("warm", warm)):
+        win = r.summary["windows"][0]
+        out[name] = {"rms_first_10s_m": win["rms_pos_err_m"],
+                     "rms_vel_err_first_10s_m_s": win["rms_vel_err_m_s"],
+                     "rms_angvel_err_first_10s_rad_s": win["rms_angvel_err_rad_s"]}
+    out["warm_over_cold_vel_first_10s"] = (out["warm"]["rms_vel_err_first_10s_m_s"]
+                                           / out["cold"]["rms_vel_err_first_10s_m_s"])
+    out["warm_over_cold_pos_first_10s"] = (out["warm"]["rms_first_10s_m"]
+                                           / out["cold"]["rms_first_10s_m"])
+    return out, {"cold": cold, "warm": warm}
+
+
 def _fmt(x: Any, unit: str = "", scale: float = 1.0, nd: int = 2) -> str:
     if x is None:
         return "never"
@@ -163,6 +182,14 @@ def results_table(s: dict[str, Any]) -> Table:
                   f"{_fmt(rb[k]['rms_first_10s_m'], ' mm', 1e3, 1)} / "
                   f"{_fmt(rb[k]['rms_whole_run_m'], ' mm', 1e3, 1)}",
                   "warm <= 1.2 x cold" if k == "warm" else "")
+    wp = s.get("warm_payload")
+    if wp:
+        for k in ("cold", "warm"):
+            t.add_row("6 warm start, payload" if k == "cold" else "", f"RBF {k} start",
+                      "RMS pos / v error, first 10 s",
+                      f"{_fmt(wp[k]['rms_first_10s_m'], ' mm', 1e3, 2)} / "
+                      f"{_fmt(wp[k]['rms_vel_err_first_10s_m_s'], ' m/s', 1, 5)}",
+                      "warm v err <= 0.8 x cold" if k == "warm" else "")
     return t
 
 
@@ -173,7 +200,7 @@ def run_paper(out_dir: Path, plot: bool = True, console: Console | None = None) 
     runs: dict[str, Any] = {}
     for name, fn in (("setpoint", exp_setpoint), ("lemniscate", exp_lemniscate),
                      ("disturbance", exp_disturbance), ("payload", exp_payload),
-                     ("reboot", exp_reboot)):
+                     ("reboot", exp_reboot), ("warm_payload", exp_warm_payload)):
         with console.status(f"running {name} ..."):
             summary[name], runs[name] = fn()
         console.log(f"{name} done")

@@ -122,3 +122,14 @@ def test_runs_are_deterministic():
     b = run_scenario(res)
     assert np.array_equal(a.data, b.data)
     assert math.isfinite(a.summary["rms_pos_err_m"])
+
+
+def test_warm_start_shows_its_worth_with_a_payload():
+    """On the path from t = 0, carrying a payload: the weights of a previous run of the same
+    robot cut the velocity error of the first 10 s (bar: warm <= 0.8 x cold)."""
+    from firmware_py.experiments.paper import exp_warm_payload
+
+    s, runs = exp_warm_payload()
+    assert s["warm_over_cold_vel_first_10s"] <= 0.8
+    assert s["warm_over_cold_pos_first_10s"] <= 1.0
+    assert runs["warm"].summary["warm_start"] is True
