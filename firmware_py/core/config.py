@@ -267,6 +267,24 @@ def known_names(kind: str) -> list[str]:
     return sorted({q.stem for d in config_dirs() for q in (d / kind).glob("*.yaml")})
 
 
+def resolve_from(value: str, kind: str, base: Path, source: str, key: str) -> Path:
+    """A file named inside another (a scenario's ``robot``, ``true_robot``,
+    ``controller``): a relative path is taken from ``base``, the naming file's folder; a
+    bare name from the config folders. A file that is not there is an error of the naming
+    file (``source``) and its ``key``."""
+    p = check_path(value, source)
+    if (p.suffix in (".yaml", ".yml") or "/" in value) and not p.is_absolute():
+        p = base / p
+        if not p.exists():
+            raise ConfigError(source, key, f"no such {kind} file {short(str(p), 120)} "
+                                           "(a relative path is taken from this file's folder)")
+        return p
+    try:
+        return resolve(value, kind)
+    except ConfigError as exc:
+        raise ConfigError(source, key, exc.message) from None
+
+
 def resolve(name_or_path: str, kind: str) -> Path:
     """``<dir>/<kind>/<name>.yaml`` for a bare name, from the first of :func:`config_dirs`
     that has it; a path (``*.yaml``, or an existing file) is returned as it is."""

@@ -14,7 +14,7 @@ import json
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
-from firmware_py.control.references import ReferenceSpec
+from firmware_py.control.references import Reference, ReferenceSpec, RefSample
 from firmware_py.control.registry import KINEMATIC_LAWS, TORQUE_LAWS
 from firmware_py.control.stack import ControllerConfig
 from firmware_py.core import config as cfgmod
@@ -125,7 +125,34 @@ def load_scenario(name_or_path: str) -> Resolved:
     """The controller's side of a scenario (a name in ``scenario/`` or a path)."""
     path = cfgmod.resolve(name_or_path, "scenario")
     sc = build(ScenarioConfig, read_yaml(path), str(path), ignore=PLANT_KEYS)
-    nominal = load_robot(sc.robot)
-    ctrl = load_controller(sc.controller)
+    base, src = Path(path).parent, str(path)
+    nominal = load_robot(str(cfgmod.resolve_from(sc.robot, "robot", base, src, "robot")))
+    ctrl = load_controller(str(cfgmod.resolve_from(sc.controller, "controller", base, src,
+                                                   "controller")))
     ctrl = replace(ctrl, torque=sc.torque or ctrl.torque, kinematic=sc.kinematic or ctrl.kinematic)
-    return Resolved(sc, nominal, ctrl, str(Path(path)))
+    check_followable(sc.reference, nominal, ctrl, src)
+    return Resolved(sc, nominal, ctrl, src)
+
+
+def check_followable(spec: ReferenceSpec, robot: RobotParams, ctrl: ControllerConfig,
+                     source: str) -> None:
+    """A reference the robot cannot follow is refused: the wheel speed it needs (sampled
+    over one period) against the controller's wheel speed limit, with both figures.
+
+    Raises:
+        ConfigError: naming ``reference`` in ``source``.
+    """
+    if spec.kind == "setpoint":
+        return
+    ref, s = Reference(spec), RefSample()
+    r, half = robot.wheel_radius_m, robot.half_track_m
+    worst = 0.0
+    for i in range(2000):
+        ref.sample(spec.period_s * i / 2000.0, s)
+        v, w = s.speed, s.turn_rate
+        worst = max(worst, (abs(v) + half * abs(w)) / r)
+    limit = ctrl.limits.wheel_speed_rad_s
+    if worst > limit:
+        raise ConfigError(source, "reference", f"needs a wheel speed of {worst:.4g} rad/s; "
+                          f"the controller allows {limit:g} rad/s (limits.wheel_speed_rad_s)"
+                          ": a longer period_s or a smaller amplitude_m")

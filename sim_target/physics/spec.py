@@ -75,5 +75,7 @@ def load_plant_scenario(name_or_path: str) -> PlantScenario:
     """The plant's side of a scenario (a name in ``scenario/`` or a path)."""
     path = cfgmod.resolve(name_or_path, "scenario")
     sc = build(PlantScenarioConfig, read_yaml(path), str(path), ignore=CONTROLLER_KEYS)
-    true_robot = load_robot(sc.true_robot or sc.robot)
+    key = "true_robot" if sc.true_robot else "robot"
+    true_robot = load_robot(str(cfgmod.resolve_from(sc.true_robot or sc.robot, "robot",
+                                                    Path(path).parent, str(path), key)))
     return PlantScenario(sc, true_robot, str(Path(path)))

@@ -66,3 +66,33 @@ def test_bernoulli_lemniscate_derivatives_are_exact() -> None:
         s = ref.sample(t)
         x, y = s.x - 0.5, s.y + 1.0
         assert (x * x + y * y) ** 2 == pytest.approx(1.5**2 * (x * x - y * y), abs=1e-12)
+
+
+def test_relative_files_are_taken_from_the_scenario_folder(tmp_path: Path) -> None:
+    from firmware_py.core.config import CONFIG_DIR
+
+    sub = tmp_path / "robots"
+    sub.mkdir()
+    heavy = (CONFIG_DIR / "robot" / "paper.yaml").read_text().replace("mass_kg: 5.0",
+                                                                       "mass_kg: 9.0")
+    (sub / "heavy.yaml").write_text(heavy)
+    p = tmp_path / "s.yaml"
+    p.write_text(BASE + "true_robot: robots/heavy.yaml\nmetrics: {settle_s: 1, "
+                 "vel_settle_s: 1}\n")
+    assert load_sim_scenario(str(p)).true_robot.mass_kg == 9.0
+    p.write_text(BASE + "true_robot: robots/none.yaml\ncontroller: ./nope.yaml\n"
+                 "metrics: {settle_s: 1, vel_settle_s: 1}\n")
+    with pytest.raises(ConfigError) as info:
+        load_sim_scenario(str(p))
+    assert info.value.source == str(p) and info.value.key in ("controller", "true_robot")
+    assert "this file's folder" in info.value.message
+
+
+def test_a_reference_the_robot_cannot_follow_is_refused(tmp_path: Path) -> None:
+    p = tmp_path / "s.yaml"
+    p.write_text("name: s\nduration_s: 4\nreference: {kind: circle, amplitude_m: 1.0, "
+                 "period_s: 0.001}\nmetrics: {settle_s: 1, vel_settle_s: 1}\n")
+    with pytest.raises(ConfigError) as info:
+        load_sim_scenario(str(p))
+    err = info.value
+    assert err.key == "reference" and "rad/s" in err.message and "allows 15" in err.message

@@ -222,7 +222,7 @@ def test_bad_event_kind(tmp_path: Path) -> None:
 def test_bad_reference_kind(tmp_path: Path) -> None:
     p = _scenario_with(tmp_path, lambda d: d["reference"].__setitem__("kind", "spiral"))
     _expect(lambda: load_sim_scenario(str(p)), p, "reference.kind", "'spiral'",
-            "['setpoint', 'lemniscate', 'sinusoid', 'circle']")
+            "['setpoint', 'lemniscate', 'lemniscate_bernoulli', 'sinusoid', 'circle']")
 
 
 def test_bad_law_choices(tmp_path: Path) -> None:
