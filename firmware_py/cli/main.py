@@ -19,6 +19,7 @@ from firmware_py.control.registry import KINEMATIC_LAWS, TORQUE_LAWS
 from firmware_py.core.config import ConfigError, set_config_dir
 from firmware_py.core.logs import LEVELS, setup_logging
 from firmware_py.experiments.batch import add_batch_subparser
+from firmware_py.experiments.sweep import add_sweep_subparser
 from firmware_py.persistence.weights_file import WeightsError
 from hal.errors import HalError
 from sim_target.main import add_sim_subparser
@@ -118,6 +119,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     add_weights_subparser(sub)
     add_batch_subparser(sub)
+    add_sweep_subparser(sub)
     add_sim_subparser(sub)
     add_sil_subparser(sub)
     add_daemon_subparsers(sub)

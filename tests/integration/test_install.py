@@ -108,7 +108,9 @@ def test_shipped_config_files_and_an_override_folder(installed: tuple[Path, Path
     own = work / "site-config" / "scenario"
     own.mkdir(parents=True)
     text = (REPO / "config" / "scenario" / "lemniscate_short.yaml").read_text()
-    (own / "mine.yaml").write_text(text.replace("duration_s: 20", "duration_s: 2"))
+    (own / "mine.yaml").write_text(
+        text.replace("duration_s: 20", "duration_s: 2").replace("settle_s: 10", "settle_s: 1")
+        .replace("windows_s: [[0, 10], [10, 20]]", "windows_s: []"))
     rbfbot = str(bin_dir / "rbfbot")
     run([rbfbot, "--config-dir", str(own.parent), "scenario", "mine", "--out", "m1"], cwd=work,
         env=env)
