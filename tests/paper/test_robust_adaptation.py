@@ -88,3 +88,25 @@ def test_projection_bounds_the_weights_on_its_own(tmp_path: Path) -> None:
     r = run(path, sigma=0.0, weight_bound=2.0)
     assert r.col("weight_norm").max() <= 2.0 + 1e-9
     assert run(path, sigma=0.0, weight_bound=0.0).col("weight_norm").max() > 2.0
+
+
+def test_a_start_transient_leaves_no_lasting_cost() -> None:
+    """Starting 0.5 m behind and 0.3 m beside the path, heading 60 deg off either way: the
+    error after settling is within 1.3 x that of an on-path start, the torque within 1 Nm."""
+    import math
+
+    from firmware_py.control.references import Reference
+    from firmware_py.core.scenario_base import StartSpec
+
+    base = load_sim_scenario("lemniscate").with_rate(500.0)
+    s = Reference(base.scenario.reference).sample(0.0)
+    th = math.degrees(s.heading)
+    h = s.heading
+    x = s.x - 0.5 * math.cos(h) - 0.3 * math.sin(h)
+    y = s.y - 0.5 * math.sin(h) + 0.3 * math.cos(h)
+    on = run_scenario(base.with_start(StartSpec(pose=(s.x, s.y, th), velocity=(s.speed, 0.0))))
+    ref = on.summary["rms_pos_err_after_settle_m"]
+    for off in (60.0, -60.0):
+        r = run_scenario(base.with_start(StartSpec(pose=(x, y, th + off), velocity=(0.0, 0.0))))
+        assert r.summary["rms_pos_err_after_settle_m"] <= 1.3 * ref
+        assert r.summary["peak_torque_nm"] <= 1.0
