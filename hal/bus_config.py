@@ -14,7 +14,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from firmware_py.core.config import ConfigError, choice, load, resolve, rng
-from hal.odrive.can_codec import MAX_NODE_ID
+from hal.odrive.can_codec import DEFAULT_FW, FW_LINES, MAX_NODE_ID
 
 #: Section of a bus file read by the SIL target only.
 TARGET_SECTION = "target"
@@ -32,6 +32,12 @@ class CanSpec:
     #: For ``rbfbot sil``: host a python-can-remote server on this port (127.0.0.1 only)
     #: serving a python-can ``virtual`` bus; 0 = pick a free port.
     remote_server_port: int = field(default=0, metadata=rng(0, 65535))
+    #: SocketCAN: pass python-can ``can_filters`` for our two node ids (``node << 5``,
+    #: mask 0x7E0), so that the kernel drops every other frame before it reaches Python.
+    kernel_filters: bool = True
+    #: On connect, ask the drives which firmware line they run (Get_Version) and log it
+    #: (a mismatch with ``odrive_fw`` is a warning).
+    detect_firmware: bool = False
 
 
 @dataclass(frozen=True, slots=True)
@@ -39,6 +45,7 @@ class SerialSpec:
     #: Device path; empty = take it from the SIL target (``rbfbot sil``).
     port: str = ""
     baudrate: int = field(default=921_600, metadata=rng(1200, 12_000_000))
+    #: The host appends a checksum to every line (the drive's replies then carry one).
     checksums: bool = True
     #: Read timeout for one reply line, s.
     reply_timeout_s: float = field(default=0.2, metadata=rng(0.001, 10.0))
@@ -47,6 +54,9 @@ class SerialSpec:
 @dataclass(frozen=True, slots=True)
 class BusConfig:
     transport: str = field(default="can", metadata=choice("can", "serial", "inprocess"))
+    #: ODrive firmware line of both drives: "0.6" (current) or "0.5" (fw-v0.5.x). The HAL
+    #: encodes and decodes CAN Simple with this line's table; the SIL target emulates it.
+    odrive_fw: str = field(default=DEFAULT_FW, metadata=choice(*FW_LINES))
     #: CAN node ID (or serial axis number) of the right and the left wheel drive.
     node_ids: tuple[int, int] = (0, 1)
     #: +1, or -1 for a motor mounted so that positive turns roll its wheel backwards.

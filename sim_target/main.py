@@ -3,8 +3,17 @@
 ``rbfbot sim`` and ``python -m sim_target.main`` (for scripts and tests that need a real
 child process) take the same options.
 
+A bare ``rbfbot sim`` (no ``--bus-config``) behaves like factory-fresh ODrives on the
+current firmware line (0.6; ``--odrive-fw 0.5`` for the 0.5 line): watchdog off, heartbeat
+every 100 ms, encoder estimates every 10 ms, position control, ASCII checksums optional,
+and real time until the first lockstep SYNC (CAN) or ``y`` line (serial) arrives, after
+which it stays in lockstep. A bus file given with ``--bus-config`` configures the drives
+(its ``target`` section, its ``odrive_fw`` and its ``lockstep``), as a user configures a
+board; ``--lockstep`` / ``--realtime`` override the time mode either way.
+
 Examples::
 
+    rbfbot sim --bus can --realtime --start-bus-server
     rbfbot sim --bus can --scenario lemniscate --rate-hz 500 --start-bus-server
     python -m sim_target.main --bus can --channel ws://127.0.0.1:54701/
     python -m sim_target.main --bus serial --pty-file /tmp/rbfbot.pty
@@ -19,6 +28,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import dataclasses
 import logging
 import math
 import signal
@@ -34,6 +44,7 @@ from firmware_py.core.config import ConfigError
 from firmware_py.core.logs import setup_logging
 from hal.bus_config import BusConfig, load_bus
 from hal.can_remote_server import RemoteBusServer, RemoteServerError
+from hal.odrive.can_codec import DEFAULT_FW
 from sim_target.frontends.can_target import (
     BusLostError,
     CanTarget,
@@ -81,9 +92,17 @@ def add_sim_arguments(parser: argparse.ArgumentParser) -> None:
         help="CAN over python-can-remote: also host the bus (a python-can-remote server on "
              "127.0.0.1 at the port of the channel, stopped on exit), so that a daemon and a "
              "monitor can join it")
-    parser.add_argument(
+    mode = parser.add_mutually_exclusive_group()
+    mode.add_argument(
         "--realtime", action="store_true",
-        help="advance on the wall clock (default: lockstep, one period per SYNC / 'y' line)")
+        help="advance on the wall clock, ignoring SYNC / 'y' (default: the bus file's "
+             "lockstep; without --bus-config real time until the first SYNC / 'y')")
+    mode.add_argument(
+        "--lockstep", action="store_true",
+        help="advance one period per SYNC / 'y' line only, from the start")
+    parser.add_argument(
+        "--odrive-fw", choices=("0.5", "0.6"), default=None,
+        help="ODrive firmware line to emulate (default: the bus file's odrive_fw, else 0.6)")
     parser.add_argument(
         "--pty-file", metavar="PATH", default=None,
         help="serial: also write the pty slave path to this file (atomically)")
@@ -115,9 +134,13 @@ def add_sim_subparser(subparsers: Any) -> argparse.ArgumentParser:
 
 def _bus_config(args: argparse.Namespace) -> tuple[BusConfig, TargetSpec]:
     """The bus file chosen by ``--bus`` / ``--bus-config`` and its ``target`` section
-    (raises ConfigError)."""
+    (raises ConfigError). Without ``--bus-config`` only the transport settings of the
+    default file are used: the drives get factory settings (:class:`TargetSpec`'s
+    defaults)."""
     name = args.bus_config or DEFAULT_BUS_CONFIGS[args.bus or "can"]
     cfg = load_bus(name)
+    if args.odrive_fw is not None:
+        cfg = dataclasses.replace(cfg, odrive_fw=args.odrive_fw)
     if args.bus_config and args.bus is not None and args.bus != cfg.transport:
         raise ConfigError(args.bus_config, "transport",
                           f"is {cfg.transport!r} but --bus {args.bus} was given")
@@ -125,6 +148,8 @@ def _bus_config(args: argparse.Namespace) -> tuple[BusConfig, TargetSpec]:
         raise ConfigError(args.bus_config or "", "transport",
                           f"{cfg.transport!r} cannot be served by the SIL target; use can or "
                           "serial")
+    if not args.bus_config:
+        return dataclasses.replace(cfg, odrive_fw=args.odrive_fw or DEFAULT_FW), TargetSpec()
     return cfg, load_target_spec(name)
 
 
@@ -218,9 +243,14 @@ def _start_bus_server(stack: contextlib.ExitStack, cfg: BusConfig, channel: str 
 
 def _serve(args: argparse.Namespace, cfg: BusConfig, spec: TargetSpec, res: PlantScenario,
            faults: list[FaultSpec], stop: list[bool], holder: list[TargetFrontEnd]) -> int:
-    lockstep = cfg.lockstep and not args.realtime
-    mode = "lockstep" if lockstep else "realtime"
-    core = TargetCore(res, spec, cfg.node_ids, cfg.directions)
+    if args.lockstep or args.realtime:
+        lockstep, auto = bool(args.lockstep), False
+    elif args.bus_config:
+        lockstep, auto = cfg.lockstep, False
+    else:
+        lockstep, auto = False, True
+    mode = "lockstep" if lockstep else "realtime until SYNC" if auto else "realtime"
+    core = TargetCore(res, spec, cfg.node_ids, cfg.directions, cfg.odrive_fw)
     target: CanTarget | SerialTarget
     if cfg.transport == "can":
         channel = args.channel or cfg.can.channel
@@ -230,18 +260,19 @@ def _serve(args: argparse.Namespace, cfg: BusConfig, spec: TargetSpec, res: Plan
             print(f"rbfbot sim: cannot open CAN bus {cfg.can.interface}:{channel}: {exc}",
                   file=sys.stderr)
             return 1
-        target = CanTarget(core, bus, res.period_s, lockstep)
+        target = CanTarget(core, bus, res.period_s, lockstep, auto_lockstep=auto)
         where = f"interface={cfg.can.interface} channel={channel}"
     else:
         if args.channel:
             log.warning("--channel is ignored for the serial transport")
         try:
-            target = SerialTarget(core, None, res.period_s, lockstep, cfg.serial.checksums)
+            target = SerialTarget(core, None, res.period_s, lockstep, spec.require_checksums,
+                                  auto_lockstep=auto)
         except OSError as exc:
             print(f"rbfbot sim: cannot open a pty: {exc}", file=sys.stderr)
             return 1
         where = (f"pty={target.slave_path} "
-                 f"checksums={'required' if cfg.serial.checksums else 'optional'}")
+                 f"checksums={'required' if spec.require_checksums else 'optional'}")
     holder.append(target)
     if stop[0]:
         target.request_stop()
@@ -249,10 +280,12 @@ def _serve(args: argparse.Namespace, cfg: BusConfig, spec: TargetSpec, res: Plan
         for f in faults:
             target.schedule_fault(f)
         log.info(
-            "rbfbot sim: bus=%s %s scenario=%s mode=%s period=%g s node_ids=%s "
-            "(right, left) directions=%s faults=[%s]",
-            cfg.transport, where, res.config.name, mode, res.period_s,
-            tuple(cfg.node_ids), tuple(cfg.directions), ", ".join(str(f) for f in faults))
+            "rbfbot sim: bus=%s %s odrive_fw=%s scenario=%s mode=%s period=%g s node_ids=%s "
+            "(right, left) directions=%s watchdog=%s faults=[%s]",
+            cfg.transport, where, cfg.odrive_fw, res.config.name, mode, res.period_s,
+            tuple(cfg.node_ids), tuple(cfg.directions),
+            f"{spec.watchdog_timeout_s:g} s" if spec.watchdog_enabled else "off",
+            ", ".join(str(f) for f in faults))
         if isinstance(target, SerialTarget):
             try:
                 target.publish_path(args.pty_file)

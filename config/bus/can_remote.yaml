@@ -1,5 +1,6 @@
 # SIL over CAN: python-can-remote server (127.0.0.1 only) hosting a python-can virtual bus.
 transport: can
+odrive_fw: "0.6"          # ODrive firmware line of the drives: "0.6" or "0.5"
 node_ids: [0, 1]          # right, left
 directions: [1, -1]       # the left motor is mirrored
 lockstep: true
@@ -9,8 +10,15 @@ can:
   channel: ws://127.0.0.1:54701/
   bitrate: 1000000
   remote_server_port: 0   # rbfbot sil picks a free port and rewrites the channel
+# The emulated drives, configured the way the daemon needs a board (real drives ignore
+# this section; a bare `rbfbot sim` uses factory settings instead).
 target:
+  control_mode: torque
+  watchdog_enabled: true
   watchdog_timeout_s: 0.1
   heartbeat_period_s: 0.1
-  encoder_period_s: 0.0
+  encoder_period_s: 0.0   # one encoder estimate per control period
+  vel_limit_turns_s: 10.0
+  vel_gain_nm_per_turn_s: 0.5
+  vel_integrator_gain_nm_per_turn: 2.0
   transport_delay_s: 0.0

@@ -1,5 +1,6 @@
 # SIL over a pty serial link in the ODrive ASCII protocol (checksums on).
 transport: serial
+odrive_fw: "0.6"
 node_ids: [0, 1]          # axis numbers on the serial link: right, left
 directions: [1, -1]
 lockstep: true
@@ -8,5 +9,12 @@ serial:
   port: ""                # rbfbot sil fills in the pty the SIL target opened
   baudrate: 921600
   checksums: true
+# The emulated drives, configured the way the daemon needs (see can_remote.yaml).
 target:
+  control_mode: torque
+  watchdog_enabled: true
   watchdog_timeout_s: 0.1
+  vel_limit_turns_s: 10.0
+  vel_gain_nm_per_turn_s: 0.5
+  vel_integrator_gain_nm_per_turn: 2.0
+  require_checksums: true # stricter than the firmware: the daemon always sends them

@@ -1,5 +1,6 @@
 # Real hardware (or vcan0): two ODrives on a SocketCAN interface, node IDs 0 and 1.
 transport: can
+odrive_fw: "0.6"          # "0.5" for boards on fw-v0.5.x (ODrive v3.x)
 node_ids: [0, 1]
 directions: [1, -1]
 lockstep: false
@@ -8,3 +9,15 @@ can:
   interface: socketcan
   channel: can0
   bitrate: 1000000
+  kernel_filters: true    # the kernel passes only our two nodes' frames
+  detect_firmware: true   # log the firmware line the drives report
+# Only for the SIL target on vcan0 (real drives ignore it): as configured with odrivetool
+# for the daemon (docs/odrive.md).
+target:
+  control_mode: torque
+  watchdog_enabled: true
+  watchdog_timeout_s: 0.1
+  encoder_period_s: 0.0
+  vel_limit_turns_s: 10.0
+  vel_gain_nm_per_turn_s: 0.5
+  vel_integrator_gain_nm_per_turn: 2.0

@@ -14,12 +14,12 @@ from firmware_py.cli.daemon import add_daemon_subparsers
 from firmware_py.cli.errors import UsageError, require_module
 from firmware_py.cli.report import check_plot, run_label, scenario_table, write_overview
 from firmware_py.cli.sil import add_sil_subparser
+from firmware_py.cli.sweep import add_sweep_subparser
 from firmware_py.cli.weights import add_weights_subparser
 from firmware_py.control.registry import KINEMATIC_LAWS, TORQUE_LAWS
 from firmware_py.core.config import ConfigError, set_config_dir
 from firmware_py.core.logs import LEVELS, setup_logging
 from firmware_py.experiments.batch import add_batch_subparser
-from firmware_py.experiments.sweep import add_sweep_subparser
 from firmware_py.persistence.weights_file import WeightsError
 from hal.errors import HalError
 from sim_target.main import add_sim_subparser

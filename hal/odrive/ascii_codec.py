@@ -43,6 +43,19 @@ __all__ = [
     "REPLY_INVALID_FORMAT",
     "REPLY_INVALID_MOTOR",
     "REPLY_INVALID_PROPERTY",
+    "REPLY_NOT_IMPLEMENTED",
+    "REPLY_UNKNOWN_COMMAND",
+    "EncoderSetAbs",
+    "EraseConfig",
+    "Help",
+    "Info",
+    "PosCmd",
+    "PosLimCmd",
+    "TrajCmd",
+    "format_encoder_set",
+    "format_pos",
+    "format_pos_limits",
+    "format_traj",
     "ClearErrors",
     "Command",
     "FeedWatchdog",
@@ -88,8 +101,11 @@ MAX_LINE: Final = 256
 REPLY_INVALID_PROPERTY: Final = "invalid property"
 REPLY_INVALID_FORMAT: Final = "invalid command format"
 REPLY_INVALID_MOTOR: Final = "invalid motor"
+REPLY_UNKNOWN_COMMAND: Final = "unknown command"
+REPLY_NOT_IMPLEMENTED: Final = "not implemented"
 _ERROR_REPLIES: Final = frozenset(
-    {REPLY_INVALID_PROPERTY, REPLY_INVALID_FORMAT, REPLY_INVALID_MOTOR, "unknown command"}
+    {REPLY_INVALID_PROPERTY, REPLY_INVALID_FORMAT, REPLY_INVALID_MOTOR, REPLY_UNKNOWN_COMMAND,
+     REPLY_NOT_IMPLEMENTED}
 )
 
 _CMD_FLOAT_FMT: Final = ".6g"
@@ -358,6 +374,44 @@ class VelCmd:
 
 
 @dataclass(frozen=True, slots=True)
+class PosCmd:
+    """``p <axis> <pos> [vel_ff [torque_ff]]``: position setpoint [turns] with feed-forwards
+    [turns/s], [Nm] (position control mode); feeds the watchdog."""
+
+    axis: int
+    pos_turns: float
+    vel_ff_turns_s: float = 0.0
+    torque_ff_nm: float = 0.0
+
+
+@dataclass(frozen=True, slots=True)
+class PosLimCmd:
+    """``q <axis> <pos> [vel_lim [torque_lim]]``: position setpoint [turns] that also sets
+    the velocity limit [turns/s] and the torque limit [Nm] when given; feeds the watchdog."""
+
+    axis: int
+    pos_turns: float
+    vel_limit_turns_s: float | None = None
+    torque_limit_nm: float | None = None
+
+
+@dataclass(frozen=True, slots=True)
+class TrajCmd:
+    """``t <axis> <goal>``: trapezoidal move to ``goal`` [turns] (TRAP_TRAJ input mode)."""
+
+    axis: int
+    goal_turns: float
+
+
+@dataclass(frozen=True, slots=True)
+class EncoderSetAbs:
+    """``es <axis> <pos>``: the encoder's position estimate reads ``pos`` [turns] from now."""
+
+    axis: int
+    pos_turns: float
+
+
+@dataclass(frozen=True, slots=True)
 class FeedWatchdog:
     """``u <axis>``: feed the axis watchdog only."""
 
@@ -402,6 +456,21 @@ class Reboot:
 
 
 @dataclass(frozen=True, slots=True)
+class EraseConfig:
+    """``se``: erase the configuration (factory settings) and reboot."""
+
+
+@dataclass(frozen=True, slots=True)
+class Info:
+    """``i``: device information (one reply line each: hardware, firmware, serial number)."""
+
+
+@dataclass(frozen=True, slots=True)
+class Help:
+    """``h``: a short command reference (several reply lines)."""
+
+
+@dataclass(frozen=True, slots=True)
 class Sync:
     """``y <seq>``: OUR lockstep extension (not ODrive's): advance one control period.
 
@@ -414,6 +483,13 @@ class Sync:
 Command: TypeAlias = (
     TorqueCmd
     | VelCmd
+    | PosCmd
+    | PosLimCmd
+    | TrajCmd
+    | EncoderSetAbs
+    | EraseConfig
+    | Info
+    | Help
     | FeedWatchdog
     | FeedbackRequest
     | ReadProperty
@@ -497,6 +573,21 @@ def parse_command(line: str) -> Command:
         _nargs(toks, 2, 3)
         ff = _parse_float(toks[3]) if len(toks) == 4 else 0.0
         return VelCmd(_parse_axis(toks[1]), _parse_float(toks[2]), ff)
+    if op == "p":
+        _nargs(toks, 2, 4)
+        vals = [_parse_float(t) for t in toks[2:]] + [0.0, 0.0]
+        return PosCmd(_parse_axis(toks[1]), vals[0], vals[1], vals[2])
+    if op == "q":
+        _nargs(toks, 2, 4)
+        pos = _parse_float(toks[2])
+        lims = [_parse_float(t) for t in toks[3:]] + [None, None]
+        return PosLimCmd(_parse_axis(toks[1]), pos, lims[0], lims[1])
+    if op == "t":
+        _nargs(toks, 2)
+        return TrajCmd(_parse_axis(toks[1]), _parse_float(toks[2]))
+    if op == "es":
+        _nargs(toks, 2)
+        return EncoderSetAbs(_parse_axis(toks[1]), _parse_float(toks[2]))
     if op == "u":
         _nargs(toks, 1)
         return FeedWatchdog(_parse_axis(toks[1]))
@@ -526,6 +617,15 @@ def parse_command(line: str) -> Command:
     if op == "sr":
         _nargs(toks, 0)
         return _SR
+    if op == "se":
+        _nargs(toks, 0)
+        return EraseConfig()
+    if op == "i":
+        _nargs(toks, 0)
+        return Info()
+    if op == "h":
+        _nargs(toks, 0)
+        return Help()
     if op == "y":
         _nargs(toks, 1)
         return Sync(_parse_uint(toks[1], _U32_MAX))
@@ -558,6 +658,41 @@ def format_vel(axis: int, vel_turns_s: float, torque_ff_nm: float | None = None)
     if torque_ff_nm is not None and torque_ff_nm != 0.0:
         s += " " + _fmt_cmd_float(torque_ff_nm)  # NaN != 0.0, so NaN/inf are rejected here
     return s
+
+
+def format_pos(axis: int, pos_turns: float, vel_ff_turns_s: float | None = None,
+               torque_ff_nm: float | None = None) -> str:
+    """``p <axis> <pos_turns> [vel_ff [torque_ff]]`` (omitted feed-forwards: 0)."""
+    s = f"p {_fmt_axis(axis)} {_fmt_cmd_float(pos_turns)}"
+    if vel_ff_turns_s is not None or torque_ff_nm is not None:
+        s += " " + _fmt_cmd_float(vel_ff_turns_s or 0.0)
+    if torque_ff_nm is not None:
+        s += " " + _fmt_cmd_float(torque_ff_nm)
+    return s
+
+
+def format_pos_limits(axis: int, pos_turns: float, vel_limit_turns_s: float | None = None,
+                      torque_limit_nm: float | None = None) -> str:
+    """``q <axis> <pos_turns> [vel_lim [torque_lim]]``; a torque limit needs a velocity
+    limit before it (``LineError`` ``"format"`` otherwise)."""
+    s = f"q {_fmt_axis(axis)} {_fmt_cmd_float(pos_turns)}"
+    if vel_limit_turns_s is not None:
+        s += " " + _fmt_cmd_float(vel_limit_turns_s)
+    if torque_limit_nm is not None:
+        if vel_limit_turns_s is None:
+            raise LineError("format", "q: a torque limit needs a velocity limit before it")
+        s += " " + _fmt_cmd_float(torque_limit_nm)
+    return s
+
+
+def format_traj(axis: int, goal_turns: float) -> str:
+    """``t <axis> <goal_turns>``."""
+    return f"t {_fmt_axis(axis)} {_fmt_cmd_float(goal_turns)}"
+
+
+def format_encoder_set(axis: int, pos_turns: float) -> str:
+    """``es <axis> <pos_turns>``."""
+    return f"es {_fmt_axis(axis)} {_fmt_cmd_float(pos_turns)}"
 
 
 def format_feed_watchdog(axis: int) -> str:
@@ -618,6 +753,21 @@ def format_command(cmd: Command) -> str:
         return format_torque(cmd.axis, cmd.torque_nm)
     if isinstance(cmd, VelCmd):
         return format_vel(cmd.axis, cmd.vel_turns_s, cmd.torque_ff_nm)
+    if isinstance(cmd, PosCmd):
+        return format_pos(cmd.axis, cmd.pos_turns, cmd.vel_ff_turns_s, cmd.torque_ff_nm)
+    if isinstance(cmd, PosLimCmd):
+        return format_pos_limits(cmd.axis, cmd.pos_turns, cmd.vel_limit_turns_s,
+                                 cmd.torque_limit_nm)
+    if isinstance(cmd, TrajCmd):
+        return format_traj(cmd.axis, cmd.goal_turns)
+    if isinstance(cmd, EncoderSetAbs):
+        return format_encoder_set(cmd.axis, cmd.pos_turns)
+    if isinstance(cmd, EraseConfig):
+        return "se"
+    if isinstance(cmd, Info):
+        return "i"
+    if isinstance(cmd, Help):
+        return "h"
     if isinstance(cmd, FeedWatchdog):
         return format_feed_watchdog(cmd.axis)
     if isinstance(cmd, FeedbackRequest):
@@ -704,11 +854,14 @@ def format_property_reply(value: bool | int | float | str) -> str:
 def error_reply(err: LineError) -> str:
     """The drive's reply text for a command that failed to parse.
 
-    ``"axis"`` -> ``invalid motor``; ``"property"`` -> ``invalid property``; anything else
-    -> ``invalid command format``.
+    ``"axis"`` -> ``invalid motor``; ``"property"`` -> ``invalid property``;
+    ``"unknown_command"`` -> ``unknown command`` (as the firmware answers a line whose first
+    letter it does not know); anything else -> ``invalid command format``.
     """
     if err.reason == "axis":
         return REPLY_INVALID_MOTOR
     if err.reason == "property":
         return REPLY_INVALID_PROPERTY
+    if err.reason == "unknown_command":
+        return REPLY_UNKNOWN_COMMAND
     return REPLY_INVALID_FORMAT

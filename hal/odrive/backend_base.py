@@ -55,11 +55,11 @@ from typing import Final
 from hal.errors import BusError, DriveArmError, DriveConnectError
 from hal.interface import WheelDrives
 from hal.odrive.can_codec import (
-    ESTOP_REQUESTED,
-    WATCHDOG_TIMER_EXPIRED,
+    DEFAULT_FW,
     AxisState,
     ControlMode,
     InputMode,
+    describe_axis_error,
 )
 
 __all__ = ["DEFAULT_BUS_ERROR_LIMIT", "WHEEL_NAMES", "OdriveDrives", "describe_errors"]
@@ -77,17 +77,11 @@ _ARM_FEED_S: Final = 0.01
 _MAX_DRAIN: Final = 10_000
 #: Largest magnitude a float32 field can carry; bigger torques are treated as non-finite.
 _F32_MAX: Final = 3.4028234663852886e38
-_KNOWN_ERROR_BITS: Final = ((WATCHDOG_TIMER_EXPIRED, "WATCHDOG_TIMER_EXPIRED"),
-                            (ESTOP_REQUESTED, "ESTOP_REQUESTED"))
 
-
-def describe_errors(bits: int) -> str:
-    """``0x01000000 (WATCHDOG_TIMER_EXPIRED)``-style text for an ODrive 0.6 error word."""
-    names = [name for bit, name in _KNOWN_ERROR_BITS if bits & bit]
-    rest = bits & ~sum(bit for bit, _ in _KNOWN_ERROR_BITS) & _U32_MASK
-    if rest:
-        names.append(f"other 0x{rest:08X}")
-    return f"0x{bits:08X}" + (f" ({', '.join(names)})" if names else "")
+def describe_errors(bits: int, fw: str = DEFAULT_FW) -> str:
+    """``0x01000000 (WATCHDOG_TIMER_EXPIRED)``-style text for an axis error word of the
+    ODrive firmware line ``fw`` (0.6 by default; the 0.5 bits have other names)."""
+    return describe_axis_error(bits, fw)
 
 
 def _state_name(state: int) -> str:
@@ -99,6 +93,8 @@ def _state_name(state: int) -> str:
 
 class OdriveDrives(WheelDrives):
     """Two ODrive axes in torque control, independent of the transport.
+
+    ``fw`` (class default "0.6") is the drives' firmware line; it names error bits.
 
     Args:
         node_ids: CAN node ID (or serial axis number) of the right and the left drive.
@@ -116,6 +112,8 @@ class OdriveDrives(WheelDrives):
         nonfinite_torques: Torque values that were NaN/inf (or beyond float32) and were
             replaced by 0 Nm.
     """
+
+    fw: str = DEFAULT_FW
 
     def __init__(self, node_ids: tuple[int, int], directions: tuple[int, int], *,
                  period_s: float, lockstep: bool,
@@ -272,7 +270,8 @@ class OdriveDrives(WheelDrives):
     def _describe(self, i: int) -> str:
         st = self.state.status[i]
         return (f"{WHEEL_NAMES[i]} drive (node {self.node_ids[i]}): state "
-                f"{_state_name(st.axis_state)}, errors {describe_errors(st.axis_error)}")
+                f"{_state_name(st.axis_state)}, errors "
+                f"{describe_errors(st.axis_error, self.fw)}")
 
     def _ensure_open(self) -> None:
         if self._closed:

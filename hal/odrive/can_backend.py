@@ -14,8 +14,8 @@ Wire conventions (drive ``i`` = node ``config.node_ids[i]``; 0 right, 1 left):
   ``node << 5 | 0x01``, DLC 0, node right then left) at most every 20 ms; the SIL target
   answers each with a Heartbeat. They are never sent by the running loop.
 * arm, per node (right, then left): Set_Controller_Mode(TORQUE=1, PASSTHROUGH=1),
-  Clear_Errors(identify=0, DLC 1), Set_Axis_State(CLOSED_LOOP_CONTROL=8); then waits for a
-  heartbeat received after those frames reporting state 8.
+  Clear_Errors(identify=0; DLC 1 on 0.6, 0 on 0.5), Set_Axis_State(CLOSED_LOOP_CONTROL=8);
+  then waits for a heartbeat received after those frames reporting state 8.
 * each cycle: Set_Input_Torque to node right, then left (the watchdog feed); in lockstep then
   SYNC (ID 0x080, u32 seq LE, DLC 4). The SIL target answers SYNC by advancing one period and
   sending Get_Encoder_Estimates of both axes; :meth:`wait_feedback` waits for both.
@@ -27,11 +27,27 @@ Wire conventions (drive ``i`` = node ``config.node_ids[i]``; 0 right, 1 left):
   target does not feed its watchdog on requests at all). Real time: nothing, ever.
 * disarm: Set_Input_Torque(0) to both, then Set_Axis_State(IDLE=1) to both. estop: Estop.
 
+Firmware line: ``config.odrive_fw`` ("0.6" or "0.5") selects the codec table
+(:data:`~hal.odrive.can_codec.TABLES`): heartbeat layout, error words, Clear_Errors' payload
+(DLC 1 on 0.6, DLC 0 on 0.5). :meth:`OdriveCanDrives.detect_firmware` asks the drives
+(Get_Version answers on 0.6 only; else a 0.5 heartbeat carries trajectory_done in byte 7
+bit 7) and :meth:`connect` logs what it found when it differs from the configuration.
+
+Filters: with ``can.kernel_filters`` (default) on SocketCAN the bus is opened with
+python-can ``can_filters`` for our two node ids (``node << 5``, mask ``0x7E0``), so that
+the kernel drops every other frame before it reaches Python. Other interfaces get no
+filters from us (python-can would apply them in software, where ``recv(0)`` returns
+nothing when the first queued frame is filtered out, which would stall our non-blocking
+drain); frames of other nodes are then dropped here. Filters of the adapter itself can be
+given as ``can.options.can_filters``.
+
 Received frames that fail to decode (:class:`~hal.odrive.can_codec.FrameError`: wrong DLC,
 unknown cmd, NaN/inf floats...) count in ``stats.malformed`` (by reason in
-:attr:`OdriveCanDrives.malformed_reasons`); valid frames that are not for us (other nodes,
-extended IDs, SYNC, commands from other hosts) count in ``stats.dropped``; error frames
-count in ``stats.bus_errors``. None of them raises.
+:attr:`OdriveCanDrives.malformed_reasons`); valid ODrive messages of our nodes that we do
+not use (Get_Error answers, cyclic Get_Iq, commands from another host...) count in
+``stats.dropped`` and by message name in :attr:`OdriveCanDrives.ignored`; frames of other
+nodes, extended IDs and SYNC count in ``stats.dropped`` only; error frames count in
+``stats.bus_errors``. None of them raises.
 
 ``can.CanError`` on send or receive counts in ``stats.bus_errors``; ``send_torques`` raises
 :class:`~hal.errors.BusError` after ``bus_error_limit`` (default 5) consecutive failures.
@@ -45,11 +61,12 @@ ASC, ``.log`` candump; python-can's other formats work too) and records every fr
 from __future__ import annotations
 
 import contextlib
+import logging
 import math
 import os
 import time
 from collections import Counter
-from typing import Final
+from typing import Any, Final
 
 import can
 
@@ -58,12 +75,23 @@ from hal.errors import BusError
 from hal.odrive import can_codec as codec
 from hal.odrive.backend_base import DEFAULT_BUS_ERROR_LIMIT, OdriveDrives
 
-__all__ = ["STATUS_REQUEST_INTERVAL_S", "OdriveCanDrives"]
+__all__ = ["KERNEL_FILTER_INTERFACES", "STATUS_REQUEST_INTERVAL_S", "OdriveCanDrives",
+           "node_filters"]
+
+KERNEL_FILTER_INTERFACES: Final = frozenset({"socketcan"})
+"""python-can interfaces whose ``can_filters`` are applied by the kernel."""
+
+log = logging.getLogger(__name__)
 
 #: Pause after a failed receive before the caller retries, s (avoids a busy loop).
 _RX_ERROR_BACKOFF_S: Final = 0.001
 STATUS_REQUEST_INTERVAL_S: Final = 0.02
 """Lockstep connect/arm: least time between two rounds of RTR heartbeat requests, s."""
+
+
+def node_filters(node_ids: tuple[int, int]) -> list[dict[str, Any]]:
+    """python-can ``can_filters`` passing only standard frames of ``node_ids``."""
+    return [{"can_id": n << 5, "can_mask": 0x7E0, "extended": False} for n in node_ids]
 
 
 class OdriveCanDrives(OdriveDrives):
@@ -88,8 +116,18 @@ class OdriveCanDrives(OdriveDrives):
                          lockstep=config.lockstep, bus_error_limit=bus_error_limit)
         spec = config.can
         self.channel = channel if channel is not None else spec.channel
+        #: Firmware line of the drives ("0.6" or "0.5"), from the bus configuration.
+        self.fw: str = codec.check_fw(config.odrive_fw)
+        #: What :meth:`detect_firmware` found: "0.6", "0.5", or None (not run / no answer).
+        self.detected_fw: str | None = None
+        #: The drives' Get_Version answers (0.6), by drive index.
+        self.versions: dict[int, codec.GetVersion] = {}
         #: Malformed received frames by :class:`~hal.odrive.can_codec.FrameError` reason.
         self.malformed_reasons: Counter[str] = Counter()
+        #: Valid ODrive messages of our nodes that we do not use, by message name.
+        self.ignored: Counter[str] = Counter()
+        self._hb_byte7: list[int | None] = [None, None]
+        self._detect = bool(spec.detect_firmware)
         self._last_status_request = -math.inf
         self._sync_sent = False
         self._asked_initial_feedback = False
@@ -99,9 +137,13 @@ class OdriveCanDrives(OdriveDrives):
                 self._log = can.Logger(os.fspath(log_path))
             except (OSError, ValueError) as exc:
                 raise BusError(f"cannot open CAN log {os.fspath(log_path)!r}: {exc}") from exc
+        options = dict(spec.options)
+        if (spec.kernel_filters and spec.interface in KERNEL_FILTER_INTERFACES
+                and "can_filters" not in options):
+            options["can_filters"] = node_filters(self.node_ids)
         try:
             self.bus: can.BusABC = can.Bus(interface=spec.interface, channel=self.channel,
-                                           bitrate=spec.bitrate, **spec.options)
+                                           bitrate=spec.bitrate, **options)
         except Exception as exc:  # python-can raises interface-specific types
             if self._log is not None:
                 self._log.stop()
@@ -124,13 +166,13 @@ class OdriveCanDrives(OdriveDrives):
             self._log.on_message_received(msg)
 
     def _node_send(self, i: int, msg: codec.CanMessage) -> None:
-        self._send(codec.encode(self.node_ids[i], msg))
+        self._send(codec.encode(self.node_ids[i], msg, self.fw))
 
     def _tx_controller_mode(self, i: int, control_mode: int, input_mode: int) -> None:
         self._node_send(i, codec.SetControllerMode(int(control_mode), int(input_mode)))
 
     def _tx_clear_errors(self, i: int) -> None:
-        self._node_send(i, codec.ClearErrors(0))
+        self._node_send(i, codec.ClearErrors(0))  # DLC 1 on 0.6, DLC 0 on 0.5
 
     def _tx_state(self, i: int, state: int) -> None:
         self._node_send(i, codec.SetAxisState(int(state)))
@@ -202,23 +244,85 @@ class OdriveCanDrives(OdriveDrives):
         if msg.is_extended_id or msg.is_fd:
             stats.dropped += 1
             return
+        i = self._index_of(msg.arbitration_id >> 5) if msg.arbitration_id != codec.SYNC_ID \
+            else None
+        if i is None:  # another node's frame, or our SYNC echo: not decoded at all
+            stats.dropped += 1
+            return
+        if (msg.arbitration_id & 0x1F) == codec.Cmd.GET_VERSION and not msg.is_remote_frame \
+                and len(msg.data) == 8:
+            # Get_Version exists on 0.6 only: decode it whatever line is configured.
+            _, ver = codec.decode(msg.arbitration_id, msg.data, False, codec.FW_06)
+            assert isinstance(ver, codec.GetVersion)
+            self.versions[i] = ver
+            self.ignored["Get_Version"] += 1
+            stats.dropped += 1
+            return
         try:
-            node_id, m = codec.decode(msg.arbitration_id, msg.data, msg.is_remote_frame)
+            _, m = codec.decode(msg.arbitration_id, msg.data, msg.is_remote_frame, self.fw)
         except codec.FrameError as exc:
             stats.malformed += 1
             self.malformed_reasons[exc.reason] += 1
             return
-        i = self._index_of(node_id)
-        if i is None:
-            stats.dropped += 1
-        elif type(m) is codec.EncoderEstimates:
+        if type(m) is codec.EncoderEstimates:
             stats.received += 1
             self._on_encoder(i, m.pos_turns, m.vel_turns_s, self._now_s)
         elif type(m) is codec.Heartbeat:
             stats.received += 1
+            self._hb_byte7[i] = msg.data[7] if len(msg.data) == 8 else None
             self._on_heartbeat(i, m.axis_error, m.axis_state, self._now_s)
         else:
             stats.dropped += 1
+            name = (codec.cmd_name(m.cmd, self.fw) + " request"
+                    if isinstance(m, codec.Request)
+                    else codec.cmd_name(msg.arbitration_id & 0x1F, self.fw))
+            self.ignored[name] += 1
+
+    # ------------------------------------------------------------------ firmware line
+
+    def connect(self, timeout_s: float) -> None:
+        """Wait for both drives' heartbeats (see :class:`OdriveDrives`); then, with
+        ``can.detect_firmware``, run :meth:`detect_firmware` and log what it found."""
+        super().connect(timeout_s)
+        if self._detect:
+            self.detect_firmware()
+
+    def detect_firmware(self, timeout_s: float = 0.3) -> str | None:
+        """Ask which firmware line the drives run; returns "0.6", "0.5" or None.
+
+        Sends an RTR Get_Version (cmd 0x00) to each node and waits up to ``timeout_s`` s:
+        an answer means 0.6. Otherwise a heartbeat with byte 7 bit 7 set (0.5's
+        trajectory_done; 0.6 keeps byte 7 zero) means 0.5. None when neither is known (no
+        heartbeat yet, or an idle 0.5 drive without trajectory_done). A 0.5 drive ignores
+        the request (cmd 0 is CANopen NMT there) but counts it as a watchdog feed, so call
+        this before arming. Stores the result in :attr:`detected_fw` and logs it.
+        """
+        self._ensure_open()
+        for i in (0, 1):
+            self._send(((self.node_ids[i] << 5) | codec.Cmd.GET_VERSION, b""), remote=True)
+        self._wait_until(lambda: len(self.versions) == 2, timeout_s)
+        if self.versions:
+            found: str | None = codec.FW_06
+        elif any(b is not None and b & 0x80 for b in self._hb_byte7):
+            found = codec.FW_05
+        else:
+            found = None
+        self.detected_fw = found
+        if found is None:
+            log.info("ODrive firmware line: not detected (configured %s)", self.fw)
+        elif found != self.fw:
+            log.warning("ODrive firmware line: the drives run %s but the bus file says "
+                        "odrive_fw: %r; set odrive_fw: %r", found, self.fw, found)
+        else:
+            log.info("ODrive firmware line: %s, as configured%s", found,
+                     "".join(f"; {self._version_text(i)}" for i in sorted(self.versions)))
+        return found
+
+    def _version_text(self, i: int) -> str:
+        v = self.versions[i]
+        return (f"node {self.node_ids[i]}: hw {v.hw_version_major}.{v.hw_version_minor}."
+                f"{v.hw_version_variant} fw {v.fw_version_major}.{v.fw_version_minor}."
+                f"{v.fw_version_revision}{' (unreleased)' if v.fw_version_unreleased else ''}")
 
     def _close_transport(self) -> None:
         try:

@@ -14,9 +14,10 @@ Lines the host sends (``N`` = axis number; drive ``i`` = axis ``node_ids[i]``):
 * each cycle: ``c N <torque_Nm>`` right then left (the watchdog feed); in lockstep then
   ``y <seq>`` (our extension) immediately followed by the feedback queries ``f R``, ``f L``.
   In real-time mode :meth:`~OdriveSerialDrives.wait_feedback` sends ``f R``, ``f L`` itself.
-* status (ASCII has no heartbeats): ``r axisN.current_state``, ``r axisN.active_errors`` for
-  both axes, during connect/arm, and appended to the feedback queries every
-  ``status_poll_every`` cycles (default 50). ``f`` and ``r`` never feed the watchdog.
+* status (ASCII has no heartbeats): ``r axisN.current_state`` and ``r axisN.active_errors``
+  (``r axisN.error`` on the 0.5 line, ``config.odrive_fw``) for both axes, during
+  connect/arm, and appended to the feedback queries every ``status_poll_every`` cycles
+  (default 50). ``f`` and ``r`` never feed the watchdog.
 * disarm: ``c N 0`` for both, then ``w axisN.requested_state 1`` for both. estop: ASCII has no
   estop command, so it is ``w axisN.requested_state 1`` for both (no torque line first).
 
@@ -96,6 +97,8 @@ class OdriveSerialDrives(OdriveDrives):
         if status_poll_every < 1:
             raise ValueError(f"status_poll_every must be >= 1, got {status_poll_every!r}")
         spec = config.serial
+        self.fw = config.odrive_fw
+        self._error_property = "error" if self.fw == "0.5" else "active_errors"
         self.port = port if port is not None else spec.port
         if not self.port:
             raise BusError("no serial port configured (config.serial.port is empty)")
@@ -181,7 +184,7 @@ class OdriveSerialDrives(OdriveDrives):
             elif kind == _STATE:
                 texts.append(ascii_codec.format_read(f"axis{a}.current_state"))
             else:
-                texts.append(ascii_codec.format_read(f"axis{a}.active_errors"))
+                texts.append(ascii_codec.format_read(f"axis{a}.{self._error_property}"))
         self._slots = slots
         self._replies = []
         self._batch_deadline = time.monotonic() + self.reply_timeout_s

@@ -21,14 +21,20 @@ deadlines ``t0 + k * period_s`` and advances the core one period per deadline pa
 wake-up it sends the encoder estimates if ``encoder_period_s`` has passed (0 = every
 period) and heartbeats if ``heartbeat_period_s`` has passed. SYNC frames are ignored.
 
-Watchdog: the setpoint and state commands (Set_Input_Torque, Set_Input_Vel,
-Set_Axis_State, Set_Controller_Mode, Clear_Errors) call the axis methods, which feed the
-watchdog according to the axis' feeding rule. ``Get_*`` requests and SYNC frames never
-feed it.
+Firmware line (``core.fw``): frames are decoded and encoded with that line's table, and the
+watchdog is fed by that line's rule: on 0.5 every frame addressed to the axis (requests,
+unknown and malformed frames included, as ``can_simple.cpp`` does); on 0.6 the setpoints
+Set_Input_Pos / Set_Input_Vel / Set_Input_Torque. SYNC frames never feed it. See
+``docs/odrive.md`` for every message and its status.
+
+Bare ``rbfbot sim`` (``auto_lockstep``): real time until the first SYNC, lockstep from it on.
 
 Robustness: frames that fail to decode are counted in :attr:`CanTarget.malformed` (per
-reason in :attr:`CanTarget.malformed_reasons`) and dropped; a decoded command whose value
-the axis refuses (unknown state or mode) is counted in :attr:`CanTarget.rejected_commands`.
+reason in :attr:`CanTarget.malformed_reasons`) and dropped; unknown command ids (and
+messages the firmware acts on but the SIL does not emulate) are counted in
+:attr:`CanTarget.unknown` and get no answer, as on the firmware; a decoded command whose
+value the axis refuses (unknown state or mode) is counted in
+:attr:`CanTarget.rejected_commands`.
 Frames for other node ids, extended-ID frames, error frames and drive->host payloads on our
 IDs are ignored (counted in :attr:`CanTarget.ignored`).
 
@@ -46,6 +52,7 @@ from __future__ import annotations
 import logging
 import math
 import re
+import struct
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -53,7 +60,8 @@ from dataclasses import dataclass
 import can
 
 from hal.odrive import can_codec as codec
-from sim_target.odrive.axis import U32_MASK, AxisError, OdriveAxis
+from sim_target.odrive.axis import LINEAR_COUNT_CPR, U32_MASK, AxisError, OdriveAxis
+from sim_target.odrive.endpoints import Endpoint, endpoint_table
 from sim_target.target_core import TargetCore
 
 __all__ = [
@@ -324,7 +332,7 @@ class TargetFrontEnd:
         position and velocity while the plant keeps moving: a stuck feedback path.
         """
         i = axis_number(axis)
-        self._frozen[i] = self.core.encoders[i]
+        self._frozen[i] = self.core.reported(i)
         _fault_log.warning("fault: feedback of the %s axis frozen at t=%.4f s",
                     AXIS_NAMES[i], self.core.t_s)
 
@@ -373,7 +381,7 @@ class TargetFrontEnd:
     def feedback(self, axis: int) -> tuple[float, float]:
         """Reported ``(pos turns, vel turns/s)`` of axis index ``axis`` in the drive frame."""
         frozen = self._frozen[axis]
-        return frozen if frozen is not None else self.core.encoders[axis]
+        return frozen if frozen is not None else self.core.reported(axis)
 
     def _step(self) -> None:
         """Advance one control period, then apply the faults that became due."""
@@ -416,16 +424,39 @@ class TargetFrontEnd:
 # --------------------------------------------------------------------------- CAN
 
 
+REBOOT_GAP_S = 0.5
+"""Simulated time [s] a rebooting drive is silent (no frames sent, frames received ignored)."""
+
+_VERSION = codec.GetVersion(protocol_version=2, hw_version_major=4, hw_version_minor=4,
+                            hw_version_variant=58, fw_version_major=0, fw_version_minor=6,
+                            fw_version_revision=10, fw_version_unreleased=0)
+"""What the emulated 0.6 drive answers to Get_Version (an ODrive Pro on fw 0.6.10)."""
+_TEMPERATURE_C = 25.0
+"""FET and motor temperature [deg C] the emulated drives report."""
+
+_SETPOINTS = (codec.SetInputTorque, codec.SetInputVel, codec.SetInputPos)
+
+
 class CanTarget(TargetFrontEnd):
     """Two emulated ODrive CAN Simple nodes (``core.node_ids``) on a python-can bus.
 
-    Counters (all ints): ``frames_rx``, ``frames_tx``, ``tx_errors``, ``rx_errors``,
-    ``requests``, ``ignored``, ``malformed`` (with ``malformed_reasons`` per codec reason),
-    plus those of :class:`TargetFrontEnd`.
+    The firmware line is ``core.fw``: frames are decoded and encoded with that line's table
+    (:data:`hal.odrive.can_codec.TABLES`), and the watchdog feed rule is that line's:
+
+    * 0.5 (``can_simple.cpp`` at fw-v0.5.6): every frame addressed to the axis feeds it
+      before it is looked at, requests, unknown and malformed frames included;
+    * 0.6: the setpoint messages Set_Input_Pos, Set_Input_Vel and Set_Input_Torque.
+
+    Frames on node 63 (0.6's broadcast id) go to both axes. Unknown command ids on our
+    nodes are answered as the firmware answers them: not at all (counted in
+    ``unknown``). Counters (all ints): ``frames_rx``, ``frames_tx``, ``tx_errors``,
+    ``rx_errors``, ``requests``, ``ignored``, ``unknown``, ``malformed`` (with
+    ``malformed_reasons`` per codec reason), plus those of :class:`TargetFrontEnd`.
     """
 
     def __init__(self, core: TargetCore, bus: can.BusABC, period_s: float,
-                 lockstep: bool = True, *, clock: Callable[[], float] = time.monotonic) -> None:
+                 lockstep: bool = True, *, clock: Callable[[], float] = time.monotonic,
+                 auto_lockstep: bool = False) -> None:
         """Serve ``core``'s two nodes on ``bus``.
 
         Args:
@@ -434,23 +465,48 @@ class CanTarget(TargetFrontEnd):
             period_s: Control period [s] (one SYNC in lockstep, one deadline in real time).
             lockstep: True: time moves only on SYNC; False: on ``clock``.
             clock: Wall clock [s] for the real-time mode (tests may pass a fake one).
+            auto_lockstep: In real time, switch to lockstep for good at the first SYNC
+                (the default of a bare ``rbfbot sim``).
         """
         super().__init__(core, period_s, lockstep)
         self.bus = bus
-        self.node_ids = core.node_ids
+        self.fw = core.fw
         self._clock = clock
+        self.auto_lockstep = bool(auto_lockstep)
         spec = core.spec
         self._hb = _Every(spec.heartbeat_period_s)
         self._enc = _Every(spec.encoder_period_s)
+        self._cyclic: list[tuple[_Every, codec.Cmd]] = []
+        if self.fw == codec.FW_06:
+            for period, cmd in ((spec.error_period_s, codec.Cmd.GET_ERROR),
+                                (spec.iq_period_s, codec.Cmd.GET_IQ),
+                                (spec.temperature_period_s, codec.Cmd.GET_TEMPERATURE),
+                                (spec.bus_voltage_period_s, codec.Cmd.GET_BUS_VOLTAGE_CURRENT),
+                                (spec.torques_period_s, codec.Cmd.GET_TORQUES),
+                                (spec.powers_period_s, codec.Cmd.GET_POWERS)):
+                if period > 0.0:
+                    self._cyclic.append((_Every(period), cmd))
+        self._reboot_until = [-math.inf, -math.inf]
+        self._endpoints = endpoint_table()
         self.frames_rx = 0
         self.frames_tx = 0
         self.tx_errors = 0
         self.rx_errors = 0
         self.requests = 0
         self.ignored = 0
+        self.unknown = 0
         self.malformed = 0
         self.malformed_reasons: dict[str, int] = {}
         self.deadlines: Deadlines | None = None
+
+    @property
+    def node_ids(self) -> tuple[int, int]:
+        """Current node ids (right, left); Address / Set_Axis_Node_ID may change them."""
+        return self.core.node_ids
+
+    def rebooting(self, idx: int) -> bool:
+        """True while axis index ``idx`` is in its reboot gap."""
+        return self.core.t_s + _EPS_S < self._reboot_until[idx]
 
     # ----------------------------------------------------------------- receive
 
@@ -482,111 +538,310 @@ class CanTarget(TargetFrontEnd):
             self.ignored += 1
             return
         arb = msg.arbitration_id
-        if arb != codec.SYNC_ID:
-            if not 0 <= arb <= 0x7FF:
-                self._malformed("unknown_id")
+        if arb == codec.SYNC_ID:
+            try:
+                _, m = codec.decode(arb, bytes(msg.data), bool(msg.is_remote_frame), self.fw)
+            except codec.FrameError as exc:
+                self._malformed(exc.reason)
                 return
-            idx = self.core.axis_index(arb >> 5)
-            if idx is None:
-                self.ignored += 1  # another node's frame
-                return
-        else:
-            idx = None
-        try:
-            _, m = codec.decode(arb, bytes(msg.data), bool(msg.is_remote_frame))
-        except codec.FrameError as exc:
-            self._malformed(exc.reason)
-            return
-        if isinstance(m, codec.Sync):
+            assert isinstance(m, codec.Sync)
             self.on_sync(m.seq)
             return
-        assert idx is not None
-        self._dispatch(idx, m)
+        if not 0 <= arb <= 0x7FF:
+            self._malformed("unknown_id")
+            return
+        node = arb >> 5
+        idx = self.core.axis_index(node)
+        if idx is not None:
+            targets = [idx]
+        elif node == codec.UNADDRESSED_NODE_ID and self.fw == codec.FW_06:
+            targets = [0, 1]
+        else:
+            self.ignored += 1  # another node's frame
+            return
+        targets = [i for i in targets if not self.rebooting(i)]
+        if not targets:
+            self.ignored += 1
+            return
+        if self.fw == codec.FW_05:  # 0.5: any frame addressed to the axis feeds it
+            for i in targets:
+                self.core.command(i, self._guard("feed", lambda ax, now: ax.feed_watchdog(now)))
+        try:
+            _, m = codec.decode(arb, bytes(msg.data), bool(msg.is_remote_frame), self.fw)
+        except codec.FrameError as exc:
+            if exc.reason == "unknown_id":
+                self.unknown += 1  # the firmware does not answer unknown commands
+                return
+            self._malformed(exc.reason)
+            return
+        for i in targets:
+            self._dispatch(i, m)
 
     def _malformed(self, reason: str) -> None:
         self.malformed += 1
         self.malformed_reasons[reason] = self.malformed_reasons.get(reason, 0) + 1
 
+    def _cmd(self, idx: int, what: str, fn: Callable[[OdriveAxis, float], object]) -> None:
+        self.core.command(idx, self._guard(what, fn))
+
     def _dispatch(self, idx: int, m: codec.CanMessage | codec.Request) -> None:
-        core = self.core
-        if isinstance(m, codec.Request):
+        c = codec
+        if isinstance(m, c.Request):
             self._answer(idx, m.cmd)
-        elif isinstance(m, codec.SetInputTorque):
+        elif isinstance(m, c.SetInputTorque):
             t = m.torque_nm
-            core.command(idx, self._guard(
-                "Set_Input_Torque", lambda ax, now: ax.set_input_torque(t, now)))
-        elif isinstance(m, codec.SetInputVel):
+            self._cmd(idx, "Set_Input_Torque", lambda ax, now: ax.set_input_torque(t, now))
+        elif isinstance(m, c.SetInputVel):
             v, ff = m.vel_turns_s, m.torque_ff_nm
-            core.command(idx, self._guard(
-                "Set_Input_Vel", lambda ax, now: ax.set_input_vel(v, ff, now)))
-        elif isinstance(m, codec.SetAxisState):
-            s = m.requested_state
-            core.command(idx, self._guard(
-                "Set_Axis_State", lambda ax, now: ax.request_state(s, now)))
-        elif isinstance(m, codec.SetControllerMode):
+            self._cmd(idx, "Set_Input_Vel", lambda ax, now: ax.set_input_vel(v, ff, now))
+        elif isinstance(m, c.SetInputPos):
+            p, vff, tff = m.pos_turns, m.vel_ff_turns_s, m.torque_ff_nm
+            self._cmd(idx, "Set_Input_Pos", lambda ax, now: ax.set_input_pos(p, vff, tff, now))
+        elif isinstance(m, c.SetAxisState):
+            st = m.requested_state
+            self._cmd(idx, "Set_Axis_State", lambda ax, now: ax.request_state(st, now))
+        elif isinstance(m, c.SetControllerMode):
             cm, im = m.control_mode, m.input_mode
-            core.command(idx, self._guard(
-                "Set_Controller_Mode", lambda ax, now: ax.set_controller_mode(cm, im, now)))
-        elif isinstance(m, codec.ClearErrors):
-            core.command(idx, self._guard("Clear_Errors", lambda ax, now: ax.clear_errors(now)))
-        elif isinstance(m, codec.Estop):
-            core.command(idx, self._guard("Estop", lambda ax, now: ax.estop(now)))
+            self._cmd(idx, "Set_Controller_Mode",
+                      lambda ax, now: ax.set_controller_mode(cm, im, now))
+        elif isinstance(m, c.SetLimits):
+            vl, cl = m.vel_limit_turns_s, m.current_limit_a
+            self._cmd(idx, "Set_Limits", lambda ax, now: ax.set_limits(vl, cl, now))
+        elif isinstance(m, c.SetTrajVelLimit):
+            tv = m.vel_limit_turns_s
+            self._cmd(idx, "Set_Traj_Vel_Limit", lambda ax, now: ax.set_traj_vel_limit(tv, now))
+        elif isinstance(m, c.SetTrajAccelLimits):
+            a, d = m.accel_limit_turns_s2, m.decel_limit_turns_s2
+            self._cmd(idx, "Set_Traj_Accel_Limits",
+                      lambda ax, now: ax.set_traj_accel_limits(a, d, now))
+        elif isinstance(m, c.SetTrajInertia):
+            j = m.inertia_nm_per_turn_s2
+            self._cmd(idx, "Set_Traj_Inertia", lambda ax, now: ax.set_traj_inertia(j, now))
+        elif isinstance(m, c.SetPosGain):
+            g = m.pos_gain
+            self._cmd(idx, "Set_Pos_Gain", lambda ax, now: ax.set_pos_gain(g, now))
+        elif isinstance(m, c.SetVelGains):
+            vg, vi = m.vel_gain, m.vel_integrator_gain
+            self._cmd(idx, "Set_Vel_Gains", lambda ax, now: ax.set_vel_gains(vg, vi, now))
+        elif isinstance(m, c.SetAbsolutePosition):
+            ap = m.pos_turns
+            self._cmd(idx, "Set_Absolute_Position",
+                      lambda ax, now: ax.set_absolute_position(ap, now))
+        elif isinstance(m, c.SetLinearCount):
+            turns = m.count / LINEAR_COUNT_CPR
+            self._cmd(idx, "Set_Linear_Count",
+                      lambda ax, now: ax.set_absolute_position(turns, now))
+        elif isinstance(m, c.ClearErrors):
+            # 0.5 clears the whole board (odrv.clear_errors()); 0.6 the addressed drive.
+            for i in ((0, 1) if self.fw == c.FW_05 else (idx,)):
+                self._cmd(i, "Clear_Errors", lambda ax, now: ax.clear_errors(now))
+        elif isinstance(m, c.Estop):
+            self._cmd(idx, "Estop", lambda ax, now: ax.estop(now))
+        elif isinstance(m, c.Reboot):
+            self._reboot(idx, m.action)
+        elif isinstance(m, c.Address):
+            if m.serial_number == self.core.serial_numbers[idx]:
+                self._set_node_id(idx, m.node_id)
+        elif isinstance(m, c.SetAxisNodeId):
+            self._set_node_id(idx, m.node_id)
+        elif isinstance(m, c.Opaque) and m.cmd == c.Cmd.RX_SDO and self.fw == c.FW_06:
+            self._sdo(idx, m.data)
+        elif isinstance(m, c.SetAxisStartupConfig | c.StartAnticogging | c.EnterDfu
+                        | c.Opaque):
+            # Accepted by the firmware but not emulated (startup config is a no-op there
+            # too): answered as the firmware answers an unknown request, not at all.
+            self.unknown += 1
         else:
             # A drive->host payload (Heartbeat, encoder estimates ...) on one of our IDs:
             # our own echo or a second drive with the same node id. Not a command.
             self.ignored += 1
 
-    def _answer(self, idx: int, cmd: codec.Cmd) -> None:
-        """Answer a Get_* request for axis index ``idx`` on the same arbitration ID."""
-        self.requests += 1
+    def _sdo(self, idx: int, data: bytes) -> None:
+        """0.6 RxSdo: read (answered with TxSdo) or write one endpoint of
+        :func:`~sim_target.odrive.endpoints.endpoint_table`. Unknown ids, short frames and
+        other opcodes get no answer (counted in ``unknown``)."""
+        if len(data) < 4:
+            self.unknown += 1
+            return
+        opcode, eid, _ = struct.unpack_from("<BHB", data)
+        ep = self._endpoints.get(eid)
+        if ep is None or opcode not in (0, 1):
+            self.unknown += 1
+            return
+        local = ep.path.removeprefix("axis0.")
+        if ep.type == "function":
+            if opcode != 1 or len(data) < 4 + ep.in_struct.size:
+                self.rejected_commands += 1
+                return
+            self._call(idx, ep, data)
+            return
+        if opcode == 0:
+            self.requests += 1
+            value: float | int | bool
+            if local == "vbus_voltage":
+                value = self.core.bus_voltage_v
+            elif local == "ibus":
+                value = self.core.bus_current_a(idx)
+            else:
+                text = self.core.axes[idx].read_property_exact(local)
+                value = (text == "1" if ep.type == "bool"
+                         else float(text) if ep.type == "float" else int(text))
+            payload = struct.pack("<BHB", 0, eid, 0) + ep.struct.pack(value)
+            self._send(self.node_ids[idx], codec.Opaque(codec.Cmd.TX_SDO, payload.ljust(8, b"\0")))
+            return
+        if not ep.writable or len(data) < 4 + ep.struct.size:
+            self.rejected_commands += 1
+            return
+        (raw,) = ep.struct.unpack_from(data, 4)
+        text = ("1" if raw else "0") if ep.type == "bool" else repr(raw)
+        self._cmd(idx, f"RxSdo write {ep.path}",
+                  lambda ax, now: ax.write_property(local, text, now))
+
+    def _call(self, idx: int, ep: Endpoint, data: bytes) -> None:
+        """Run a function endpoint (see :data:`~sim_target.odrive.endpoints.FUNCTIONS`)."""
+        name = ep.path
+        if name == "clear_errors":
+            self._cmd(idx, "clear_errors()", lambda ax, now: ax.clear_errors(now))
+        elif name == "save_configuration":
+            self._cmd(idx, "save_configuration()", lambda ax, now: ax.save_configuration())
+        elif name == "reboot":
+            self._reboot(idx, 0)
+        if ep.outputs:
+            self.requests += 1
+            outputs = (0.0,) if name == "get_adc_voltage" else ()
+            payload = struct.pack("<BHB", 0, ep.id, 0) + ep.out_struct.pack(*outputs)
+            self._send(self.node_ids[idx],
+                       codec.Opaque(codec.Cmd.TX_SDO, payload.ljust(8, b"\0")))
+
+    def _set_node_id(self, idx: int, node_id: int) -> None:
+        if not 0 <= node_id < codec.UNADDRESSED_NODE_ID:
+            self.rejected_commands += 1
+            return
+        ids = list(self.core.node_ids)
+        ids[idx] = node_id
+        self.core.node_ids = (ids[0], ids[1])
+        log.info("%s axis now has node id %d", AXIS_NAMES[idx], node_id)
+
+    def _reboot(self, idx: int, action: int) -> None:
+        """0.5 reboots the board (both axes; no action byte), 0.6 the addressed drive."""
+        if action not in (0, 1, 2):
+            self.rejected_commands += 1
+            return
+        for i in ((0, 1) if self.fw == codec.FW_05 else (idx,)):
+            self.core.axes[i].reboot(action, self.core.t_s)
+            self._reboot_until[i] = self.core.t_s + REBOOT_GAP_S
+        log.info("reboot (action %d) of %s at t=%.4f s", action,
+                 "the board" if self.fw == codec.FW_05 else f"the {AXIS_NAMES[idx]} drive",
+                 self.core.t_s)
+
+    def _heartbeat(self, idx: int) -> codec.Heartbeat:
+        err, state, result, done = self.core.axes[idx].heartbeat()
+        if self.fw == codec.FW_05:
+            return codec.Heartbeat(err, state, 0, done)
+        return codec.Heartbeat(err, state, result, done)
+
+    def _reply(self, idx: int, cmd: int) -> codec.CanMessage | None:
+        """The message axis ``idx`` answers to a request for ``cmd`` (None: no answer)."""
         ax = self.core.axes[idx]
-        reply: codec.CanMessage
-        if cmd == codec.Cmd.HEARTBEAT:  # the host asks while lockstep time stands still
-            if not self._heartbeats_on[idx]:
-                return
-            reply = codec.Heartbeat(*ax.heartbeat())
-        elif cmd == codec.Cmd.GET_ENCODER_ESTIMATES:
-            if not self._feedback_on[idx]:
-                return
-            reply = codec.EncoderEstimates(*self.feedback(idx))
-        elif cmd == codec.Cmd.GET_ERROR:
-            reply = codec.GetError(ax.errors, ax.disarm_reason)
-        elif cmd == codec.Cmd.GET_IQ:
-            iq = ax.iq_setpoint_a
-            reply = codec.Iq(iq, iq)
-        elif cmd == codec.Cmd.GET_BUS_VOLTAGE_CURRENT:
-            reply = codec.BusVoltageCurrent(self.core.bus_voltage_v, self.core.bus_current_a(idx))
-        else:  # GET_TORQUES: the only other requestable command
-            reply = codec.Torques(ax.torque_setpoint_nm, ax.torque_output_nm)
-        self._send(self.node_ids[idx], reply)
+        C = codec.Cmd
+        if cmd == C.HEARTBEAT:
+            return self._heartbeat(idx) if self._heartbeats_on[idx] else None
+        if cmd == C.GET_ENCODER_ESTIMATES:
+            return codec.EncoderEstimates(*self.feedback(idx)) if self._feedback_on[idx] \
+                else None
+        if cmd == C.GET_IQ:
+            return codec.Iq(ax.iq_setpoint_a, ax.iq_setpoint_a)
+        if cmd == C.GET_BUS_VOLTAGE_CURRENT:
+            return codec.BusVoltageCurrent(self.core.bus_voltage_v, self.core.bus_current_a(idx))
+        if self.fw == codec.FW_06:
+            if cmd == C.GET_VERSION:
+                return _VERSION
+            if cmd == C.GET_ERROR:
+                return codec.GetError(ax.errors, ax.disarm_reason)
+            if cmd == C.ADDRESS:
+                return codec.Address(self.node_ids[idx], self.core.serial_numbers[idx])
+            if cmd == C.GET_TEMPERATURE:
+                return codec.Temperature(_TEMPERATURE_C, _TEMPERATURE_C)
+            if cmd == C.GET_TORQUES:
+                return codec.Torques(ax.torque_setpoint_nm, ax.torque_output_nm)
+            if cmd == C.GET_POWERS:
+                p = self.core.bus_current_a(idx) * self.core.bus_voltage_v
+                return codec.Powers(p, p)
+            return None
+        if cmd == C.GET_MOTOR_ERROR:
+            return codec.MotorError(0)
+        if cmd == C.GET_ENCODER_ERROR:
+            return codec.EncoderError(0)
+        if cmd == C.GET_SENSORLESS_ERROR:
+            return codec.SensorlessError(0)
+        if cmd == C.GET_CONTROLLER_ERROR:
+            return codec.ControllerError(0)
+        if cmd == C.GET_ENCODER_COUNT:
+            pos = self.feedback(idx)[0]
+            shadow = max(-(1 << 31), min((1 << 31) - 1, round(pos * LINEAR_COUNT_CPR)))
+            return codec.EncoderCount(shadow, shadow % LINEAR_COUNT_CPR)
+        if cmd == C.GET_SENSORLESS_ESTIMATES:
+            return codec.SensorlessEstimates(*self.feedback(idx))
+        if cmd == C.GET_ADC_VOLTAGE:
+            return codec.AdcVoltage(0.0)
+        return None
+
+    def _answer(self, idx: int, cmd: int) -> None:
+        """Answer a request for axis index ``idx`` on the same arbitration ID."""
+        self.requests += 1
+        reply = self._reply(idx, cmd)
+        if reply is not None:
+            self._send(self.node_ids[idx], reply)
 
     # ----------------------------------------------------------------- time
 
     def on_sync(self, seq: int) -> None:
-        """Handle SYNC ``seq``: in lockstep advance one period and send the cyclic frames."""
+        """Handle SYNC ``seq``: in lockstep advance one period and send the cyclic frames.
+
+        In real time with ``auto_lockstep`` the first SYNC switches to lockstep for good;
+        the cyclic schedules restart then, so that from that SYNC on the frames are those
+        of an explicit lockstep run.
+        """
         if not self.lockstep:
-            self.ignored_syncs += 1
-            return
+            if not self.auto_lockstep:
+                self.ignored_syncs += 1
+                return
+            self.lockstep = True
+            self.auto_lockstep = False
+            # From here on exactly as an explicit lockstep run: the cyclic schedules restart
+            # (heartbeats with this first SYNC).
+            self._hb = _Every(self._hb.period_s)
+            self._enc = _Every(self._enc.period_s)
+            self._cyclic = [(_Every(e.period_s), cmd) for e, cmd in self._cyclic]
+            log.info("rbfbot sim: SYNC received at t=%.4f s: lockstep from now on",
+                     self.core.t_s)
         self._count_sync(seq)
         self._step()
         self._emit(encoders=True)
 
     def _emit(self, encoders: bool) -> None:
-        """Send encoder estimates (if ``encoders`` or due) and heartbeats (if due)."""
+        """Send encoder estimates (if ``encoders`` or due), heartbeats and the other cyclic
+        messages (if due); nothing for a drive in its reboot gap."""
         t = self.core.t_s
+        live = [i for i in (0, 1) if not self.rebooting(i)]
         if encoders or self._enc.due(t):
-            for i, node in enumerate(self.node_ids):
+            for i in live:
                 if self._feedback_on[i]:
-                    self._send(node, codec.EncoderEstimates(*self.feedback(i)))
+                    self._send(self.node_ids[i], codec.EncoderEstimates(*self.feedback(i)))
         if self._hb.period_s > 0.0 and self._hb.due(t):
-            for i, node in enumerate(self.node_ids):
+            for i in live:
                 if self._heartbeats_on[i]:
-                    err, state, result, done = self.core.axes[i].heartbeat()
-                    self._send(node, codec.Heartbeat(err, state, result, done))
+                    self._send(self.node_ids[i], self._heartbeat(i))
+        for every, cmd in self._cyclic:
+            if every.due(t):
+                for i in live:
+                    reply = self._reply(i, cmd)
+                    if reply is not None:
+                        self._send(self.node_ids[i], reply)
 
     def _send(self, node_id: int, message: codec.CanMessage) -> None:
         try:
-            arb, data = codec.encode(node_id, message)
+            arb, data = codec.encode(node_id, message, self.fw)
         except codec.FrameError as exc:
             self.tx_errors += 1
             log.warning("cannot encode %r: %s", message, exc)
@@ -612,14 +867,15 @@ class CanTarget(TargetFrontEnd):
         """
         if max_seconds is not None:
             self.max_seconds = max_seconds
-        if self.lockstep:
-            while not self._stop:
+        dl: Deadlines | None = None
+        while not self._stop:
+            if self.lockstep:
                 if self._time_up():
                     return STOP_MAX_SECONDS
                 self.poll(POLL_S)
-            return STOP_REQUESTED
-        self.deadlines = dl = Deadlines(self.period_s, self._clock)
-        while not self._stop:
+                continue
+            if dl is None:
+                self.deadlines = dl = Deadlines(self.period_s, self._clock)
             if self._step_due(dl):
                 self._emit(encoders=False)
             if self._time_up():
@@ -627,7 +883,8 @@ class CanTarget(TargetFrontEnd):
             # Handle everything already queued, then sleep in recv until the deadline.
             if not self.poll(min(dl.timeout(), POLL_S)):
                 continue
-            while not self._stop and dl.timeout() > 0.0 and self.poll(0.0):
+            while (not self._stop and not self.lockstep and dl.timeout() > 0.0
+                   and self.poll(0.0)):
                 pass
         return STOP_REQUESTED
 
@@ -636,7 +893,8 @@ class CanTarget(TargetFrontEnd):
         return {
             "t_s": round(self.core.t_s, 6), "syncs": self.syncs, "sync_gaps": self.sync_gaps,
             "frames_rx": self.frames_rx, "frames_tx": self.frames_tx,
-            "requests": self.requests, "ignored": self.ignored, "malformed": self.malformed,
+            "requests": self.requests, "ignored": self.ignored, "unknown": self.unknown,
+            "malformed": self.malformed, "odrive_fw": self.fw,
             "rejected_commands": self.rejected_commands, "tx_errors": self.tx_errors,
             "rx_errors": self.rx_errors, "ignored_syncs": self.ignored_syncs,
             "skipped_periods": self.deadlines.skipped if self.deadlines else 0,

@@ -11,6 +11,12 @@ number is the right and which the left wheel drive):
   torque input [Nm]; feeds the watchdog. No reply.
 * ``v <axis> <vel> [ff]``: switch to VELOCITY control (if it is not), set the velocity
   [turns/s] and torque feed-forward [Nm] inputs; feeds the watchdog. No reply.
+* ``p <axis> <pos> [vel_ff [torque_ff]]``: switch to POSITION control and set the position
+  [turns] and feed-forward inputs; ``q <axis> <pos> [vel_lim [torque_lim]]``: the same, also
+  setting ``vel_limit`` [turns/s] and ``torque_lim`` [Nm] when given; ``t <axis> <goal>``:
+  POSITION control with TRAP_TRAJ input, move to ``goal`` [turns]. All feed the watchdog.
+  No reply.
+* ``es <axis> <pos>``: the position estimate reads ``pos`` [turns] from now. No reply.
 * ``u <axis>``: feed the watchdog. No reply.
 * ``f <axis>``: reply ``<pos_turns> <vel_turns_s>`` (drive frame, 6 decimals).
 * ``r <property>``: reply with the value. ``axisN.<path>`` is an axis property (see
@@ -20,15 +26,19 @@ number is the right and which the left wheel drive):
 * ``w <property> <value>``: write, no reply on success; ``invalid property`` for an unknown
   or read-only property, ``invalid command format`` for a refused value, ``invalid motor``
   for a bad axis. Writes never feed the watchdog.
-* ``sc``: clear the errors of both axes. ``ss``: accepted, nothing to save. ``sr``: "soft
-  reboot": both axes go IDLE and their errors are cleared (configuration, plant and time
-  are kept). No replies.
+* ``i``: three lines (hardware version, firmware version, serial number); ``h``: a short
+  command reference. ``se``: erase the configuration (factory settings) and reboot.
+* ``sc``: clear the errors of both axes. ``ss``: the current configuration (and control /
+  input modes) becomes the power-up one. ``sr``: reboot: both axes come back as after
+  power-up (IDLE, no errors, the saved configuration; plant and time are kept). No replies.
 * ``y <seq>``: our lockstep extension: advance exactly one control period (then apply
   due faults). No reply. Ignored (counted) in real-time mode.
 * A line that fails to parse gets the codec's error reply (``invalid motor`` for an axis
-  other than 0/1, else ``invalid command format``). Lines with a wrong checksum, garbage
+  other than 0/1, ``unknown command`` for an unknown command letter, else ``invalid
+  command format``). Lines with a wrong checksum, garbage
   bytes or more than 256 characters are dropped silently (counted in :attr:`malformed`);
-  with ``checksums=True`` lines without a checksum are dropped too.
+  with ``checksums=True`` (``require_checksums`` of the bus file's ``target`` section;
+  the firmware never requires one) lines without a checksum are dropped too.
 
 Every reply carries a checksum exactly when its request did. Lines are handled strictly in
 arrival order, so in lockstep ``c 0 ..``, ``c 1 ..``, ``y k``, ``f 0``, ``f 1`` yields two
@@ -70,7 +80,7 @@ from sim_target.frontends.can_target import (
     Deadlines,
     TargetFrontEnd,
 )
-from sim_target.odrive.axis import AxisState, ControlMode, OdriveAxis
+from sim_target.odrive.axis import ControlMode, InputMode, OdriveAxis
 from sim_target.target_core import TargetCore
 
 __all__ = [
@@ -100,7 +110,8 @@ class SerialTarget(TargetFrontEnd):
 
     def __init__(self, core: TargetCore, fd_or_port: int | str | None, period_s: float,
                  lockstep: bool = True, checksums: bool = False, *,
-                 clock: Callable[[], float] = time.monotonic) -> None:
+                 clock: Callable[[], float] = time.monotonic,
+                 auto_lockstep: bool = False) -> None:
         """Open the link.
 
         Args:
@@ -113,8 +124,10 @@ class SerialTarget(TargetFrontEnd):
             checksums: Require a checksum on every incoming line (lines without one are
                 dropped). Replies carry one whenever the request did, either way.
             clock: Wall clock [s] for the real-time mode.
+            auto_lockstep: In real time, switch to lockstep for good at the first ``y``.
         """
         super().__init__(core, period_s, lockstep)
+        self.auto_lockstep = bool(auto_lockstep)
         self.checksums = bool(checksums)
         self._clock = clock
         self.slave_path: str | None = None
@@ -239,6 +252,10 @@ class SerialTarget(TargetFrontEnd):
         cmd = line.value
         core = self.core
         if isinstance(cmd, ascii_codec.Sync):
+            if not self.lockstep and self.auto_lockstep:
+                self.lockstep, self.auto_lockstep = True, False
+                log.info("rbfbot sim: 'y' received at t=%.4f s: lockstep from now on",
+                         core.t_s)
             if self.lockstep:
                 self._count_sync(cmd.seq)
                 self._step()
@@ -251,7 +268,9 @@ class SerialTarget(TargetFrontEnd):
             elif self.feedback_enabled(idx):
                 self._reply(ascii_codec.format_feedback_reply(*self.feedback(idx)), cs)
         elif isinstance(cmd, ascii_codec.TorqueCmd | ascii_codec.VelCmd
-                        | ascii_codec.FeedWatchdog):
+                        | ascii_codec.FeedWatchdog | ascii_codec.PosCmd
+                        | ascii_codec.PosLimCmd | ascii_codec.TrajCmd
+                        | ascii_codec.EncoderSetAbs):
             idx = core.axis_index(cmd.axis)
             if idx is None:
                 self._reply(ascii_codec.REPLY_INVALID_MOTOR, cs)
@@ -266,10 +285,28 @@ class SerialTarget(TargetFrontEnd):
         elif isinstance(cmd, ascii_codec.ClearErrors):
             for i in range(2):
                 core.command(i, self._guard("sc", lambda ax, now: ax.clear_errors(now)))
+        elif isinstance(cmd, ascii_codec.EraseConfig):
+            for i in range(2):
+                core.command(i, self._guard("se", lambda ax, now: ax.reboot(2, now)))
+        elif isinstance(cmd, ascii_codec.Info):
+            for text in self._info():
+                self._reply(text, cs)
+        elif isinstance(cmd, ascii_codec.Help):
+            for text in _HELP:
+                self._reply(text, cs)
         elif isinstance(cmd, ascii_codec.Reboot):
             for i in range(2):
-                core.command(i, self._guard("sr", _soft_reboot))
-        # SaveConfig: nothing to save, no reply.
+                core.command(i, self._guard("sr", lambda ax, now: ax.reboot(0, now)))
+        elif isinstance(cmd, ascii_codec.SaveConfig):
+            for i in range(2):
+                core.command(i, self._guard("ss", lambda ax, now: ax.save_configuration()))
+
+    def _info(self) -> tuple[str, ...]:
+        """The ``i`` reply lines: hardware, firmware, serial number (of the first drive)."""
+        fw = "0.5.6" if self.core.fw == "0.5" else "0.6.10"
+        hw = "3.6-56V" if self.core.fw == "0.5" else "4.4-58V"
+        return (f"Hardware version: {hw}", f"Firmware version: {fw}",
+                f"Serial number: {self.core.serial_numbers[0]:012X}")
 
     def _resolve(self, name: str) -> tuple[int | None, str] | str:
         """``axisN.path`` -> (axis index or None for top level, path), or an error reply."""
@@ -342,6 +379,8 @@ class SerialTarget(TargetFrontEnd):
         dl = None if self.lockstep else Deadlines(self.period_s, self._clock)
         self.deadlines = dl
         while not self._stop:
+            if self.lockstep:
+                dl = None
             if dl is not None:
                 self._step_due(dl)
             if self._time_up():
@@ -389,9 +428,48 @@ class SerialTarget(TargetFrontEnd):
                 pass
 
 
+_HELP = (
+    "rbfbot SIL target: ODrive ASCII protocol",
+    "p axis pos [vel_ff [torque_ff]] | q axis pos [vel_lim [torque_lim]] | t axis goal",
+    "v axis vel [torque_ff] | c axis torque | u axis | f axis | es axis pos",
+    "r property | w property value | sc | ss | se | sr | i | h",
+)
+"""The ``h`` reply lines (our own short reference)."""
+
+
 def _setpoint_fn(cmd: ascii_codec.TorqueCmd | ascii_codec.VelCmd | ascii_codec.FeedWatchdog
-                 ) -> Callable[[OdriveAxis, float], object]:
-    """The axis action of ``c`` / ``v`` / ``u`` (``c``/``v`` also select the control mode)."""
+                 | ascii_codec.PosCmd | ascii_codec.PosLimCmd | ascii_codec.TrajCmd
+                 | ascii_codec.EncoderSetAbs) -> Callable[[OdriveAxis, float], object]:
+    """The axis action of ``c`` / ``v`` / ``p`` / ``q`` / ``t`` / ``u`` / ``es`` (the
+    setpoint commands also select the control mode they need, as the firmware does)."""
+    if isinstance(cmd, ascii_codec.PosCmd | ascii_codec.PosLimCmd):
+        pos = cmd.pos_turns
+        vff, tff = ((cmd.vel_ff_turns_s, cmd.torque_ff_nm) if isinstance(cmd, ascii_codec.PosCmd)
+                    else (0.0, 0.0))
+        lims = ((cmd.vel_limit_turns_s, cmd.torque_limit_nm)
+                if isinstance(cmd, ascii_codec.PosLimCmd) else (None, None))
+
+        def pos_fn(ax: OdriveAxis, now: float) -> object:
+            if lims[0] is not None:
+                ax.write_property("controller.config.vel_limit", repr(lims[0]), now)
+            if lims[1] is not None:
+                ax.write_property("motor.config.torque_lim", repr(lims[1]), now)
+            if ax.control_mode != ControlMode.POSITION:
+                ax.set_controller_mode(ControlMode.POSITION, ax.input_mode, now)
+            return ax.set_input_pos(pos, vff, tff, now)
+
+        return pos_fn
+    if isinstance(cmd, ascii_codec.TrajCmd):
+        goal = cmd.goal_turns
+
+        def traj_fn(ax: OdriveAxis, now: float) -> object:
+            ax.set_controller_mode(ControlMode.POSITION, InputMode.TRAP_TRAJ, now)
+            return ax.set_input_pos(goal, 0.0, 0.0, now)
+
+        return traj_fn
+    if isinstance(cmd, ascii_codec.EncoderSetAbs):
+        target = cmd.pos_turns
+        return lambda ax, now: ax.set_absolute_position(target, now)
     if isinstance(cmd, ascii_codec.TorqueCmd):
         torque = cmd.torque_nm
 
@@ -412,9 +490,4 @@ def _setpoint_fn(cmd: ascii_codec.TorqueCmd | ascii_codec.VelCmd | ascii_codec.F
         return vel_fn
     return lambda ax, now: ax.feed_watchdog(now)
 
-
-def _soft_reboot(ax: OdriveAxis, now: float) -> None:
-    """``sr``: disarm to IDLE and clear the errors."""
-    ax.request_state(AxisState.IDLE, now)
-    ax.clear_errors(now)
 

@@ -8,21 +8,32 @@ step with the measured motor velocity and applies the returned torque.
 
 Units follow ODrive: velocities in turns/s, torques in Nm, times in s, currents in A.
 
-What is emulated (facts from ``/work/shared/odrive/PROTOCOL.md``):
+What is emulated (facts from ``/work/shared/odrive/PROTOCOL.md``, ODrive's ``can_simple.cpp``
+at fw-v0.5.6 and the 0.6 documentation):
 
 * Axis states IDLE (1) and CLOSED_LOOP_CONTROL (8). Calibration-type requests
   (STARTUP_SEQUENCE, FULL_CALIBRATION_SEQUENCE, MOTOR_CALIBRATION, ENCODER_INDEX_SEARCH,
-  ENCODER_OFFSET_CALIBRATION, HOMING) complete *instantly*: the axis ends in IDLE with
-  ``procedure_result`` SUCCESS (0). There is no real calibration to perform in the SIL.
-* Control modes TORQUE (1) and VELOCITY (2). VOLTAGE (0) and POSITION (3) are accepted, as a
-  real drive accepts them, but are not emulated: in closed loop they produce zero torque.
-  The power-on control mode is POSITION / PASSTHROUGH as on a factory-fresh ODrive, so a host
-  that forgets Set_Controller_Mode gets zero torque instead of silently working.
-* Input modes INACTIVE (hold setpoints), PASSTHROUGH, VEL_RAMP and TORQUE_RAMP. The position
-  input modes POS_FILTER and TRAP_TRAJ are accepted and behave like INACTIVE.
-* Latched errors with the 0.6 bit layout; any latched error disarms the axis to IDLE and
-  refuses re-arming until the errors are cleared. Clearing does not re-arm.
-* The watchdog (see :class:`AxisConfig` for which commands feed it).
+  ENCODER_OFFSET_CALIBRATION, HOMING ...) put the axis in that state with
+  ``procedure_result`` BUSY for ``calibration_time_s`` (0.2 s by default), then IDLE with
+  SUCCESS: a client waiting for the state sees it. There is no real calibration.
+* Control modes: TORQUE (1), VELOCITY (2), POSITION (3) as ODrive's cascade (position P ->
+  velocity PI -> torque, ``pos_gain``, ``vel_gain``, ``vel_integrator_gain``, the velocity
+  demand clamped to ``vel_limit``, the integrator decaying by 1 % per update while the
+  torque saturates). VOLTAGE (0) is accepted and gives zero torque. The power-up modes are
+  the configuration's (``initial_control_mode`` / ``initial_input_mode``; a factory ODrive:
+  POSITION / PASSTHROUGH).
+* Input modes INACTIVE (hold setpoints), PASSTHROUGH, VEL_RAMP, POS_FILTER (critically damped
+  second-order filter, ``input_filter_bandwidth_hz``), TRAP_TRAJ (trapezoidal moves with
+  ``trajectory_done``), TORQUE_RAMP; MIX_CHANNELS, MIRROR and TUNING hold the setpoints.
+* Limits: ``vel_limit``, ``min(torque_lim, current_lim * torque_constant)``, the torque-mode
+  velocity limiter; Set_Absolute_Position moves the position estimate.
+* Latched errors with the bits of the firmware line (``fw``, :data:`ERROR_BITS`); any
+  latched error disarms the axis to IDLE and refuses re-arming until the errors are
+  cleared. Clearing does not re-arm.
+* Reboot (:meth:`OdriveAxis.reboot`): back to the power-up state, with the saved, current
+  (save) or factory (erase) configuration.
+* The watchdog (see :class:`AxisConfig` for which commands feed it; the CAN front-end adds
+  the 0.5 rule that every frame feeds it).
 
 Deliberate choices beyond the real firmware (all for a safe, deterministic SIL):
 
@@ -99,7 +110,10 @@ class ProcedureResult(IntEnum):
 
 
 class AxisError:
-    """Axis error bits, 0.6 layout (``active_errors``), as plain ``int`` constants."""
+    """Axis error bits, 0.6 layout (``active_errors``), as plain ``int`` constants.
+
+    :data:`ERROR_BITS` maps the conditions this model latches to each line's bits.
+    """
 
     NONE = 0x0000_0000
     MISSING_ESTIMATE = 0x0000_0008
@@ -109,6 +123,19 @@ class AxisError:
     Not an ODrive error; front-ends and hosts should treat it as a generic drive fault."""
     WATCHDOG_TIMER_EXPIRED = _codec.WATCHDOG_TIMER_EXPIRED
     ESTOP_REQUESTED = _codec.ESTOP_REQUESTED
+
+
+ERROR_BITS: dict[str, dict[str, int]] = {
+    "0.6": {"watchdog": _codec.WATCHDOG_TIMER_EXPIRED, "estop": _codec.ESTOP_REQUESTED,
+            "missing_estimate": 0x8},
+    "0.5": {"watchdog": _codec.AXIS_ERROR_WATCHDOG_TIMER_EXPIRED_V05,
+            "estop": _codec.AXIS_ERROR_ESTOP_REQUESTED_V05, "missing_estimate": 0x100},
+}
+"""Per firmware line: the axis error bit of each condition (0.5: ``axis.error``;
+``missing_estimate`` is 0.5's ENCODER_FAILED)."""
+
+LINEAR_COUNT_CPR = 8192
+"""Encoder counts per turn assumed by 0.5's Set_Linear_Count / Get_Encoder_Count."""
 
 
 class ReadOnlyPropertyError(KeyError):
@@ -168,6 +195,24 @@ class AxisConfig:
             ``[(-vel_limit - vel) * vel_gain, (vel_limit - vel) * vel_gain]`` like the real
             drive (``controller.config.enable_torque_mode_vel_limit``). With the defaults this
             only bites above about 6 turns/s.
+        pos_gain: Position loop gain [(turns/s)/turn] (``controller.config.pos_gain``).
+        initial_control_mode, initial_input_mode: Modes at power-up and after a reboot
+            (``controller.config.control_mode`` / ``input_mode`` as saved on the board).
+        current_limit_a: ``motor.config.current_lim`` [A], or None for "no tighter than
+            ``torque_limit_nm``": the output is limited to
+            ``min(torque_limit, current_limit * torque_constant)``.
+        traj_vel_limit_turns_s, traj_accel_limit_turns_s2, traj_decel_limit_turns_s2:
+            ``trap_traj.config.vel_limit`` / ``accel_limit`` / ``decel_limit`` (TRAP_TRAJ).
+        inertia_nm_per_turn_s2: ``controller.config.inertia`` [Nm/(turn/s^2)]: torque
+            feed-forward of the POS_FILTER and TRAP_TRAJ accelerations.
+        input_filter_bandwidth_hz: ``controller.config.input_filter_bandwidth`` [1/s]
+            (POS_FILTER).
+        calibration_time_s: How long a calibration-type state lasts [s] before the axis
+            returns to IDLE (a real board takes seconds; the states a client waits for are
+            gone through all the same).
+        vel_integrator_limit_nm: ``controller.config.vel_integrator_limit`` [Nm]: the
+            velocity integrator is clamped to +-this (inf, the default: no clamp).
+        fw: Firmware line, ``"0.5"`` or ``"0.6"``: which error bits are latched.
     """
 
     torque_limit_nm: float = 2.0
@@ -181,6 +226,18 @@ class AxisConfig:
     vel_ramp_rate_turns_s2: float = 1.0
     torque_ramp_rate_nm_s: float = 0.01
     enable_torque_mode_vel_limit: bool = True
+    pos_gain: float = 20.0
+    initial_control_mode: int = 3
+    initial_input_mode: int = 1
+    current_limit_a: float | None = None
+    traj_vel_limit_turns_s: float = 2.0
+    traj_accel_limit_turns_s2: float = 0.5
+    traj_decel_limit_turns_s2: float = 0.5
+    inertia_nm_per_turn_s2: float = 0.0
+    input_filter_bandwidth_hz: float = 2.0
+    calibration_time_s: float = 0.2
+    vel_integrator_limit_nm: float = math.inf
+    fw: str = "0.6"
 
     def __post_init__(self) -> None:
         """Validate the numeric fields (``ValueError`` on a bad value)."""
@@ -200,6 +257,21 @@ class AxisConfig:
             "vel_ramp_rate_turns_s2", self.vel_ramp_rate_turns_s2, minimum=0.0)
         self.torque_ramp_rate_nm_s = _require_finite(
             "torque_ramp_rate_nm_s", self.torque_ramp_rate_nm_s, minimum=0.0)
+        for name in ("pos_gain", "traj_vel_limit_turns_s", "traj_accel_limit_turns_s2",
+                     "traj_decel_limit_turns_s2", "inertia_nm_per_turn_s2",
+                     "input_filter_bandwidth_hz", "calibration_time_s"):
+            setattr(self, name, _require_finite(name, getattr(self, name), minimum=0.0))
+        lim = float(self.vel_integrator_limit_nm)
+        if math.isnan(lim) or lim < 0.0:
+            raise ValueError(f"vel_integrator_limit_nm must be >= 0 (inf: none), got {lim!r}")
+        self.vel_integrator_limit_nm = lim
+        if self.current_limit_a is not None:
+            self.current_limit_a = _require_finite(
+                "current_limit_a", self.current_limit_a, minimum=0.0, strictly=True)
+        ControlMode(self.initial_control_mode)
+        InputMode(self.initial_input_mode)
+        if self.fw not in ("0.5", "0.6"):
+            raise ValueError(f"fw must be '0.5' or '0.6', got {self.fw!r}")
         self.watchdog_enabled = bool(self.watchdog_enabled)
         self.watchdog_fed_by_any_command = bool(self.watchdog_fed_by_any_command)
         self.enable_torque_mode_vel_limit = bool(self.enable_torque_mode_vel_limit)
@@ -263,13 +335,75 @@ def _parse_bool(name: str, text: str) -> bool:
 
 
 def _fmt_float(value: float) -> str:
-    """Format a float for an ASCII ``r`` reply (shortest round-trip text)."""
-    return repr(float(value))
+    """Format a float for an ASCII ``r`` reply as the firmware does (printf ``%f``: 6
+    decimals, e.g. ``24.000000``)."""
+    return format(float(value), ".6f")
 
 
 def _fmt_bool(value: bool) -> str:
     """Format a boolean for an ASCII ``r`` reply (``1``/``0``)."""
     return "1" if value else "0"
+
+
+@dataclass(frozen=True, slots=True)
+class _Trapezoid:
+    """A trapezoidal move: accelerate, cruise, decelerate to rest at ``end_pos``.
+
+    Times in s, positions in turns, velocities in turns/s, accelerations in turns/s^2.
+    """
+
+    start_pos: float
+    start_vel: float
+    end_pos: float
+    accel: float      # signed acceleration of the first phase
+    cruise_vel: float  # signed
+    decel: float      # signed acceleration of the last phase
+    t_accel: float
+    t_cruise: float
+    t_decel: float
+
+    @property
+    def duration_s(self) -> float:
+        """Total duration [s]."""
+        return self.t_accel + self.t_cruise + self.t_decel
+
+    @staticmethod
+    def plan(x0: float, v0: float, x1: float, vmax: float, amax: float,
+             dmax: float) -> _Trapezoid:
+        """Plan a move from ``(x0, v0)`` to rest at ``x1`` within the given limits (> 0)."""
+        vmax, amax, dmax = max(vmax, 1e-9), max(amax, 1e-9), max(dmax, 1e-9)
+        dx = x1 - x0
+        stop_dist = v0 * v0 / (2.0 * dmax)
+        direction = 1.0 if dx - math.copysign(stop_dist, v0) >= 0.0 else -1.0
+        a, vr, d = direction * amax, direction * vmax, -direction * dmax
+        ta = (vr - v0) / a
+        td = -vr / d
+        dist_ad = 0.5 * (v0 + vr) * ta + 0.5 * vr * td
+        tv = (dx - dist_ad) / vr
+        if tv < 0.0:
+            # No cruise: the peak velocity where the two ramps meet.
+            sq = (d * v0 * v0 + 2.0 * a * d * dx) / (d - a)
+            vr = direction * math.sqrt(max(0.0, sq))
+            ta = max(0.0, (vr - v0) / a)
+            td = max(0.0, -vr / d)
+            tv = 0.0
+        return _Trapezoid(x0, v0, x1, a, vr, d, ta, tv, td)
+
+    def at(self, t: float) -> tuple[float, float, float]:
+        """``(pos, vel, accel)`` at ``t`` s after the start."""
+        if t < self.t_accel:
+            return (self.start_pos + self.start_vel * t + 0.5 * self.accel * t * t,
+                    self.start_vel + self.accel * t, self.accel)
+        xa = self.start_pos + 0.5 * (self.start_vel + self.cruise_vel) * self.t_accel
+        t -= self.t_accel
+        if t < self.t_cruise:
+            return xa + self.cruise_vel * t, self.cruise_vel, 0.0
+        xc = xa + self.cruise_vel * self.t_cruise
+        t -= self.t_cruise
+        if t < self.t_decel:
+            return (xc + self.cruise_vel * t + 0.5 * self.decel * t * t,
+                    self.cruise_vel + self.decel * t, self.decel)
+        return self.end_pos, 0.0, 0.0
 
 
 @dataclass(frozen=True)
@@ -294,22 +428,40 @@ class OdriveAxis:
 
     def __init__(self, config: AxisConfig | None = None) -> None:
         self._cfg = dataclasses.replace(config) if config is not None else AxisConfig()
+        self._saved = dataclasses.replace(self._cfg)
+        self._factory = dataclasses.replace(self._cfg)
+        self._rejected_setpoints = 0
+        self._pos_offset = 0.0
+        self._pos_raw = 0.0
+        self._vel_raw = 0.0
+        self._exact = False
+        self._power_up()
+        self._properties = self._build_property_table()
+
+    def _power_up(self) -> None:
+        """The state after power-up or a reboot (configuration from :attr:`_saved`)."""
+        self._cfg = dataclasses.replace(self._saved)
+        self._bits = ERROR_BITS[self._cfg.fw]
         self._state = AxisState.IDLE
         self._errors = 0
         self._disarm_reason = 0
         self._procedure_result = ProcedureResult.SUCCESS
-        self._control_mode = ControlMode.POSITION
-        self._input_mode = InputMode.PASSTHROUGH
+        self._control_mode = ControlMode(self._cfg.initial_control_mode)
+        self._input_mode = InputMode(self._cfg.initial_input_mode)
         self._input_torque = 0.0
         self._input_vel = 0.0
+        self._input_pos = self.pos_estimate_turns
+        self._pos_setpoint = self._input_pos
         self._torque_setpoint = 0.0
         self._vel_setpoint = 0.0
         self._integrator = 0.0
         self._torque_output = 0.0
         self._last_feed_s = 0.0
         self._last_update_s: float | None = None
-        self._rejected_setpoints = 0
-        self._properties = self._build_property_table()
+        self._calibration_end_s: float | None = None
+        self._traj: _Trapezoid | None = None
+        self._traj_t0 = 0.0
+        self._traj_done = True
 
     # ------------------------------------------------------------------ read-only state
 
@@ -393,8 +545,38 @@ class OdriveAxis:
 
     @property
     def trajectory_done(self) -> bool:
-        """Always True: no trajectories are emulated."""
-        return True
+        """False while a TRAP_TRAJ move is under way (``controller.trajectory_done``)."""
+        return self._traj_done
+
+    @property
+    def pos_estimate_turns(self) -> float:
+        """Position estimate [turns]: the last measured position plus the offset set by
+        Set_Absolute_Position / Set_Linear_Count."""
+        return self._pos_raw + self._pos_offset
+
+    @property
+    def pos_offset_turns(self) -> float:
+        """Offset [turns] added to the measured position (Set_Absolute_Position)."""
+        return self._pos_offset
+
+    @property
+    def input_pos_turns(self) -> float:
+        """Last accepted position input [turns]."""
+        return self._input_pos
+
+    @property
+    def pos_setpoint_turns(self) -> float:
+        """Controller position setpoint [turns] after the input mode."""
+        return self._pos_setpoint
+
+    @property
+    def effective_torque_limit_nm(self) -> float:
+        """``min(torque_lim, current_lim * torque_constant)`` [Nm]."""
+        cfg = self._cfg
+        lim = cfg.torque_limit_nm
+        if cfg.current_limit_a is not None:
+            lim = min(lim, cfg.current_limit_a * cfg.torque_constant_nm_per_a)
+        return lim
 
     @property
     def rejected_setpoints(self) -> int:
@@ -512,6 +694,119 @@ class OdriveAxis:
         self._setpoint_feed(now_s)
         return True
 
+    def set_input_pos(self, pos_turns: float, vel_ff_turns_s: float, torque_ff_nm: float,
+                      now_s: float) -> bool:
+        """Handle Set_Input_Pos / ASCII ``p``: position input [turns] with velocity [turns/s]
+        and torque [Nm] feed-forwards. In TRAP_TRAJ input mode a new move starts from the
+        current setpoints. Non-finite values are refused (counted, no feed). Returns True
+        if accepted."""
+        self._advance(now_s)
+        if not all(_is_finite_number(v) for v in (pos_turns, vel_ff_turns_s, torque_ff_nm)):
+            self._rejected_setpoints += 1
+            return False
+        self._input_pos = float(pos_turns)
+        self._input_vel = float(vel_ff_turns_s)
+        self._input_torque = float(torque_ff_nm)
+        if self._input_mode == InputMode.TRAP_TRAJ:
+            self._plan_trajectory(now_s)
+        self._setpoint_feed(now_s)
+        return True
+
+    def set_limits(self, vel_limit_turns_s: float, current_limit_a: float,
+                   now_s: float) -> None:
+        """Handle Set_Limits: ``controller.config.vel_limit`` [turns/s] and
+        ``motor.config.current_lim`` [A] (both finite and > 0, else ``ValueError``)."""
+        self._advance(now_s)
+        v = _require_finite("vel_limit", vel_limit_turns_s, minimum=0.0, strictly=True)
+        c = _require_finite("current_lim", current_limit_a, minimum=0.0, strictly=True)
+        self._cfg.vel_limit_turns_s = v
+        self._cfg.current_limit_a = c
+        self._command_feed(now_s)
+
+    def set_traj_vel_limit(self, vel_limit_turns_s: float, now_s: float) -> None:
+        """Handle Set_Traj_Vel_Limit [turns/s] (finite, > 0)."""
+        self._advance(now_s)
+        self._cfg.traj_vel_limit_turns_s = _require_finite(
+            "traj vel_limit", vel_limit_turns_s, minimum=0.0, strictly=True)
+        self._command_feed(now_s)
+
+    def set_traj_accel_limits(self, accel_turns_s2: float, decel_turns_s2: float,
+                              now_s: float) -> None:
+        """Handle Set_Traj_Accel_Limits [turns/s^2] (finite, > 0)."""
+        self._advance(now_s)
+        a = _require_finite("traj accel_limit", accel_turns_s2, minimum=0.0, strictly=True)
+        d = _require_finite("traj decel_limit", decel_turns_s2, minimum=0.0, strictly=True)
+        self._cfg.traj_accel_limit_turns_s2 = a
+        self._cfg.traj_decel_limit_turns_s2 = d
+        self._command_feed(now_s)
+
+    def set_traj_inertia(self, inertia: float, now_s: float) -> None:
+        """Handle Set_Traj_Inertia [Nm/(turn/s^2)] (finite, >= 0)."""
+        self._advance(now_s)
+        self._cfg.inertia_nm_per_turn_s2 = _require_finite("inertia", inertia, minimum=0.0)
+        self._command_feed(now_s)
+
+    def set_pos_gain(self, pos_gain: float, now_s: float) -> None:
+        """Handle Set_Pos_Gain [(turns/s)/turn] (finite, >= 0)."""
+        self._advance(now_s)
+        self._cfg.pos_gain = _require_finite("pos_gain", pos_gain, minimum=0.0)
+        self._command_feed(now_s)
+
+    def set_vel_gains(self, vel_gain: float, vel_integrator_gain: float, now_s: float) -> None:
+        """Handle Set_Vel_Gains: ``vel_gain`` [Nm/(turn/s)], ``vel_integrator_gain``
+        [Nm/turn] (finite, >= 0)."""
+        self._advance(now_s)
+        g = _require_finite("vel_gain", vel_gain, minimum=0.0)
+        i = _require_finite("vel_integrator_gain", vel_integrator_gain, minimum=0.0)
+        self._cfg.vel_gain_nm_per_turn_s = g
+        self._cfg.vel_integrator_gain_nm_per_turn = i
+        self._command_feed(now_s)
+
+    def set_absolute_position(self, pos_turns: float, now_s: float) -> None:
+        """Handle Set_Absolute_Position (0.6) / Set_Linear_Count (0.5, converted by the
+        front-end): the position estimate reads ``pos_turns`` from now on; the setpoints
+        move with it so that an armed position loop does not jump."""
+        self._advance(now_s)
+        p = _require_finite("position", pos_turns)
+        shift = p - self.pos_estimate_turns
+        self._pos_offset += shift
+        self._input_pos += shift
+        self._pos_setpoint += shift
+        self._command_feed(now_s)
+
+    def observe_position(self, pos_turns_measured: float,
+                         vel_turns_s_measured: float | None = None) -> None:
+        """Record the measured motor position [turns] and, if given, velocity [turns/s]
+        (the plant's encoder, drive frame) for the position loop and the ``r`` estimates."""
+        if _is_finite_number(pos_turns_measured):
+            self._pos_raw = float(pos_turns_measured)
+        if vel_turns_s_measured is not None and _is_finite_number(vel_turns_s_measured):
+            self._vel_raw = float(vel_turns_s_measured)
+
+    def reboot(self, action: int, now_s: float) -> None:
+        """Handle Reboot / ASCII ``sr``: 0 reboot, 1 save the configuration then reboot,
+        2 erase it (factory settings) then reboot. The axis comes back as after power-up:
+        IDLE, no errors, modes and settings from the saved configuration; the position
+        offset survives only when saved (a 0.6 board keeps ``pos_estimate`` across
+        nothing, so it restarts from the raw encoder). ``ValueError`` for another action."""
+        if action not in (0, 1, 2):
+            raise ValueError(f"unknown reboot action {action!r}")
+        if action == 1:
+            self._saved = dataclasses.replace(
+                self._cfg, initial_control_mode=int(self._control_mode),
+                initial_input_mode=int(self._input_mode))
+        elif action == 2:
+            self._saved = dataclasses.replace(self._factory)
+        self._pos_offset = 0.0
+        self._power_up()
+        self._properties = self._build_property_table()
+
+    def save_configuration(self) -> None:
+        """ASCII ``ss``: the current configuration becomes the power-up one."""
+        self._saved = dataclasses.replace(
+            self._cfg, initial_control_mode=int(self._control_mode),
+            initial_input_mode=int(self._input_mode))
+
     def clear_errors(self, now_s: float) -> None:
         """Handle Clear_Errors / ASCII ``sc``: clear latched errors and the disarm reason.
 
@@ -532,7 +827,7 @@ class OdriveAxis:
             now_s: Current simulation time [s].
         """
         self._advance(now_s)
-        self._fault(AxisError.ESTOP_REQUESTED)
+        self._fault(self._bits["estop"])
 
     def feed_watchdog(self, now_s: float) -> None:
         """Feed the watchdog (ASCII ``u``, or any setpoint-like frame the front-end maps here).
@@ -596,12 +891,12 @@ class OdriveAxis:
         dt = max(0.0, now - last)
         self._last_update_s = max(now, last)
         if not _is_finite_number(vel_turns_s_measured):
-            self._fault(AxisError.MISSING_ESTIMATE)
+            self._fault(self._bits["missing_estimate"])
             return 0.0
         vel = float(vel_turns_s_measured)
-        self._advance_setpoints(dt)
+        self._advance_setpoints(dt, now)
         torque = self._control_law(vel, dt)
-        limit = self._cfg.torque_limit_nm
+        limit = self.effective_torque_limit_nm
         torque = _clamp(torque, -limit, limit) if math.isfinite(torque) else 0.0
         self._torque_output = torque
         return torque
@@ -667,14 +962,20 @@ class OdriveAxis:
     # ------------------------------------------------------------------ internals
 
     def _advance(self, now_s: float) -> None:
-        """Validate ``now_s`` and trip the watchdog if it expired by then."""
+        """Validate ``now_s``, end a calibration that is due, and trip the watchdog if it
+        expired by then."""
         now = _require_finite("now_s", now_s)
+        end = self._calibration_end_s
+        if end is not None and now + 1e-12 >= end:
+            self._calibration_end_s = None
+            self._state = AxisState.IDLE
+            self._procedure_result = ProcedureResult.SUCCESS
         if (
             self._cfg.watchdog_enabled
             and self._state == AxisState.CLOSED_LOOP_CONTROL
             and now - self._last_feed_s > self._cfg.watchdog_timeout_s
         ):
-            self._fault(AxisError.WATCHDOG_TIMER_EXPIRED)
+            self._fault(self._bits["watchdog"])
 
     def _command_feed(self, now_s: float) -> None:
         """Feed on a non-setpoint command, only under the 0.5 rule."""
@@ -694,7 +995,10 @@ class OdriveAxis:
         self._disarm()
 
     def _disarm(self) -> None:
-        """Go IDLE: zero output, integrator and all setpoints."""
+        """Go IDLE: zero output, integrator and all setpoints; abort a calibration."""
+        if self._calibration_end_s is not None:
+            self._calibration_end_s = None
+            self._procedure_result = ProcedureResult.CANCELLED
         self._state = AxisState.IDLE
         self._reset_controller()
         self._last_update_s = None
@@ -707,6 +1011,9 @@ class OdriveAxis:
         self._input_vel = 0.0
         self._torque_setpoint = 0.0
         self._vel_setpoint = 0.0
+        self._input_pos = self._pos_setpoint = self.pos_estimate_turns
+        self._traj = None
+        self._traj_done = True
 
     def _clear_errors(self) -> None:
         self._errors = 0
@@ -752,14 +1059,23 @@ class OdriveAxis:
                 self._last_update_s = float(now_s)
             self._procedure_result = ProcedureResult.SUCCESS
             return True
-        # Calibration-type request: completes instantly, ends IDLE.
+        # Calibration-type request: the axis is in that state (procedure BUSY) for
+        # calibration_time_s, then IDLE with SUCCESS.
         self._disarm()
-        self._procedure_result = ProcedureResult.SUCCESS
+        if self._cfg.calibration_time_s <= 0.0:
+            self._procedure_result = ProcedureResult.SUCCESS
+            return True
+        self._state = requested
+        self._procedure_result = ProcedureResult.BUSY
+        self._calibration_end_s = float(now_s) + self._cfg.calibration_time_s
         return True
 
     def _apply_modes(self, control_mode: ControlMode, input_mode: InputMode) -> None:
         if control_mode != self._control_mode:
             self._integrator = 0.0
+        if input_mode != self._input_mode:
+            self._traj = None
+            self._traj_done = True
         self._control_mode = control_mode
         self._input_mode = input_mode
 
@@ -778,12 +1094,47 @@ class OdriveAxis:
         self._input_torque = float(torque_ff_nm)
         return True
 
-    def _advance_setpoints(self, dt: float) -> None:
+    def _plan_trajectory(self, now_s: float) -> None:
+        cfg = self._cfg
+        self._traj = _Trapezoid.plan(self._pos_setpoint, self._vel_setpoint, self._input_pos,
+                                     cfg.traj_vel_limit_turns_s, cfg.traj_accel_limit_turns_s2,
+                                     cfg.traj_decel_limit_turns_s2)
+        self._traj_t0 = float(now_s)
+        self._traj_done = False
+
+    def _advance_setpoints(self, dt: float, now_s: float) -> None:
         """Move the internal setpoints toward the inputs according to the input mode."""
         mode = self._input_mode
+        cfg = self._cfg
         if mode == InputMode.PASSTHROUGH:
+            self._pos_setpoint = self._input_pos
             self._vel_setpoint = self._input_vel
             self._torque_setpoint = self._input_torque
+        elif mode == InputMode.POS_FILTER:
+            # Critically damped second-order filter of input_pos (ODrive's bandwidth rule:
+            # ki = 2 * bw, kp = ki^2 / 4, bw at most a quarter of the update rate).
+            bw = cfg.input_filter_bandwidth_hz
+            if dt > 0.0:
+                bw = min(bw, 0.25 / dt)
+            ki = 2.0 * bw
+            kp = 0.25 * ki * ki
+            accel = (kp * (self._input_pos - self._pos_setpoint)
+                     + ki * (self._input_vel - self._vel_setpoint))
+            self._torque_setpoint = accel * cfg.inertia_nm_per_turn_s2 + self._input_torque
+            self._vel_setpoint += dt * accel
+            self._pos_setpoint += dt * self._vel_setpoint
+        elif mode == InputMode.TRAP_TRAJ:
+            traj = self._traj
+            if traj is not None:
+                t = max(0.0, now_s - self._traj_t0)
+                pos, vel, acc = traj.at(t)
+                self._pos_setpoint, self._vel_setpoint = pos, vel
+                self._torque_setpoint = acc * cfg.inertia_nm_per_turn_s2
+                if t >= traj.duration_s:
+                    self._traj = None
+                    self._traj_done = True
+                    self._pos_setpoint, self._vel_setpoint = traj.end_pos, 0.0
+                    self._torque_setpoint = 0.0
         elif mode == InputMode.VEL_RAMP:
             vlim = self._cfg.vel_limit_turns_s
             target = _clamp(self._input_vel, -vlim, vlim)
@@ -798,7 +1149,24 @@ class OdriveAxis:
     def _control_law(self, vel: float, dt: float) -> float:
         """Unclipped torque demand [Nm] for the current control mode."""
         cfg = self._cfg
-        limit = cfg.torque_limit_nm
+        limit = self.effective_torque_limit_nm
+        if self._control_mode == ControlMode.POSITION:
+            # ODrive's cascade: position P -> velocity PI -> torque. The velocity demand is
+            # clamped to +-vel_limit; the integrator decays by 1 % per update while the
+            # torque is saturated (the firmware's anti-windup) and integrates otherwise.
+            vlim = cfg.vel_limit_turns_s
+            vel_des = self._vel_setpoint + cfg.pos_gain * (
+                self._pos_setpoint - self.pos_estimate_turns)
+            vel_des = _clamp(vel_des, -vlim, vlim)
+            err = vel_des - vel
+            torque = self._torque_setpoint + cfg.vel_gain_nm_per_turn_s * err + self._integrator
+            if abs(torque) > limit:
+                self._integrator *= 0.99
+            else:
+                self._integrator += cfg.vel_integrator_gain_nm_per_turn * dt * err
+            ilim = cfg.vel_integrator_limit_nm
+            self._integrator = _clamp(self._integrator, -ilim, ilim)
+            return torque
         if self._control_mode == ControlMode.TORQUE:
             torque = self._torque_setpoint
             if cfg.enable_torque_mode_vel_limit:
@@ -818,16 +1186,36 @@ class OdriveAxis:
             unsat = p_term + candidate + ff
             saturated_with_error = abs(unsat) > limit and unsat * err > 0.0
             self._integrator = held if saturated_with_error else candidate
+            ilim = cfg.vel_integrator_limit_nm
+            self._integrator = _clamp(self._integrator, -ilim, ilim)
             return p_term + self._integrator + ff
         return 0.0
 
     # ------------------------------------------------------------------ property table
 
+    def read_property_exact(self, name: str) -> str:
+        """Like :meth:`read_property`, but floats in full (shortest round-trip text), as a
+        binary read (CAN SDO) returns them rather than printf's 6 decimals.
+
+        Raises:
+            KeyError: Unknown property.
+        """
+        self._exact = True
+        try:
+            return self.read_property(name)
+        finally:
+            self._exact = False
+
+    def _fmt(self, value: float) -> str:
+        """Float text of a property read: 6 decimals, or exact within
+        :meth:`read_property_exact`."""
+        return repr(float(value)) if self._exact else _fmt_float(value)
+
     def _build_property_table(self) -> dict[str, _Property]:
         # The closures read self._cfg at call time; the config object is never replaced.
         def float_cfg(attr: str, *, minimum: float, strictly: bool) -> _Property:
             def read() -> str:
-                return _fmt_float(getattr(self._cfg, attr))
+                return self._fmt(getattr(self._cfg, attr))
 
             def write(text: str, _now: float) -> None:
                 v = _parse_float(attr, text)
@@ -879,6 +1267,21 @@ class OdriveAxis:
             # Unlike Set_Input_Vel, writing input_vel leaves the torque input untouched.
             self._input_vel = v
 
+        def write_current_lim(text: str, _now: float) -> None:
+            v = _parse_float("current_lim", text)
+            self._cfg.current_limit_a = _require_finite("current_lim", v, minimum=0.0,
+                                                        strictly=True)
+
+        def write_input_pos(text: str, now: float) -> None:
+            try:
+                v = _parse_float("input_pos", text)
+            except ValueError:
+                self._rejected_setpoints += 1
+                raise
+            self._input_pos = v
+            if self._input_mode == InputMode.TRAP_TRAJ:
+                self._plan_trajectory(now)
+
         def write_enable_watchdog(text: str, now: float) -> None:
             enable = _parse_bool("enable_watchdog", text)
             if enable and not self._cfg.watchdog_enabled:
@@ -909,11 +1312,11 @@ class OdriveAxis:
             "controller.config.enable_torque_mode_vel_limit": bool_cfg(
                 "enable_torque_mode_vel_limit"),
             "controller.input_torque": _Property(
-                lambda: _fmt_float(self._input_torque), write_input_torque),
+                lambda: self._fmt(self._input_torque), write_input_torque),
             "controller.input_vel": _Property(
-                lambda: _fmt_float(self._input_vel), write_input_vel),
-            "controller.torque_setpoint": _Property(lambda: _fmt_float(self._torque_setpoint)),
-            "controller.vel_setpoint": _Property(lambda: _fmt_float(self._vel_setpoint)),
+                lambda: self._fmt(self._input_vel), write_input_vel),
+            "controller.torque_setpoint": _Property(lambda: self._fmt(self._torque_setpoint)),
+            "controller.vel_setpoint": _Property(lambda: self._fmt(self._vel_setpoint)),
             "controller.trajectory_done": _Property(lambda: _fmt_bool(self.trajectory_done)),
             "config.enable_watchdog": _Property(
                 lambda: _fmt_bool(self._cfg.watchdog_enabled), write_enable_watchdog),
@@ -922,8 +1325,34 @@ class OdriveAxis:
             "motor.config.torque_constant": float_cfg(
                 "torque_constant_nm_per_a", minimum=0.0, strictly=True),
             "motor.config.torque_lim": float_cfg("torque_limit_nm", minimum=0.0, strictly=True),
+            "motor.config.current_lim": _Property(
+                lambda: self._fmt(self._cfg.current_limit_a
+                                   if self._cfg.current_limit_a is not None
+                                   else self._cfg.torque_limit_nm
+                                   / self._cfg.torque_constant_nm_per_a),
+                write_current_lim),
+            "controller.config.pos_gain": float_cfg("pos_gain", minimum=0.0, strictly=False),
+            "controller.config.vel_integrator_limit": float_cfg(
+                "vel_integrator_limit_nm", minimum=0.0, strictly=False),
+            "controller.config.inertia": float_cfg(
+                "inertia_nm_per_turn_s2", minimum=0.0, strictly=False),
+            "controller.config.input_filter_bandwidth": float_cfg(
+                "input_filter_bandwidth_hz", minimum=0.0, strictly=False),
+            "trap_traj.config.vel_limit": float_cfg(
+                "traj_vel_limit_turns_s", minimum=0.0, strictly=True),
+            "trap_traj.config.accel_limit": float_cfg(
+                "traj_accel_limit_turns_s2", minimum=0.0, strictly=True),
+            "trap_traj.config.decel_limit": float_cfg(
+                "traj_decel_limit_turns_s2", minimum=0.0, strictly=True),
+            "controller.input_pos": _Property(
+                lambda: self._fmt(self._input_pos), write_input_pos),
+            "controller.pos_setpoint": _Property(lambda: self._fmt(self._pos_setpoint)),
+            "encoder.pos_estimate": _Property(lambda: self._fmt(self.pos_estimate_turns)),
+            "encoder.vel_estimate": _Property(lambda: self._fmt(self._vel_raw)),
+            "pos_estimate": _Property(lambda: self._fmt(self.pos_estimate_turns)),
+            "vel_estimate": _Property(lambda: self._fmt(self._vel_raw)),
             "motor.current_control.Iq_setpoint": _Property(
-                lambda: _fmt_float(self.iq_setpoint_a)),
+                lambda: self._fmt(self.iq_setpoint_a)),
             "motor.current_control.Iq_measured": _Property(
-                lambda: _fmt_float(self.iq_setpoint_a)),
+                lambda: self._fmt(self.iq_setpoint_a)),
         }

@@ -231,13 +231,18 @@ def _newest(folder: Path) -> tuple[str, int]:
     return path.name, weights_file.loads(path.read_bytes(), str(path)).update_count
 
 
+#: These tests are about the mechanics of a warm start over a few seconds, still in the
+#: start transient (0.7 m off the path): accept its tracking error as healthy.
+LENIENT = {"checkpoint_health": {"max_rms_err_m": 2.0}}
+
+
 def test_warm_start_after_a_clean_stop(short_dir: Path) -> None:
-    with sil_daemon(short_dir, tag="a") as run:
+    with sil_daemon(short_dir, tag="a", **LENIENT) as run:
         run.wait_rows(2048)
         assert run.stop() == 0, run.log()
     name, count = _newest(short_dir / "weights")
     assert count >= 2048
-    with sil_daemon(short_dir, tag="b") as run:
+    with sil_daemon(short_dir, tag="b", **LENIENT) as run:
         snap = run.wait_for(lambda s: s["state"] == "RUNNING", "RUNNING")
         assert snap["checkpoint"]["warm_start_from"] == name
         assert snap["rbf"]["update_count"] >= count
@@ -246,13 +251,13 @@ def test_warm_start_after_a_clean_stop(short_dir: Path) -> None:
 
 
 def test_warm_start_after_sigkill(short_dir: Path) -> None:
-    with sil_daemon(short_dir, tag="a", checkpoint_interval_s=1.0) as run:
+    with sil_daemon(short_dir, tag="a", checkpoint_interval_s=1.0, **LENIENT) as run:
         run.wait_rows(int(5.5 / DT))
         run.proc.kill()
         run.proc.wait(10.0)
     name, count = _newest(short_dir / "weights")
     assert count >= 1.0 / DT
-    with sil_daemon(short_dir, tag="b") as run:
+    with sil_daemon(short_dir, tag="b", **LENIENT) as run:
         snap = run.wait_for(lambda s: s["state"] == "RUNNING", "RUNNING")
         assert snap["checkpoint"]["warm_start_from"] == name
         assert snap["rbf"]["update_count"] >= count

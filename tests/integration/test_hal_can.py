@@ -180,8 +180,9 @@ class FakeDrive:
 
 
 def bus_config(channel: str, *, lockstep: bool = True, interface: str = "virtual",
-               directions: tuple[int, int] = (1, -1)) -> BusConfig:
+               directions: tuple[int, int] = (1, -1), fw: str = "0.6") -> BusConfig:
     return BusConfig(transport="can", node_ids=NODES, directions=directions, lockstep=lockstep,
+                     odrive_fw=fw,
                      can=CanSpec(interface=interface, channel=channel, bitrate=1_000_000))
 
 
@@ -198,8 +199,10 @@ class Rig:
         self.closers.append(bus.shutdown)
         return bus
 
-    def drives(self, *, lockstep: bool = True, log_path: str | None = None) -> OdriveCanDrives:
-        d = OdriveCanDrives(bus_config(self.channel, lockstep=lockstep), DT, log_path=log_path)
+    def drives(self, *, lockstep: bool = True, log_path: str | None = None,
+               fw: str = "0.6") -> OdriveCanDrives:
+        d = OdriveCanDrives(bus_config(self.channel, lockstep=lockstep, fw=fw), DT,
+                            log_path=log_path)
         self.closers.append(d.close)
         return d
 
@@ -437,7 +440,7 @@ def test_malformed_frames_counted_and_dropped(rig: Rig) -> None:
     before = (drives.state.feedback[1].pos_turns, drives.state.feedback[1].stamp_s)
     bad = [
         (0x001, bytes(4)),                                    # heartbeat with DLC 4
-        (0x01F, bytes(8)),                                    # unknown cmd 0x1F
+        (0x01E, bytes(8)),                                    # unknown cmd 0x1E
         (0x029, struct.pack("<ff", math.nan, 1.0)),           # node 1 encoder, NaN pos
         (0x029, struct.pack("<ff", 1.0, math.inf)),           # node 1 encoder, inf vel
         (0x009, bytes(3)),                                    # node 0 encoder, DLC 3
@@ -455,6 +458,69 @@ def test_malformed_frames_counted_and_dropped(rig: Rig) -> None:
     assert (drives.state.feedback[1].pos_turns, drives.state.feedback[1].stamp_s) == before
     assert drives.state.feedback[0].pos_turns == 0.75
     assert drives.state.status[0].stamp_s == -math.inf  # the bad heartbeat changed nothing
+
+
+@pytest.mark.parametrize("fw", ["0.6", "0.5"])
+def test_valid_odrive_messages_we_do_not_use_are_ignored_not_malformed(
+        rig: Rig, fw: str) -> None:
+    drives = rig.drives(fw=fw)
+    probe = rig.virtual()
+    if fw == "0.6":
+        frames = [codec.encode(0, codec.GetError(0, 0), fw),
+                  codec.encode(1, codec.Iq(1.0, 1.0), fw),
+                  codec.encode(0, codec.Temperature(30.0, 40.0), fw),
+                  codec.encode(1, codec.Powers(1.0, 2.0), fw),
+                  codec.encode(0, codec.Opaque(0x05, bytes(8)), fw),   # TxSdo
+                  codec.encode(0, codec.SetInputTorque(0.0), fw),       # another host
+                  codec.encode(0, codec.GetVersion(), fw)]
+        names = {"Get_Error": 1, "Get_Iq": 1, "Get_Temperature": 1, "Get_Powers": 1,
+                 "TxSdo": 1, "Set_Input_Torque": 1, "Get_Version": 1}
+    else:
+        frames = [codec.encode(0, codec.MotorError(0x10), fw),
+                  codec.encode(1, codec.EncoderCount(100, 100), fw),
+                  codec.encode(0, codec.AdcVoltage(3.3), fw),
+                  codec.encode(1, codec.ControllerError(1), fw),
+                  codec.encode(1, codec.SensorlessEstimates(1.0, 2.0), fw)]
+        names = {"Get_Motor_Error": 1, "Get_Encoder_Count": 1, "Get_ADC_Voltage": 1,
+                 "Get_Controller_Error": 1, "Get_Sensorless_Estimates": 1}
+    frames.append(codec.encode_request(1, codec.Cmd.GET_IQ, fw))  # another host asking
+    names["Get_Iq request"] = 1
+    for arb, data in frames:
+        probe.send(can.Message(arbitration_id=arb, data=data, is_extended_id=False,
+                               is_remote_frame=not data))
+    arb, data = codec.encode(0, codec.Heartbeat(0, 8, 0, True), fw)
+    probe.send(can.Message(arbitration_id=arb, data=data, is_extended_id=False))
+    drives.poll(1.0)
+    st = drives.state.stats
+    assert st.malformed == 0 and dict(drives.malformed_reasons) == {}
+    assert dict(drives.ignored) == names
+    assert st.dropped == len(frames) and st.received == 1
+    assert drives.state.status[0].axis_state == 8
+
+
+def test_05_heartbeat_errors_and_clear_errors_payload(rig: Rig) -> None:
+    drives = rig.drives(fw="0.5")
+    probe = rig.virtual()
+    arb, data = codec.encode(1, codec.Heartbeat(codec.AXIS_ERROR_WATCHDOG_TIMER_EXPIRED_V05,
+                                                1, 0, True), "0.5")
+    probe.send(can.Message(arbitration_id=arb, data=data, is_extended_id=False))
+    drives.poll(0.5)
+    assert drives.state.status[1].axis_error == 0x800
+    assert "WATCHDOG_TIMER_EXPIRED" in drives._describe(1)
+    drives._tx_clear_errors(0)  # 0.5: Clear_Errors has no payload
+    msg = probe.recv(2.0)
+    assert msg is not None and msg.arbitration_id == 0x018 and msg.dlc == 0
+
+
+def test_kernel_filters_only_on_socketcan(rig: Rig) -> None:
+    from hal.odrive.can_backend import KERNEL_FILTER_INTERFACES, node_filters
+
+    assert KERNEL_FILTER_INTERFACES == {"socketcan"}
+    assert node_filters((0, 5)) == [
+        {"can_id": 0x000, "can_mask": 0x7E0, "extended": False},
+        {"can_id": 0x0A0, "can_mask": 0x7E0, "extended": False}]
+    # virtual bus: no software filters from us (they would stall the non-blocking drain)
+    assert rig.drives().bus.filters is None
 
 
 def test_frames_from_other_nodes_ignored(rig: Rig) -> None:
@@ -706,3 +772,36 @@ def test_factory(rig: Rig) -> None:
     d.close()  # twice is fine
     with pytest.raises(BusError):
         d.send_torques(0.0, 0.0)
+
+
+def _vcan0_missing() -> str | None:
+    if not hasattr(socket, "AF_CAN"):
+        return "this Python has no socket.AF_CAN"
+    try:
+        socket.socket(socket.AF_CAN, socket.SOCK_RAW, socket.CAN_RAW).close()
+    except OSError as exc:
+        return f"the kernel has no CAN sockets (AF_CAN: {exc})"
+    if not Path("/sys/class/net/vcan0").exists():
+        return "no vcan0 interface"
+    return None
+
+
+@pytest.mark.skipif(_vcan0_missing() is not None, reason=str(_vcan0_missing()))
+def test_kernel_filters_on_vcan0_pass_only_our_nodes() -> None:
+    cfg = BusConfig(transport="can", node_ids=NODES, lockstep=False,
+                    can=CanSpec(interface="socketcan", channel="vcan0"))
+    drives = OdriveCanDrives(cfg, DT)
+    other = can.Bus(interface="socketcan", channel="vcan0")
+    try:
+        assert drives.bus.filters == [
+            {"can_id": n << 5, "can_mask": 0x7E0, "extended": False} for n in NODES]
+        for node in (5, 9, NODES[0]):
+            arb, data = codec.encode(node, codec.EncoderEstimates(1.0, 2.0))
+            other.send(can.Message(arbitration_id=arb, data=data, is_extended_id=False))
+        time.sleep(0.05)
+        drives.poll(0.0)
+        # the kernel dropped nodes 5 and 9: nothing of theirs reached Python
+        assert drives.state.stats.dropped == 0 and drives.state.stats.received == 1
+    finally:
+        other.shutdown()
+        drives.close()

@@ -265,8 +265,9 @@ def test_requests_answered_without_feeding_watchdog(rig: tuple[Host, CanTarget])
             host.request(RIGHT, cmd)
         replies = host.drain()
         assert {type(m) for _, m in replies} - {codec.Heartbeat} == {
-            codec.GetError, codec.EncoderEstimates, codec.Iq, codec.BusVoltageCurrent,
-            codec.Torques}
+            codec.GetVersion, codec.GetError, codec.Address, codec.EncoderEstimates,
+            codec.Iq, codec.Temperature, codec.BusVoltageCurrent, codec.Torques,
+            codec.Powers}
     err = host.ask(RIGHT, codec.Cmd.GET_ERROR)
     assert isinstance(err, codec.GetError)
     assert err.active_errors & codec.WATCHDOG_TIMER_EXPIRED
@@ -281,17 +282,19 @@ def test_malformed_frames_are_counted_and_dropped(rig: tuple[Host, CanTarget]) -
     state_id = codec.arbitration_id(LEFT, codec.Cmd.SET_AXIS_STATE)
     host.send_raw(torque_id, b"\x00\x00\x80")                         # dlc
     host.send_raw(torque_id, b"\x00\x00\xc0\x7f")                     # NaN torque
-    host.send_raw(codec.arbitration_id(RIGHT, 0x1F), b"\x01")         # unknown command
     host.send_raw(state_id, rtr=True, dlc=4)                          # RTR on a Set_*
     host.send_raw(codec.SYNC_ID, b"\x01\x00")                         # short SYNC
     host.send_raw(codec.SYNC_ID, rtr=True, dlc=4)                     # RTR SYNC
-    assert target.malformed == 6
-    assert target.malformed_reasons == {"dlc": 2, "non_finite": 1, "unknown_id": 1, "rtr": 2}
+    assert target.malformed == 5
+    assert target.malformed_reasons == {"dlc": 2, "non_finite": 1, "rtr": 2}
+    # An unknown command: not malformed, answered as the firmware does (not at all).
+    host.send_raw(codec.arbitration_id(RIGHT, 0x1E), b"\x01")
+    assert target.unknown == 1 and target.malformed == 5
     # Not ours: other node ids, extended ids, drive->host payloads; not malformed.
     host.send_raw(codec.arbitration_id(7, codec.Cmd.SET_INPUT_TORQUE), b"\xff")
     host.send_raw(torque_id, b"\x00\x00\x00\x3f", extended=True)
     host.send(RIGHT, codec.Heartbeat(0, 8))
-    assert target.ignored == 3 and target.malformed == 6
+    assert target.ignored == 3 and target.malformed == 5
     # Decodes, but the axis refuses the value.
     host.send(LEFT, codec.SetAxisState(99))
     assert target.rejected_commands == 1
@@ -486,8 +489,9 @@ class SerialHost:
 
 def test_serial_child_process(children: list[subprocess.Popen[bytes]], tmp_path: Path) -> None:
     pty_file = tmp_path / "sim.pty"
-    proc = spawn(children, sim_args("--bus", "serial", "--pty-file", str(pty_file)),
-                 tmp_path, "sim")
+    # our daemon's bus file: lockstep from the start, checksums required
+    proc = spawn(children, sim_args("--bus", "serial", "--bus-config", "serial_pty",
+                                    "--pty-file", str(pty_file)), tmp_path, "sim")
     wait_for(pty_file.exists, "the pty file", proc)
     path = pty_file.read_text()
     assert path.endswith("\n") and path.strip().startswith("/dev/")
@@ -624,7 +628,8 @@ def test_can_child_over_remote_server(children: list[subprocess.Popen[bytes]],
                               "-H", "127.0.0.1", "-p", str(port)], tmp_path, "server")
     wait_for(lambda: accepts(port), "the python-can-remote server", server)
     url = f"ws://127.0.0.1:{port}/"
-    proc = spawn(children, sim_args("--bus", "can", "--channel", url), tmp_path, "sim")
+    proc = spawn(children, sim_args("--bus", "can", "--channel", url, "--lockstep"),
+                 tmp_path, "sim")
     host = RemoteHost(url)
     try:
         # SYNCs reach the target only once it has connected; wait for its first answer.

@@ -1,28 +1,25 @@
-"""Our CAN codec against our own DBC and against ODrive's DBC, decoded with cantools.
+"""Our CAN codec against DBC files, decoded and encoded with cantools, per firmware line.
 
-Every frame our codec encodes (for node 0, and for node 3 with the ID mapped back to node
-0's, since both DBC files list node-0 IDs) is decoded by cantools and the signal values
-must equal the codec's own values (floats after float32 rounding, compared exactly since
-both sides unpack the same float32 bits).
+* 0.5 line: ODrive's own DBC from its firmware repository at fw-v0.5.6
+  (``/work/shared/odrive/odrive-cansimple-0.5.6.dbc``, messages ``Axis0_*`` .. ``Axis7_*``
+  for nodes 0..7). Every message of ODrive's file is in our 0.5 table with the same id and
+  name, and every message both have is compared field by field.
+* 0.6 line: our DBC (``hal/odrive/dbc/rbfbot_odrive.dbc``, node-0 IDs plus our SYNC), which
+  follows the 0.6 layouts of ODrive's ``can_simple_messages.hpp``; every message of the 0.6
+  table is in it.
 
-ODrive's file (``/work/shared/odrive/odrive-cansimple.dbc``, an early 0.5 layout) is only
-compared where it has the message with the same meaning:
-
-* Heartbeat: ODrive's file declares Axis_State as a 32-bit signal at bit 32, covering our
-  u8 axis_state @4, u8 procedure_result @5 and u8 flags @6. So the plain comparison of
-  axis_state is made only for heartbeats with procedure_result=0 and flags=0; for the
-  others we assert the 32-bit value is exactly state | result << 8 | flags << 16.
-* Get_Bus_Voltage_Current: the 0.5 file's ID 23 (Get_Vbus_Voltage) has only the voltage.
-* Not compared: Estop, Clear_Errors, Get_Torques and SYNC (absent from the file), Get_Error
-  (ID 3 is 0.5's Get_Motor_Error there, a different meaning).
-* ODrive's file pads Set_Axis_State / Set_Input_Torque to DLC 8 while we send 4 bytes, so
-  those are decoded with ``allow_truncated`` (and also padded to 8, as a 0.5 sender does).
+For each message, frames our codec encodes are decoded by cantools and must give the
+codec's own values (floats after float32 rounding, compared exactly since both sides unpack
+the same float32 bits; the i16 feed-forwards of Set_Input_Pos in steps of 0.001), and frames
+cantools encodes from those values (padded to the DBC's length) must decode with the codec
+to the same message.
 """
 
 from __future__ import annotations
 
+import dataclasses
+import math
 import struct
-from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -32,7 +29,8 @@ import pytest
 from hal.odrive import can_codec as c
 
 OUR_DBC = Path(__file__).resolve().parents[2] / "hal" / "odrive" / "dbc" / "rbfbot_odrive.dbc"
-ODRIVE_DBC = Path(__file__).resolve().parents[3] / "shared" / "odrive" / "odrive-cansimple.dbc"
+ODRIVE_DBC = (Path(__file__).resolve().parents[3] / "shared" / "odrive"
+              / "odrive-cansimple-0.5.6.dbc")
 
 F32_MAX = struct.unpack("<f", b"\xff\xff\x7f\x7f")[0]
 
@@ -53,235 +51,209 @@ def odrive_db() -> Any:
     return cantools.database.load_file(ODRIVE_DBC)
 
 
-FLOAT_PAIRS = [(0.0, -0.0), (1.5, -2.25), (0.1, -123.456789), (F32_MAX, -F32_MAX), (-1e-30, 3e38)]
-U32S = [0, 1, 8, 0x0100_0000, 0xFFFF_FFFF]
+FLOATS = [0.0, -0.0, 1.5, -2.25, 0.1, -123.456789, F32_MAX, -F32_MAX, -1e-30, 3e38]
+LIMITS = {"B": (0, 255), "I": (0, 0xFFFF_FFFF), "i": (-(1 << 31), (1 << 31) - 1),
+          "Q": (0, 0xFFFF_FFFF)}  # ODrive's DBC declares the 0.5 motor error as 32 bits
 
 
-def _samples() -> list[c.CanMessage]:
-    out: list[c.CanMessage] = [c.Estop(), c.ClearErrors(0), c.ClearErrors(1), c.ClearErrors(255)]
-    for x, y in FLOAT_PAIRS:
-        out += [
-            c.EncoderEstimates(x, y),
-            c.SetInputVel(x, y),
-            c.SetInputTorque(x),
-            c.SetInputTorque(y),
-            c.Iq(x, y),
-            c.BusVoltageCurrent(x, y),
-            c.Torques(x, y),
-        ]
-    for u in U32S:
-        out += [
-            c.GetError(u, 0xFFFF_FFFF - u),
-            c.SetAxisState(u),
-            c.SetControllerMode(u, 0xFFFF_FFFF - u),
-            c.Sync(u),
-        ]
-    out += [c.SetControllerMode(c.ControlMode.TORQUE, c.InputMode.PASSTHROUGH)]
-    for state in c.AxisState:
-        out.append(c.Heartbeat(0, state, 0, False))
-    out += [
-        c.Heartbeat(0xFFFF_FFFF, 255, 0, False),
-        c.Heartbeat(c.WATCHDOG_TIMER_EXPIRED, c.AxisState.IDLE, 0, False),
-        c.Heartbeat(0, c.AxisState.CLOSED_LOOP_CONTROL, 7, False),
-        c.Heartbeat(0, c.AxisState.CLOSED_LOOP_CONTROL, 0, True),
-        c.Heartbeat(0x1234_5678, 255, 255, True),
-    ]
+def _ints(code: str) -> list[int]:
+    lo, hi = LIMITS[code]
+    return sorted({lo, hi, 0, 1, min(hi, 8), min(hi, 0x0100_0000), max(lo, -5)})
+
+
+def _samples(fw: str) -> list[c.CanMessage]:
+    """Instances of every message of line ``fw`` (boundary values of each field)."""
+    out: list[c.CanMessage] = []
+    for spec in c.TABLES[fw].values():
+        cls = spec.cls
+        if cls is c.Opaque:
+            continue
+        if cls is c.Heartbeat:
+            for state in c.AxisState:
+                out.append(c.Heartbeat(0, state))
+            out += [c.Heartbeat(0xFFFF_FFFF, 255, 0 if fw == c.FW_05 else 255, True),
+                    c.Heartbeat(c.WATCHDOG_TIMER_EXPIRED, 1, 0 if fw == c.FW_05 else 3)]
+            if fw == c.FW_05:
+                out += [c.Heartbeat(0x800, 8, 0, True, True, False, True),
+                        c.Heartbeat(0x4000, 1, 0, False, False, True, False)]
+            continue
+        if cls is c.SetInputPos:
+            out += [c.SetInputPos(x, v, t) for x, v, t in
+                    ((0.0, 0.0, 0.0), (1.5, 0.25, -1.0), (-3e38, 32.767, -32.768),
+                     (0.1, -0.001, 0.002))]
+            continue
+        if cls is c.Address:
+            out += [c.Address(n, s) for n, s in ((0, 0), (63, (1 << 48) - 1), (5, 0x1234_5678))]
+            continue
+        if cls in (c.Reboot, c.ClearErrors):
+            out += [cls(v) for v in ((0,) if not spec.fmt else (0, 1, 2, 255))]
+            continue
+        codes = spec.fmt.lstrip("<")
+        if not codes:
+            out.append(cls())
+            continue
+        if codes == "8B":
+            codes = "B" * 8
+        columns = [FLOATS if k == "f" else _ints(k) for k in codes]
+        n = max(len(col) for col in columns)
+        for j in range(n):
+            out.append(cls(*(col[(j + k) % len(col)] for k, col in enumerate(columns))))
     return out
 
 
-SAMPLES = _samples()
-
-# our DBC: message name and the signal values each message must decode to
-OURS: dict[type, tuple[str, Callable[[Any], dict[str, int | float]]]] = {
-    c.Heartbeat: (
-        "Heartbeat",
-        lambda m: {
-            "Axis_Error": m.axis_error,
-            "Axis_State": m.axis_state,
-            "Procedure_Result": m.procedure_result,
-            "Trajectory_Done_Flag": int(m.trajectory_done),
-            "Trajectory_Done_Flag_V05": 0,
-        },
-    ),
-    c.Estop: ("Estop", lambda m: {}),
-    c.GetError: (
-        "Get_Error",
-        lambda m: {"Active_Errors": m.active_errors, "Disarm_Reason": m.disarm_reason},
-    ),
-    c.SetAxisState: ("Set_Axis_State", lambda m: {"Axis_Requested_State": m.requested_state}),
-    c.EncoderEstimates: (
-        "Get_Encoder_Estimates",
-        lambda m: {"Pos_Estimate": f32(m.pos_turns), "Vel_Estimate": f32(m.vel_turns_s)},
-    ),
-    c.SetControllerMode: (
-        "Set_Controller_Mode",
-        lambda m: {"Control_Mode": m.control_mode, "Input_Mode": m.input_mode},
-    ),
-    c.SetInputVel: (
-        "Set_Input_Vel",
-        lambda m: {"Input_Vel": f32(m.vel_turns_s), "Input_Torque_FF": f32(m.torque_ff_nm)},
-    ),
-    c.SetInputTorque: ("Set_Input_Torque", lambda m: {"Input_Torque": f32(m.torque_nm)}),
-    c.Iq: (
-        "Get_Iq",
-        lambda m: {"Iq_Setpoint": f32(m.setpoint_a), "Iq_Measured": f32(m.measured_a)},
-    ),
-    c.BusVoltageCurrent: (
-        "Get_Bus_Voltage_Current",
-        lambda m: {"Bus_Voltage": f32(m.voltage_v), "Bus_Current": f32(m.current_a)},
-    ),
-    c.ClearErrors: ("Clear_Errors", lambda m: {"Identify": m.identify}),
-    c.Torques: (
-        "Get_Torques",
-        lambda m: {"Torque_Target": f32(m.target_nm), "Torque_Estimate": f32(m.estimate_nm)},
-    ),
-    c.Sync: ("Sync", lambda m: {"Sync_Seq": m.seq}),
-}
-
-
-def _odrive_expect(m: c.CanMessage) -> tuple[str, dict[str, int | float]] | None:
-    """ODrive-DBC message name and expected signals, or None where the file lacks it."""
+def _wire(fw: str, m: c.CanMessage) -> list[float | int]:
+    """The codec message's values in the order of the DBC signals (by start bit)."""
     if isinstance(m, c.Heartbeat):
-        flags = int(m.trajectory_done)
-        return "Heartbeat", {
-            "Axis_Error": m.axis_error,
-            # 32-bit signal over bytes 4..7; equals axis_state iff result = flags = 0
-            "Axis_State": m.axis_state | m.procedure_result << 8 | flags << 16,
-        }
-    if isinstance(m, c.SetAxisState):
-        return "Set_Axis_State", {"Axis_Requested_State": m.requested_state}
-    if isinstance(m, c.EncoderEstimates):
-        return "Get_Encoder_Estimates", {
-            "Pos_Estimate": f32(m.pos_turns),
-            "Vel_Estimate": f32(m.vel_turns_s),
-        }
-    if isinstance(m, c.SetControllerMode):
-        return "Set_Controller_Mode", {"Control_Mode": m.control_mode, "Input_Mode": m.input_mode}
-    if isinstance(m, c.SetInputVel):
-        return "Set_Input_Vel", {
-            "Input_Vel": f32(m.vel_turns_s),
-            "Input_Torque_FF": f32(m.torque_ff_nm),
-        }
-    if isinstance(m, c.SetInputTorque):
-        return "Set_Input_Torque", {"Input_Torque": f32(m.torque_nm)}
-    if isinstance(m, c.Iq):
-        return "Get_Iq", {"Iq_Setpoint": f32(m.setpoint_a), "Iq_Measured": f32(m.measured_a)}
-    if isinstance(m, c.BusVoltageCurrent):
-        return "Get_Vbus_Voltage", {"Vbus_Voltage": f32(m.voltage_v)}
-    return None
+        if fw == c.FW_05:
+            return [m.axis_error, m.axis_state, int(m.motor_error_flag),
+                    int(m.encoder_error_flag), int(m.controller_error_flag),
+                    int(m.trajectory_done)]
+        return [m.axis_error, m.axis_state, m.procedure_result, int(m.trajectory_done)]
+    if isinstance(m, c.SetInputPos):
+        return [f32(m.pos_turns), round(m.vel_ff_turns_s * 1000) * 0.001,
+                round(m.torque_ff_nm * 1000) * 0.001]
+    if isinstance(m, c.Sync):
+        return [m.seq]
+    if fw == c.FW_05 and isinstance(m, c.Reboot | c.ClearErrors):
+        return []
+    values = [getattr(m, f.name) for f in dataclasses.fields(m)]
+    return [f32(v) if isinstance(v, float) else int(v) for v in values]
 
 
-def _node0_id(arb: int) -> int:
-    """Map a node-N arbitration ID to the node-0 ID the DBC files list (SYNC is bus-wide)."""
-    return arb if arb == c.SYNC_ID else arb & 0x1F
+def _signals(dbm: Any) -> list[str]:
+    return [s.name for s in sorted(dbm.signals, key=lambda s: s.start)]
 
 
-def _assert_same(got: dict[str, Any], want: dict[str, int | float]) -> None:
-    assert set(want) <= set(got), f"signals missing: {set(want) - set(got)}"
-    for name, value in want.items():
-        assert got[name] == value, f"{name}: dbc {got[name]!r} != codec {value!r}"
-        assert isinstance(got[name], float) == isinstance(value, float), name
-
-
-@pytest.mark.parametrize("node", [0, 3])
-@pytest.mark.parametrize("msg", SAMPLES, ids=repr)
-def test_our_dbc_decodes_codec_frames(our_db: Any, node: int, msg: c.CanMessage) -> None:
-    name, expect = OURS[type(msg)]
-    arb, data = c.encode(node, msg)
-    dbm = our_db.get_message_by_frame_id(_node0_id(arb))
-    assert dbm.name == name
-    assert dbm.length == len(data)
-    got = dbm.decode(data, decode_choices=False)
-    want = expect(msg)
+def _check(dbm: Any, fw: str, node: int, msg: c.CanMessage) -> None:
+    arb, data = c.encode(node, msg, fw)
+    want = dict(zip(_signals(dbm), _wire(fw, msg), strict=True))
+    padded = bytes(data).ljust(dbm.length, b"\0")
+    got = dbm.decode(padded, decode_choices=False)
     assert set(got) == set(want)
-    _assert_same(got, want)
-    # and the other way: cantools-encoded bytes are exactly ours and decode with the codec
-    assert dbm.encode(want) == data
-    got_node, back = c.decode(arb, dbm.encode(want))
-    assert back == c.decode(arb, data)[1]
-    assert got_node == (c.BROADCAST_NODE if isinstance(msg, c.Sync) else node)
+    for name, value in want.items():
+        if isinstance(msg, c.SetInputPos) and name != "Input_Pos":
+            assert got[name] == pytest.approx(value, abs=1e-9), name
+        elif isinstance(msg, c.EncoderCount):
+            # ODrive's 0.5.6 DBC declares the counts unsigned; the firmware sends int32
+            assert got[name] == value & 0xFFFF_FFFF, name
+            want[name] = got[name]
+        else:
+            assert got[name] == value, f"{name}: dbc {got[name]!r} != codec {value!r}"
+    # the other way: the bytes cantools makes decode with the codec to the same message
+    raw = dbm.encode(want, scaling=True, strict=False)
+    assert raw[:len(data)] == data or isinstance(msg, c.SetInputPos)
+    got_node, back = c.decode(arb, raw, False, fw)
+    assert got_node == (node if arb != c.SYNC_ID else c.BROADCAST_NODE)
+    if isinstance(msg, c.SetInputPos):
+        assert isinstance(back, c.SetInputPos)
+        assert back.pos_turns == f32(msg.pos_turns)
+        assert back.vel_ff_turns_s == pytest.approx(msg.vel_ff_turns_s, abs=5e-4)
+        assert back.torque_ff_nm == pytest.approx(msg.torque_ff_nm, abs=5e-4)
+    elif fw == c.FW_05 and isinstance(msg, c.Heartbeat):
+        assert back == c.Heartbeat(msg.axis_error, msg.axis_state, 0, msg.trajectory_done,
+                                   msg.motor_error_flag, msg.encoder_error_flag,
+                                   msg.controller_error_flag)
+    else:
+        assert c.encode(node, back, fw) == (arb, data)  # type: ignore[arg-type]
 
 
-ODRIVE_SAMPLES = [m for m in SAMPLES if _odrive_expect(m) is not None]
+# ------------------------------------------------------------------ 0.5: ODrive's DBC
 
 
-def test_odrive_comparison_exclusions() -> None:
-    excluded = {type(m) for m in SAMPLES} - {type(m) for m in ODRIVE_SAMPLES}
-    assert excluded == {c.Estop, c.ClearErrors, c.Torques, c.Sync, c.GetError}
+def test_odrive_dbc_messages_are_our_05_table(odrive_db: Any) -> None:
+    axis0 = {m.frame_id: m.name.removeprefix("Axis0_")
+             for m in odrive_db.messages if m.name.startswith("Axis0_")}
+    assert axis0, "no Axis0_* messages in ODrive's DBC"
+    for cmd, name in axis0.items():
+        assert cmd in c.TABLES[c.FW_05], f"{name} (0x{cmd:02X}) missing from the 0.5 table"
+        assert c.cmd_name(cmd, c.FW_05) == name
+    # what we have beyond ODrive's file: Estop and the startup-config no-op, both handled
+    # by can_simple.cpp at fw-v0.5.6 but absent from its DBC
+    assert set(c.TABLES[c.FW_05]) - set(axis0) == {c.Cmd.ESTOP, c.Cmd.SET_AXIS_STARTUP_CONFIG}
+    # node N's messages are node 0's + N << 5 (nodes 0..7 in the file)
+    for n in range(8):
+        for cmd, name in axis0.items():
+            assert odrive_db.get_message_by_frame_id(n << 5 | cmd).name == f"Axis{n}_{name}"
 
 
-@pytest.mark.parametrize("node", [0, 3])
-@pytest.mark.parametrize("msg", ODRIVE_SAMPLES, ids=repr)
-def test_odrive_dbc_decodes_codec_frames(odrive_db: Any, node: int, msg: c.CanMessage) -> None:
-    spec = _odrive_expect(msg)
-    assert spec is not None
-    name, want = spec
-    arb, data = c.encode(node, msg)
-    dbm = odrive_db.get_message_by_frame_id(_node0_id(arb))
-    assert dbm.name == name
-    _assert_same(dbm.decode(data, decode_choices=False, allow_truncated=True), want)
-    padded = data + bytes(8 - len(data))  # how a 0.5-era sender frames it
-    _assert_same(dbm.decode(padded, decode_choices=False), want)
-    if isinstance(msg, c.Heartbeat) and msg.procedure_result == 0 and not msg.trajectory_done:
-        assert dbm.decode(data, decode_choices=False)["Axis_State"] == msg.axis_state
+@pytest.mark.parametrize("node", [0, 3, 7])
+@pytest.mark.parametrize("msg", _samples(c.FW_05), ids=repr)
+def test_odrive_05_dbc_agrees_with_codec(odrive_db: Any, node: int, msg: c.CanMessage) -> None:
+    if isinstance(msg, c.SetAxisStartupConfig | c.Estop):
+        pytest.skip("not in ODrive's DBC")
+    arb, _ = c.encode(node, msg, c.FW_05)
+    dbm = odrive_db.get_message_by_frame_id(arb)
+    _check(dbm, c.FW_05, node, msg)
 
 
-def test_odrive_heartbeat_samples_cover_plain_states() -> None:
-    plain = [
-        m
-        for m in SAMPLES
-        if isinstance(m, c.Heartbeat) and m.procedure_result == 0 and not m.trajectory_done
-    ]
-    assert {m.axis_state for m in plain} >= set(c.AxisState)
+def test_odrive_05_value_tables(odrive_db: Any) -> None:
+    hb = odrive_db.get_message_by_name("Axis0_Heartbeat")
+    states = {int(k): str(v) for k, v in hb.get_signal_by_name("Axis_State").choices.items()}
+    assert states == {s.value: s.name for s in c.AxisState}
+    errors = {int(k): str(v) for k, v in hb.get_signal_by_name("Axis_Error").choices.items()}
+    assert {k: v for k, v in errors.items() if k} == c.AXIS_ERROR_NAMES[c.FW_05]
+    assert errors[c.AXIS_ERROR_WATCHDOG_TIMER_EXPIRED_V05] == "WATCHDOG_TIMER_EXPIRED"
+    assert errors[c.AXIS_ERROR_ESTOP_REQUESTED_V05] == "ESTOP_REQUESTED"
+    mode = odrive_db.get_message_by_name("Axis0_Set_Controller_Mode")
+    inputs = {int(k): str(v) for k, v in mode.get_signal_by_name("Input_Mode").choices.items()}
+    assert inputs == {m.value: m.name for m in c.InputMode}
+    controls = {int(k): str(v).removesuffix("_CONTROL")
+                for k, v in mode.get_signal_by_name("Control_Mode").choices.items()}
+    assert controls == {m.value: m.name for m in c.ControlMode}
 
 
-def test_odrive_dbc_ids_match_our_cmds(odrive_db: Any) -> None:
-    for name, cmd in [
-        ("Heartbeat", c.Cmd.HEARTBEAT),
-        ("Set_Axis_State", c.Cmd.SET_AXIS_STATE),
-        ("Get_Encoder_Estimates", c.Cmd.GET_ENCODER_ESTIMATES),
-        ("Set_Controller_Mode", c.Cmd.SET_CONTROLLER_MODE),
-        ("Set_Input_Vel", c.Cmd.SET_INPUT_VEL),
-        ("Set_Input_Torque", c.Cmd.SET_INPUT_TORQUE),
-        ("Get_Iq", c.Cmd.GET_IQ),
-        ("Get_Vbus_Voltage", c.Cmd.GET_BUS_VOLTAGE_CURRENT),
-    ]:
-        assert odrive_db.get_message_by_name(name).frame_id == cmd, name
+def test_odrive_05_dbc_heartbeat_is_not_the_06_layout(odrive_db: Any) -> None:
+    """The reason for a table per line: a 0.5 heartbeat with trajectory_done read as 0.6."""
+    hb = odrive_db.get_message_by_name("Axis0_Heartbeat")
+    raw = hb.encode({"Axis_Error": 0, "Axis_State": 1, "Motor_Error_Flag": 0,
+                     "Encoder_Error_Flag": 1, "Controller_Error_Flag": 0,
+                     "Trajectory_Done_Flag": 1})
+    assert c.decode(0x001, raw, fw=c.FW_05)[1] == c.Heartbeat(0, 1, 0, True,
+                                                               encoder_error_flag=True)
+    as06 = c.decode(0x001, raw, fw=c.FW_06)[1]
+    assert isinstance(as06, c.Heartbeat)
+    assert as06.trajectory_done is True and as06.procedure_result == 0  # byte 6 bit 0
+    raw = hb.encode({"Axis_Error": 0, "Axis_State": 1, "Motor_Error_Flag": 0,
+                     "Encoder_Error_Flag": 0, "Controller_Error_Flag": 0,
+                     "Trajectory_Done_Flag": 1})
+    as06 = c.decode(0x001, raw, fw=c.FW_06)[1]
+    assert isinstance(as06, c.Heartbeat) and as06.trajectory_done is False
 
 
-def test_our_dbc_covers_every_message(our_db: Any) -> None:
+# ------------------------------------------------------------------ 0.6: our DBC
+
+
+def test_our_dbc_covers_the_06_table(our_db: Any) -> None:
     ids = {m.frame_id: m.name for m in our_db.messages}
-    assert set(ids) == {int(cmd) for cmd in c.Cmd} | {c.SYNC_ID}
-    assert {ids[_node0_id(c.encode(0, m)[0])] for m in SAMPLES} == set(ids.values())
-    assert {name for name, _ in OURS.values()} == set(ids.values())
-    for m in our_db.messages:
-        assert not m.is_extended_frame
-        for s in m.signals:
-            assert s.byte_order == "little_endian", (m.name, s.name)
-            assert s.is_float == (s.length == 32 and s.is_signed), (m.name, s.name)
+    want = {cmd for cmd, s in c.TABLES[c.FW_06].items() if s.cls is not c.Opaque}
+    assert set(ids) == want | {c.SYNC_ID}
+    for cmd in want:
+        assert ids[cmd] == c.cmd_name(cmd, c.FW_06)
 
 
-@pytest.mark.parametrize(
-    ("message", "signal", "enum"),
-    [
-        ("Heartbeat", "Axis_State", c.AxisState),
-        ("Set_Axis_State", "Axis_Requested_State", c.AxisState),
-        ("Set_Controller_Mode", "Control_Mode", c.ControlMode),
-        ("Set_Controller_Mode", "Input_Mode", c.InputMode),
-    ],
-)
-def test_value_tables_match_enums(our_db: Any, message: str, signal: str, enum: type) -> None:
-    sig = our_db.get_message_by_name(message).get_signal_by_name(signal)
-    assert {k: str(v) for k, v in sig.choices.items()} == {int(e): e.name for e in enum}
+@pytest.mark.parametrize("node", [0, 3, 63])
+@pytest.mark.parametrize("msg", _samples(c.FW_06) + [c.Sync(0), c.Sync(0xFFFF_FFFF)],
+                         ids=repr)
+def test_our_06_dbc_agrees_with_codec(our_db: Any, node: int, msg: c.CanMessage) -> None:
+    arb, data = c.encode(node, msg, c.FW_06)
+    dbm = our_db.get_message_by_frame_id(arb if arb == c.SYNC_ID else arb & 0x1F)
+    assert dbm.length == len(data)
+    _check(dbm, c.FW_06, node, msg)
 
 
-def test_our_dbc_documents_node_offset() -> None:
-    text = OUR_DBC.read_text()
-    assert "node 0" in text and "N << 5" in text
+def test_our_dbc_value_tables(our_db: Any) -> None:
+    hb = our_db.get_message_by_name("Heartbeat")
+    states = {int(k): str(v) for k, v in hb.get_signal_by_name("Axis_State").choices.items()}
+    assert states == {s.value: s.name for s in c.AxisState}
+    mode = our_db.get_message_by_name("Set_Controller_Mode")
+    for sig, enum in (("Input_Mode", c.InputMode), ("Control_Mode", c.ControlMode)):
+        choices = {int(k): str(v) for k, v in mode.get_signal_by_name(sig).choices.items()}
+        assert choices == {m.value: m.name for m in enum}
 
 
-def test_heartbeat_05_flag_in_our_dbc(our_db: Any) -> None:
-    data = struct.pack("<IBBBB", 0, 8, 0, 0, 0x80)
-    got = our_db.get_message_by_name("Heartbeat").decode(data, decode_choices=False)
-    assert got["Trajectory_Done_Flag_V05"] == 1 and got["Trajectory_Done_Flag"] == 0
-    assert c.decode(c.Cmd.HEARTBEAT, data)[1].trajectory_done is True
+def test_non_finite_floats_never_reach_the_wire() -> None:
+    for fw in c.FW_LINES:
+        with pytest.raises(c.FrameError):
+            c.encode(1, c.SetInputPos(math.nan), fw)
+        with pytest.raises(c.FrameError):
+            c.encode(1, c.SetLimits(1.0, math.inf), fw)

@@ -154,7 +154,7 @@ def test_reader_random_garbage_never_raises_and_resyncs() -> None:
 
 def test_reader_with_parser_counts_unparsable_and_yields_error() -> None:
     r = a.LineReader(parse=a.parse_command)
-    out = r.feed(b"c 0 nan\nc 5 1.0\nq\n" + a.frame_line("v 0 1.5 0.25") + b"*0\n")
+    out = r.feed(b"c 0 nan\nc 5 1.0\nx\n" + a.frame_line("v 0 1.5 0.25") + b"*0\n")
     assert [ln.error.reason if ln.error else None for ln in out] == [
         "non_finite",
         "axis",
@@ -165,7 +165,7 @@ def test_reader_with_parser_counts_unparsable_and_yields_error() -> None:
     assert [a.error_reply(ln.error) for ln in out[:3] if ln.error] == [
         a.REPLY_INVALID_FORMAT,
         a.REPLY_INVALID_MOTOR,
-        a.REPLY_INVALID_FORMAT,
+        a.REPLY_UNKNOWN_COMMAND,
     ]
     assert (r.lines_ok, r.malformed, r.unparsable) == (1, 4, 4)  # "*0" = empty command
 
@@ -291,9 +291,11 @@ def test_parse_command_errors(line: str, reason: str) -> None:
 def test_error_replies() -> None:
     assert a.error_reply(a.LineError("axis")) == "invalid motor"
     assert a.error_reply(a.LineError("property")) == "invalid property"
-    for reason in ["arg_count", "number", "non_finite", "unknown_command", "format"]:
+    for reason in ["arg_count", "number", "non_finite", "format"]:
         assert a.error_reply(a.LineError(reason)) == "invalid command format"
-    for text in ["invalid motor", "invalid property", "invalid command format"]:
+    assert a.error_reply(a.LineError("unknown_command")) == "unknown command"
+    for text in ["invalid motor", "invalid property", "invalid command format",
+                 "unknown command", "not implemented"]:
         assert a.is_error_reply(text)
     assert not a.is_error_reply("1.000000 2.000000")
 
@@ -402,3 +404,42 @@ def test_property_replies() -> None:
         with pytest.raises(a.LineError) as ei:
             fn(a.REPLY_INVALID_PROPERTY)
         assert ei.value.reason == "error_reply"
+
+
+# --------------------------------------------------------------------------- p q t es se i h
+
+
+@pytest.mark.parametrize(("line", "cmd"), [
+    ("p 0 1.5", a.PosCmd(0, 1.5, 0.0, 0.0)),
+    ("p 1 -2 0.5", a.PosCmd(1, -2.0, 0.5, 0.0)),
+    ("p 1 -2 0.5 0.25", a.PosCmd(1, -2.0, 0.5, 0.25)),
+    ("q 0 3", a.PosLimCmd(0, 3.0, None, None)),
+    ("q 0 3 1.5", a.PosLimCmd(0, 3.0, 1.5, None)),
+    ("q 0 3 1.5 0.8", a.PosLimCmd(0, 3.0, 1.5, 0.8)),
+    ("t 1 10", a.TrajCmd(1, 10.0)),
+    ("es 0 12.5", a.EncoderSetAbs(0, 12.5)),
+    ("se", a.EraseConfig()),
+    ("i", a.Info()),
+    ("h", a.Help()),
+])
+def test_firmware_commands_parse_and_format(line: str, cmd: a.Command) -> None:
+    assert a.parse_command(line) == cmd
+    assert a.parse_command(a.format_command(cmd)) == cmd
+
+
+@pytest.mark.parametrize(("line", "reason"), [
+    ("p 0", "arg_count"), ("p 0 1 2 3 4", "arg_count"), ("p 2 1", "axis"),
+    ("q 0 nan", "non_finite"), ("t 0", "arg_count"), ("es 0 x", "number"),
+    ("se 1", "arg_count"), ("i 0", "arg_count"), ("zz 1", "unknown_command"),
+])
+def test_firmware_commands_refused(line: str, reason: str) -> None:
+    with pytest.raises(a.LineError) as ei:
+        a.parse_command(line)
+    assert ei.value.reason == reason
+
+
+def test_pos_limits_formatting_needs_vel_before_torque() -> None:
+    assert a.format_pos_limits(0, 1.0, 2.0, 0.5) == "q 0 1 2 0.5"
+    with pytest.raises(a.LineError):
+        a.format_pos_limits(0, 1.0, None, 0.5)
+    assert a.format_pos(1, 1.0, None, 0.5) == "p 1 1 0 0.5"

@@ -87,17 +87,36 @@ def test_setpoint_given_while_idle_is_cleared_on_arming() -> None:
     assert axis.update(0.001, 0.0) == 0.0
 
 
-def test_calibration_requests_complete_instantly_to_idle() -> None:
+def test_calibration_requests_go_through_the_state_then_idle() -> None:
     for state in (
         AxisState.FULL_CALIBRATION_SEQUENCE,
         AxisState.MOTOR_CALIBRATION,
         AxisState.ENCODER_OFFSET_CALIBRATION,
         AxisState.HOMING,
     ):
-        axis = armed_torque_axis()
+        axis = armed_torque_axis(calibration_time_s=0.2)
         assert axis.request_state(state, 0.01) is True
+        assert axis.state == state  # what a client waits for
+        assert axis.procedure_result == ProcedureResult.BUSY
+        assert axis.update(0.1, 0.0) == 0.0
+        assert axis.state == state
+        axis.advance(0.2100001)
         assert axis.state == IDLE
         assert axis.procedure_result == ProcedureResult.SUCCESS
+
+
+def test_calibration_time_zero_completes_at_once() -> None:
+    axis = armed_torque_axis(calibration_time_s=0.0)
+    assert axis.request_state(AxisState.FULL_CALIBRATION_SEQUENCE, 0.01) is True
+    assert axis.state == IDLE
+    assert axis.procedure_result == ProcedureResult.SUCCESS
+
+
+def test_idle_request_cancels_a_calibration() -> None:
+    axis = armed_torque_axis(calibration_time_s=0.2)
+    axis.request_state(AxisState.MOTOR_CALIBRATION, 0.0)
+    axis.request_state(IDLE, 0.05)
+    assert axis.state == IDLE
 
 
 def test_unknown_state_and_modes_raise_and_change_nothing() -> None:
@@ -107,15 +126,15 @@ def test_unknown_state_and_modes_raise_and_change_nothing() -> None:
     with pytest.raises(ValueError):
         axis.set_controller_mode(9, InputMode.PASSTHROUGH, 0.01)
     with pytest.raises(ValueError):
-        axis.set_controller_mode(ControlMode.TORQUE, 4, 0.01)
+        axis.set_controller_mode(ControlMode.TORQUE, 9, 0.01)
     assert axis.state == CL
     assert axis.control_mode == ControlMode.TORQUE
     assert axis.request_state(AxisState.UNDEFINED, 0.02) is True
     assert axis.state == CL
 
 
-def test_position_and_voltage_modes_give_zero_torque() -> None:
-    for mode in (ControlMode.POSITION, ControlMode.VOLTAGE):
+def test_voltage_mode_gives_zero_torque() -> None:
+    for mode in (ControlMode.VOLTAGE,):
         axis = OdriveAxis()
         axis.set_controller_mode(mode, InputMode.PASSTHROUGH, 0.0)
         axis.request_state(CL, 0.0)
@@ -538,20 +557,21 @@ def test_property_round_trips() -> None:
     assert axis.read_property("requested_state") == "0"  # consumed
 
     axis.write_property("controller.input_torque", "0.25", 0.0)
-    assert axis.read_property("controller.input_torque") == "0.25"
+    assert axis.read_property("controller.input_torque") == "0.250000"  # printf %f
     assert axis.update(0.001, 0.0) == pytest.approx(0.25)
 
     axis.write_property("motor.config.torque_lim", "0.1", 0.001)
-    assert axis.read_property("motor.config.torque_lim") == "0.1"
+    assert axis.read_property("motor.config.torque_lim") == "0.100000"
     assert axis.update(0.002, 0.0) == pytest.approx(0.1)
 
-    assert float(axis.read_property("motor.config.torque_constant")) == pytest.approx(8.27 / 270)
+    assert float(axis.read_property("motor.config.torque_constant")) == pytest.approx(
+        8.27 / 270, abs=5e-7)  # printf %f: 6 decimals
     axis.write_property("motor.config.torque_constant", "0.05", 0.002)
-    assert axis.read_property("motor.config.torque_constant") == "0.05"
+    assert axis.read_property("motor.config.torque_constant") == "0.050000"
     assert float(axis.read_property("motor.current_control.Iq_setpoint")) == pytest.approx(2.0)
 
     axis.write_property("controller.input_vel", "1.5", 0.003)
-    assert axis.read_property("controller.input_vel") == "1.5"
+    assert axis.read_property("controller.input_vel") == "1.500000"
 
     for name, text in (
         ("controller.config.vel_gain", "0.3"),
@@ -625,7 +645,7 @@ def test_property_errors() -> None:
     bad_values = (
         ("controller.config.control_mode", "9"),
         ("controller.config.control_mode", "torque"),
-        ("controller.config.input_mode", "4"),
+        ("controller.config.input_mode", "9"),
         ("requested_state", "5"),
         ("requested_state", "x"),
         ("motor.config.torque_lim", "-1"),
@@ -652,4 +672,136 @@ def test_property_non_finite_setpoint_rejected_and_counted() -> None:
     with pytest.raises(ValueError):
         axis.write_property("controller.input_vel", "nan", 0.0)
     assert axis.rejected_setpoints == 4
-    assert axis.read_property("controller.input_torque") == "0.5"
+    assert axis.read_property("controller.input_torque") == "0.500000"
+
+
+# ---------------------------------------------------------------- position cascade, trajectories
+
+
+def _integrate(traj: object, dt: float = 1e-4) -> tuple[float, float]:
+    """Integrate the velocity of a trajectory; returns (end position, largest |jump|)."""
+    from sim_target.odrive.axis import _Trapezoid
+
+    assert isinstance(traj, _Trapezoid)
+    x, worst = traj.start_pos, 0.0
+    steps = int(traj.duration_s / dt) + 1
+    for k in range(steps):
+        pos, vel, _ = traj.at(k * dt)
+        worst = max(worst, abs(pos - x))
+        x = pos + vel * dt
+    return traj.at(traj.duration_s + 1.0)[0], worst
+
+
+@pytest.mark.parametrize(("x0", "v0", "x1"), [
+    (0.0, 0.0, 2.0),     # accelerate, cruise, decelerate
+    (0.0, 0.0, 0.1),     # too short to reach the cruise velocity: a triangle
+    (1.0, 0.0, -3.0),    # backwards
+    (0.0, 0.8, 0.05),    # moving towards the goal too fast to stop before it
+    (0.0, -0.5, 1.0),    # moving away from the goal first
+])
+def test_trapezoid_ends_at_rest_at_the_goal_within_limits(x0: float, v0: float,
+                                                          x1: float) -> None:
+    from sim_target.odrive.axis import _Trapezoid
+
+    traj = _Trapezoid.plan(x0, v0, x1, 1.0, 2.0, 2.0)
+    end, worst_jump = _integrate(traj)
+    assert end == x1
+    pos, vel, acc = traj.at(traj.duration_s)
+    assert pos == pytest.approx(x1, abs=1e-9) and vel == pytest.approx(0.0, abs=1e-9)
+    assert worst_jump < 1e-3  # positions follow from the velocities (continuous)
+    for k in range(200):
+        _, v, a = traj.at(k * traj.duration_s / 200)
+        assert abs(v) <= max(1.0, abs(v0)) + 1e-9 and abs(a) <= 2.0 + 1e-9
+
+
+def test_position_cascade_gains_and_vel_limit() -> None:
+    axis = OdriveAxis(AxisConfig(pos_gain=20.0, vel_gain_nm_per_turn_s=0.5,
+                                 vel_integrator_gain_nm_per_turn=0.0, vel_limit_turns_s=2.0,
+                                 torque_limit_nm=100.0))
+    axis.observe_position(0.0)
+    axis.set_controller_mode(ControlMode.POSITION, InputMode.PASSTHROUGH, 0.0)
+    axis.request_state(CL, 0.0)
+    axis.set_input_pos(0.05, 0.0, 0.0, 0.0)
+    # vel demand 20 * 0.05 = 1 turn/s, torque 0.5 * (1 - 0) Nm
+    assert axis.update(0.001, 0.0) == pytest.approx(0.5)
+    axis.set_input_pos(1.0, 0.0, 0.0, 0.001)
+    # demand 20 turns/s, clamped to vel_limit 2: torque 0.5 * 2
+    assert axis.update(0.002, 0.0) == pytest.approx(1.0)
+    axis.set_input_pos(1.0, 0.0, 0.25, 0.002)  # torque feed-forward adds
+    assert axis.update(0.003, 0.0) == pytest.approx(1.25)
+
+
+def test_position_integrator_decays_while_saturated() -> None:
+    axis = OdriveAxis(AxisConfig(pos_gain=20.0, vel_gain_nm_per_turn_s=1.0,
+                                 vel_integrator_gain_nm_per_turn=10.0, torque_limit_nm=0.5))
+    axis.observe_position(0.0)
+    axis.set_controller_mode(ControlMode.POSITION, InputMode.PASSTHROUGH, 0.0)
+    axis.request_state(CL, 0.0)
+    axis.set_input_pos(0.01, 0.0, 0.0, 0.0)  # demand 0.2 turn/s: torque 0.2, not limited
+    for k in range(1, 11):
+        axis.update(k * 0.001, 0.0)
+    grown = axis._integrator
+    assert grown == pytest.approx(10 * 10.0 * 0.001 * 0.2)
+    axis.set_input_pos(5.0, 0.0, 0.0, 0.01)  # saturated from now on
+    axis.update(0.011, 0.0)
+    assert axis._integrator == pytest.approx(grown * 0.99)
+    assert axis.torque_output_nm == 0.5
+
+
+def test_set_absolute_position_shifts_estimate_and_setpoints() -> None:
+    axis = armed_velocity_axis()
+    axis.observe_position(3.0)
+    axis.set_absolute_position(10.0, 0.001)
+    assert axis.pos_estimate_turns == 10.0 and axis.pos_offset_turns == 7.0
+    axis.observe_position(3.5)
+    assert axis.pos_estimate_turns == 10.5
+    with pytest.raises(ValueError):
+        axis.set_absolute_position(math.nan, 0.002)
+
+
+def test_limits_and_gains_setters_validate() -> None:
+    axis = OdriveAxis()
+    axis.set_limits(3.0, 20.0, 0.0)
+    cfg = axis.config
+    assert (cfg.vel_limit_turns_s, cfg.current_limit_a) == (3.0, 20.0)
+    assert axis.effective_torque_limit_nm == pytest.approx(min(2.0, 20.0 * 8.27 / 270.0))
+    for bad in ((0.0, 1.0), (1.0, -1.0), (math.inf, 1.0)):
+        with pytest.raises(ValueError):
+            axis.set_limits(*bad, 0.0)
+    assert axis.config.vel_limit_turns_s == 3.0
+    with pytest.raises(ValueError):
+        axis.set_vel_gains(-1.0, 0.0, 0.0)
+    with pytest.raises(ValueError):
+        axis.set_traj_accel_limits(0.0, 1.0, 0.0)
+
+
+@pytest.mark.parametrize("fw", ["0.5", "0.6"])
+def test_error_bits_follow_the_firmware_line(fw: str) -> None:
+    from sim_target.odrive.axis import ERROR_BITS
+
+    axis = OdriveAxis(AxisConfig(fw=fw, watchdog_timeout_s=0.1))
+    axis.set_controller_mode(ControlMode.TORQUE, InputMode.PASSTHROUGH, 0.0)
+    axis.request_state(CL, 0.0)
+    axis.update(0.2, 0.0)
+    assert axis.errors == ERROR_BITS[fw]["watchdog"]
+    axis.estop(0.3)
+    assert axis.errors == ERROR_BITS[fw]["watchdog"] | ERROR_BITS[fw]["estop"]
+    assert ERROR_BITS["0.5"]["watchdog"] == 0x800 and ERROR_BITS["0.6"]["estop"] == 0x0200_0000
+
+
+def test_reboot_restores_saved_or_factory_configuration() -> None:
+    axis = armed_velocity_axis()
+    axis.estop(0.01)
+    axis.set_pos_gain(5.0, 0.01)
+    axis.reboot(0, 0.02)  # plain reboot: the saved (= initial) configuration
+    assert axis.state == IDLE and axis.errors == 0 and axis.config.pos_gain == 20.0
+    assert axis.control_mode == ControlMode.POSITION
+    axis.set_pos_gain(5.0, 0.03)
+    axis.set_controller_mode(ControlMode.VELOCITY, InputMode.VEL_RAMP, 0.03)
+    axis.reboot(1, 0.04)  # save, then reboot
+    assert axis.config.pos_gain == 5.0 and axis.control_mode == ControlMode.VELOCITY
+    assert axis.input_mode == InputMode.VEL_RAMP
+    axis.reboot(2, 0.05)  # erase
+    assert axis.config.pos_gain == 20.0 and axis.control_mode == ControlMode.POSITION
+    with pytest.raises(ValueError):
+        axis.reboot(3, 0.06)

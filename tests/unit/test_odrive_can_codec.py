@@ -143,10 +143,19 @@ def test_split_id_validates(arb: int) -> None:
 def test_heartbeat_05_layout() -> None:
     # 0.5.x: trajectory done at byte 7 bit 7, byte 6 clear
     data = struct.pack("<IBBBB", 0, 8, 0, 0, 0x80)
-    assert c.decode(0x021, data) == (1, c.Heartbeat(0, 8, 0, True))
-    # other bits of byte 7 are not trajectory_done
+    assert c.decode(0x021, data, fw="0.5") == (1, c.Heartbeat(0, 8, 0, True))
+    # read as 0.6, byte 7 means nothing
+    assert c.decode(0x021, data) == (1, c.Heartbeat(0, 8, 0, False))
+    # other bits of byte 7: bit 0 is the controller error flag, the rest nothing
     data = struct.pack("<IBBBB", 0x800, 1, 0, 0, 0x7F)
-    assert c.decode(0x021, data) == (1, c.Heartbeat(0x800, 1, 0, False))
+    assert c.decode(0x021, data, fw="0.5") == (
+        1, c.Heartbeat(0x800, 1, 0, False, controller_error_flag=True))
+    # motor (byte 5) and encoder (byte 6) error flags; no procedure_result on 0.5
+    data = struct.pack("<IBBBB", 0x40, 1, 1, 1, 0)
+    assert c.decode(0x021, data, fw="0.5") == (
+        1, c.Heartbeat(0x40, 1, 0, False, True, True, False))
+    assert c.encode(1, c.Heartbeat(0x40, 1, 5, True, True, True, True), "0.5") == (
+        0x021, struct.pack("<IBBBB", 0x40, 1, 1, 1, 0x81))
     # 0.6: bit 0 of byte 6; other flag bits ignored
     assert c.decode(0x001, struct.pack("<IBBBB", 0, 8, 0, 0xFE, 0))[1].trajectory_done is False
     assert c.decode(0x001, struct.pack("<IBBBB", 0, 8, 0, 0x01, 0))[1].trajectory_done is True
@@ -179,7 +188,6 @@ def test_rtr_on_non_get_id(cmd: c.Cmd) -> None:
 
 WRONG_DLC = [
     (c.Cmd.HEARTBEAT, [1, 4, 7]),  # 0 bytes = a request (the SIL lockstep bring-up)
-    (c.Cmd.ESTOP, [1, 4, 7]),
     (c.Cmd.GET_ERROR, [1, 4, 7]),
     (c.Cmd.SET_AXIS_STATE, [0, 1, 3, 5, 7]),
     (c.Cmd.GET_ENCODER_ESTIMATES, [1, 4, 7]),
@@ -208,15 +216,29 @@ def test_sync_wrong_dlc(dlc: int) -> None:
     assert ei.value.reason == "dlc"
 
 
+UNKNOWN_CMDS = {"0.6": (0x08, 0x0A, 0x10, 0x1E), "0.5": (0x00, 0x1E, 0x1F)}
+
+
 @pytest.mark.parametrize(
-    "arb",
-    [0x000, 0x004, 0x010, 0x01F, 0x020, 0x7E0, 0x0A0, 0x800, -1]
-    + [c.arbitration_id(n, k) for n in (0, 9) for k in (0x04, 0x05, 0x06, 0x0A, 0x0C, 0x16)],
+    ("fw", "arb"),
+    [(fw, a) for fw in ("0.5", "0.6") for a in (0x800, -1, 0x1FFFFFFF)]
+    + [(fw, c.arbitration_id(n, k)) for fw, ks in UNKNOWN_CMDS.items() for n in (0, 9, 63)
+       for k in ks],
 )
-def test_unknown_id(arb: int) -> None:
+def test_unknown_id(fw: str, arb: int) -> None:
     with pytest.raises(c.FrameError) as ei:
-        c.decode(arb, bytes(8))
+        c.decode(arb, bytes(8), fw=fw)
     assert ei.value.reason == "unknown_id"
+
+
+@pytest.mark.parametrize("fw", ["0.5", "0.6"])
+def test_payload_free_messages_accept_dlc_0_to_8(fw: str) -> None:
+    for n in range(9):
+        assert c.decode(c.arbitration_id(1, c.Cmd.ESTOP), bytes(n), fw=fw) == (1, c.Estop())
+    for n in (9, 64):
+        with pytest.raises(c.FrameError) as ei:
+            c.decode(c.arbitration_id(1, c.Cmd.ESTOP), bytes(n), fw=fw)
+        assert ei.value.reason == "dlc"
 
 
 BAD_FLOATS = [math.nan, -math.nan, math.inf, -math.inf]
@@ -345,3 +367,70 @@ def test_messages_are_frozen() -> None:
     with pytest.raises(AttributeError):
         m.torque_nm = 2.0  # type: ignore[misc]
     assert not hasattr(m, "__dict__")
+
+
+# --------------------------------------------------------------------------- per-line tables
+
+
+def _one_of_each(fw: str) -> list[c.CanMessage]:
+    out: list[c.CanMessage] = []
+    for spec in c.TABLES[fw].values():
+        cls = spec.cls
+        if cls is c.Opaque:
+            continue
+        n = len(dataclasses.fields(cls))
+        if cls is c.Heartbeat:
+            out.append(c.Heartbeat(0x800, 8, 0 if fw == "0.5" else 3, True))
+        elif cls is c.Address:
+            out.append(c.Address(3, 0x1234_5678_9ABC))
+        elif cls is c.SetInputPos:
+            out.append(c.SetInputPos(1.5, 0.25, -0.5))
+        elif cls in (c.Reboot, c.ClearErrors):
+            out.append(cls(0 if fw == "0.5" else 1))
+        else:
+            kinds = spec.fmt.lstrip("<").replace("8B", "BBBBBBBB")
+            out.append(cls(*(1.5 if k == "f" else 2 for k in kinds[:n])))
+    return out
+
+
+@pytest.mark.parametrize("fw", ["0.5", "0.6"])
+def test_every_message_of_a_line_round_trips(fw: str) -> None:
+    msgs = _one_of_each(fw)
+    assert len(msgs) == sum(1 for s in c.TABLES[fw].values() if s.cls is not c.Opaque)
+    for m in msgs:
+        arb, data = c.encode(7, m, fw)
+        assert c.decode(arb, data, False, fw) == (7, m)
+        if fw == "0.5" and c.TABLES[fw][arb & 0x1F].requestable:
+            assert len(data) == 8  # 0.5 replies are always DLC 8
+
+
+def test_line_specific_messages_are_refused_on_the_other_line() -> None:
+    for m in (c.GetVersion(), c.GetError(0, 0), c.Address(1, 2), c.Torques(0.0, 0.0),
+              c.Temperature(1.0, 2.0), c.Powers(1.0, 2.0), c.SetAbsolutePosition(1.0),
+              c.EnterDfu()):
+        with pytest.raises(c.FrameError) as ei:
+            c.encode(0, m, "0.5")
+        assert ei.value.reason == "type"
+    for m in (c.MotorError(0), c.EncoderError(0), c.SetAxisNodeId(1), c.EncoderCount(0, 0),
+              c.SensorlessEstimates(0.0, 0.0), c.SetLinearCount(0), c.AdcVoltage(0.0),
+              c.ControllerError(0), c.StartAnticogging()):
+        with pytest.raises(c.FrameError):
+            c.encode(0, m, "0.6")
+    with pytest.raises(c.FrameError):
+        c.encode(0, c.Reboot(1), "0.5")  # 0.5 has no action byte
+    assert c.encode(0, c.Reboot(2), "0.6") == (0x016, b"\x02")
+    assert c.encode(0, c.ClearErrors(0), "0.5") == (0x018, b"")
+
+
+def test_same_id_different_meaning_per_line() -> None:
+    data = struct.pack("<ff", 1.5, 2.5)
+    assert c.decode(0x01C, data, fw="0.6")[1] == c.Torques(1.5, 2.5)
+    assert c.decode(0x01C, data, fw="0.5")[1] == c.AdcVoltage(1.5)
+    assert c.decode(0x003, struct.pack("<II", 5, 6), fw="0.6")[1] == c.GetError(5, 6)
+    assert c.decode(0x003, struct.pack("<II", 5, 6), fw="0.5")[1] == c.MotorError(5 | 6 << 32)
+    assert c.cmd_name(0x19, "0.5") == "Set_Linear_Count"
+    assert c.cmd_name(0x19, "0.6") == "Set_Absolute_Position"
+    assert c.describe_axis_error(0x4800, "0.5") == \
+        "0x00004800 (WATCHDOG_TIMER_EXPIRED, ESTOP_REQUESTED)"
+    assert c.describe_axis_error(0x0300_0000 | 0x8000_0000, "0.6") == (
+        "0x83000000 (WATCHDOG_TIMER_EXPIRED, ESTOP_REQUESTED, other 0x80000000)")
