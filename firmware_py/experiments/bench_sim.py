@@ -5,7 +5,7 @@ The closed loop is Kanayama + RBF on the full plant (mass-centre offset terms). 
 discrete at its real rate (1 kHz), with odometry from quantised encoders, torque limits
 and the X_d' filter in backward Euler. The peers integrate the same loop written as one
 ODE, as a user would write it: the plant of eq. (7)-(10) with the offset terms, the law of
-eq. (12) on the true (v, w), the adaptation W' = -F phi e^T of eq. (20) as 12 more states,
+eq. (12) on the true (v, w), the adaptation W' = -F (phi e^T + sigma W) as 12 more states,
 the filter s/(tau s + 1) for X_d' as 2 states, the same wheel-speed and torque limits.
 What differs is only the sampling (1 kHz zero-order hold against continuous) and the
 sensors, so the trajectories must agree within ``TOLERANCE_M`` in position.
@@ -83,6 +83,9 @@ class ClosedLoopOde:
         bi = np.linalg.inv(np.array(res.nominal.bu, dtype=float))
         self.bi = tuple(float(x) for x in bi.ravel())
         self.gain = (1.0 if rbf.paper_sign else -1.0) * rbf.learning_rate
+        #: sigma-modification: W' = -F (phi e^T + sigma W) (the projection bound is never
+        #: reached in these runs; the runner reports it if it were)
+        self.leak = rbf.learning_rate * rbf.sigma
         self.tau = c.xd_dot_tau_s
         self.torque_lim = c.limits.torque_nm or res.nominal.torque_limit_nm
         self.plant_lim = res.true_robot.torque_limit_nm
@@ -116,13 +119,14 @@ class ClosedLoopOde:
         ev, ew = vd - v, wd - w
         f0 = f1 = 0.0
         dW: list[float] = []
-        g = self.gain
+        g, leak = self.gain, self.leak
         for i, (cv, cw) in enumerate(self.units):
             zv, zw = (v - cv) * self.iv, (w - cw) * self.iw
             p = math.exp((zv * zv + zw * zw) * -0.5)
-            f0 += p * float(s[7 + 2 * i])
-            f1 += p * float(s[8 + 2 * i])
-            dW += (g * p * ev, g * p * ew)
+            w0, w1 = float(s[7 + 2 * i]), float(s[8 + 2 * i])
+            f0 += p * w0
+            f1 += p * w1
+            dW += (g * p * ev - leak * w0, g * p * ew - leak * w1)
         a0 = -f0 + dvd + self.k0 * ev
         a1 = -f1 + dwd + self.k1 * ew
         b00, b01, b10, b11 = self.bi
