@@ -33,6 +33,9 @@ class DriveStatus:
     axis_error: int = 0
     #: ``now_s`` of the poll that received the last heartbeat; -inf before the first.
     stamp_s: float = float("-inf")
+    #: Every error bit any heartbeat carried since the last clear_errors: a later
+    #: heartbeat without them (another sender's, or a glitch) does not hide them.
+    latched_error: int = 0
 
 
 @dataclass(slots=True)
@@ -43,6 +46,8 @@ class DriveStats:
     dropped: int = 0
     timeouts: int = 0
     bus_errors: int = 0
+    #: Command frames to our drives that we did not send: another master on the bus.
+    foreign_commands: int = 0
 
     def as_dict(self) -> dict[str, int]:
         return {k: getattr(self, k) for k in self.__slots__}  # type: ignore[attr-defined]

@@ -11,7 +11,11 @@ the time, the drive state and the loop figures; it returns whether torque is all
 cycle. :meth:`SafetySupervisor.check_output` does the same for the controller's output.
 Faults checked (each becomes a typed :class:`Fault` record):
 
-* ``drive_error``: a drive's heartbeat carries error bits (``axis_error != 0``);
+* ``drive_error``: a drive's heartbeat carries error bits, or any heartbeat since the last
+  clear did (``latched_error``: a later heartbeat without them, e.g. a spoofed one, does
+  not hide them);
+* ``foreign_master``: command frames to our drives that we did not send (another master on
+  the bus, ``stats.foreign_commands``) since arming;
 * ``axis_state``: a drive left closed-loop control while RUNNING (``require_closed_loop``);
 * ``heartbeat_timeout``: a drive's last heartbeat is older than ``heartbeat_timeout_s``
   (ages here count from the start of RUNNING at the earliest);
@@ -87,6 +91,7 @@ class FaultKind(StrEnum):
     ARM_FAILED = "arm_failed"
     ENCODER_JUMP = "encoder_jump"
     FEEDBACK_IMPLAUSIBLE = "feedback_implausible"
+    FOREIGN_MASTER = "foreign_master"
 
 
 @dataclass(frozen=True, slots=True)
@@ -203,6 +208,7 @@ class SafetySupervisor:
         self.idle_at_s = math.nan
         self.running_since_s = math.nan
         self._bus_base: int | None = None
+        self._foreign_base: int | None = None
         # per wheel: stamp and values of the last encoder message seen, identical repeats
         self._fb_last: list[tuple[float, float, float]] = [(math.nan,) * 3, (math.nan,) * 3]
         self._fb_same = [0, 0]
@@ -265,6 +271,7 @@ class SafetySupervisor:
         transport's bus-error count now (the baseline; default: at the first check)."""
         self._require(SafetyState.ARMING)
         self._bus_base = bus_errors
+        self._foreign_base = None
         self.running_since_s = t_s
         self._fb_same = [0, 0]
         self._pending.clear()
@@ -512,10 +519,11 @@ class SafetySupervisor:
         for i in (0, 1):
             st = drives.status[i]
             name = _WHEEL[i]
-            if st.axis_error:
-                found.append(Fault(FaultKind.DRIVE_ERROR, i, {"axis_error": st.axis_error,
+            err = st.axis_error | st.latched_error
+            if err:
+                found.append(Fault(FaultKind.DRIVE_ERROR, i, {"axis_error": err,
                                                               "axis_state": st.axis_state},
-                                   t_s, f"{name} drive reports error 0x{st.axis_error:x}"))
+                                   t_s, f"{name} drive reports error 0x{err:x}"))
             elif cfg.require_closed_loop and st.axis_state != cfg.closed_loop_state:
                 found.append(Fault(FaultKind.AXIS_STATE, i, {"axis_state": st.axis_state},
                                    t_s, f"{name} drive left closed loop (state "
@@ -554,6 +562,14 @@ class SafetySupervisor:
                 found.append(Fault(FaultKind.NONFINITE_STATE, None, {"index": j, "value": v},
                                    t_s, f"state value {j} is not finite ({v!r})"))
                 break
+        foreign = drives.stats.foreign_commands
+        if self._foreign_base is None:
+            self._foreign_base = foreign
+        if foreign > self._foreign_base:
+            found.append(Fault(FaultKind.FOREIGN_MASTER, None,
+                               {"frames": foreign - self._foreign_base}, t_s,
+                               f"{foreign - self._foreign_base} command frame(s) to our drives "
+                               "from another master on the bus"))
         bus_errors = drives.stats.bus_errors
         if self._bus_base is None:
             self._bus_base = bus_errors

@@ -218,6 +218,7 @@ class OdriveDrives(WheelDrives):
         """Record drive ``i``'s state and error word, stamped ``now_s``; marks it present."""
         st = self.state.status[i]
         st.axis_error = int(axis_error) & _U32_MASK
+        st.latched_error |= st.axis_error
         st.axis_state = int(axis_state)
         st.stamp_s = now_s
         self._seen[i] = True
@@ -443,6 +444,7 @@ class OdriveDrives(WheelDrives):
         self._ensure_open()
         for i in (0, 1):
             self._tx_clear_errors(i)
+            self.state.status[i].latched_error = 0
 
     def close(self) -> None:
         """Release the transport; safe to call twice. Does not disarm (call disarm first)."""

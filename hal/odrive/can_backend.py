@@ -85,6 +85,11 @@ log = logging.getLogger(__name__)
 
 #: Pause after a failed receive before the caller retries, s (avoids a busy loop).
 _RX_ERROR_BACKOFF_S: Final = 0.001
+
+#: Frames only a master sends to a drive: seen on the bus, they are another master's.
+_COMMANDS = (codec.SetAxisState, codec.SetInputTorque, codec.SetInputVel, codec.SetInputPos,
+             codec.SetControllerMode, codec.SetLimits, codec.Estop, codec.ClearErrors,
+             codec.Reboot, codec.SetAbsolutePosition, codec.SetLinearCount)
 STATUS_REQUEST_INTERVAL_S: Final = 0.02
 """Lockstep connect/arm: least time between two rounds of RTR heartbeat requests, s."""
 
@@ -237,6 +242,9 @@ class OdriveCanDrives(OdriveDrives):
         return True
 
     def _handle(self, msg: can.Message) -> None:
+        """One received frame: feedback and heartbeats of our nodes are used; a command
+        frame to our nodes (we never receive our own) is another master's and counted in
+        ``stats.foreign_commands``; the rest is counted as dropped or malformed."""
         stats = self.state.stats
         if msg.is_error_frame:
             stats.bus_errors += 1
@@ -272,6 +280,8 @@ class OdriveCanDrives(OdriveDrives):
             self._hb_byte7[i] = msg.data[7] if len(msg.data) == 8 else None
             self._on_heartbeat(i, m.axis_error, m.axis_state, self._now_s)
         else:
+            if isinstance(m, _COMMANDS):  # only a master sends these, and not us (no echo)
+                stats.foreign_commands += 1
             stats.dropped += 1
             name = (codec.cmd_name(m.cmd, self.fw) + " request"
                     if isinstance(m, codec.Request)

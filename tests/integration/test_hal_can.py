@@ -496,6 +496,8 @@ def test_valid_odrive_messages_we_do_not_use_are_ignored_not_malformed(
     assert dict(drives.ignored) == names
     assert st.dropped == len(frames) and st.received == 1
     assert drives.state.status[0].axis_state == 8
+    # the Set_Input_Torque to our node 0 came from another master
+    assert st.foreign_commands == (1 if fw == "0.6" else 0)
 
 
 def test_05_heartbeat_errors_and_clear_errors_payload(rig: Rig) -> None:
@@ -805,3 +807,18 @@ def test_kernel_filters_on_vcan0_pass_only_our_nodes() -> None:
     finally:
         other.shutdown()
         drives.close()
+
+
+def test_error_bits_latch_until_clear_errors(rig: Rig) -> None:
+    """A heartbeat's error bits stay in ``latched_error`` when a later heartbeat (a second
+    sender's, spoofing OK) says none, until the HAL clears the drive's errors."""
+    drives = rig.drives()
+    probe = rig.virtual()
+    for err in (0x800, 0x0):
+        arb, data = codec.encode(1, codec.Heartbeat(err, 8, 0, True))
+        probe.send(can.Message(arbitration_id=arb, data=data, is_extended_id=False))
+    drives.poll(0.5)
+    st = drives.state.status[1]
+    assert st.axis_error == 0 and st.latched_error == 0x800
+    drives.clear_errors()
+    assert st.latched_error == 0

@@ -356,3 +356,28 @@ def test_feedback_frozen(tau: float, moving: bool, faults: bool) -> None:
         assert f.figures["tau_nm"] == tau
     else:
         assert found is None and sup.state is SafetyState.RUNNING
+
+
+def test_a_latched_drive_error_is_not_hidden_by_a_later_ok_heartbeat() -> None:
+    """An error seen in any heartbeat latches (HAL ``latched_error``) until clear_errors:
+    a second sender's OK heartbeats do not mask it."""
+    sup = running()
+    ds = healthy(0.0)
+    ds.status[1].latched_error = 0x800  # seen earlier; the newest heartbeat says 0
+    assert ds.status[1].axis_error == 0
+    assert one_cycle(sup, 0.0, ds) == (0.0, 0.0)
+    f = sup.last_fault
+    assert f is not None and f.kind is FaultKind.DRIVE_ERROR and f.wheel == 1
+    assert f.figures["axis_error"] == 0x800
+
+
+def test_a_second_master_on_the_bus_faults() -> None:
+    sup = running()
+    ds = healthy(0.0)
+    ds.stats.foreign_commands = 3  # before arming: the baseline
+    assert one_cycle(sup, 0.0, ds) == (0.5, -0.5)
+    ds = healthy(P)
+    ds.stats.foreign_commands = 4
+    assert one_cycle(sup, P, ds) == (0.0, 0.0)
+    f = sup.last_fault
+    assert f is not None and f.kind is FaultKind.FOREIGN_MASTER and f.figures["frames"] == 1
