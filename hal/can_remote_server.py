@@ -135,9 +135,12 @@ class RemoteBusServer:
 
     def _spawn(self, port: int) -> None:
         self._stderr = tempfile.TemporaryFile()
+        # Its own session: a terminal's Ctrl-C goes to our process group, and the bus must
+        # outlive it until our own shutdown (the target first, then the server) is done; it
+        # still dies with us on SIGKILL (die_with_parent).
         self.process = subprocess.Popen(self.command(port), stdin=subprocess.DEVNULL,
                                         stdout=subprocess.DEVNULL, stderr=self._stderr,
-                                        preexec_fn=die_with_parent())
+                                        preexec_fn=die_with_parent(), start_new_session=True)
 
     def _stderr_tail(self, n: int = 2000) -> str:
         f = self._stderr

@@ -298,7 +298,8 @@ def _serve(args: argparse.Namespace, cfg: BusConfig, spec: TargetSpec, res: Plan
         except BusLostError as exc:
             print(f"rbfbot sim: {exc}", file=sys.stderr)
             return 1
-        log.info("rbfbot sim: stopping (%s) %s", reason, target.stats())
+        log.info("rbfbot sim: stopping (%s): %s", reason,
+                 " ".join(f"{k}={v}" for k, v in target.stats().items()))
         return 0
     finally:
         target.close()
