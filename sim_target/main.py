@@ -42,6 +42,13 @@ import can
 
 from firmware_py.core.config import ConfigError
 from firmware_py.core.logs import setup_logging
+from firmware_py.core.runtime import (
+    AUTO,
+    announce_channel,
+    announced_channel,
+    channel_file,
+    withdraw_channel,
+)
 from hal.bus_config import BusConfig, load_bus
 from hal.can_remote_server import RemoteBusServer, RemoteServerError
 from hal.odrive.can_codec import DEFAULT_FW
@@ -230,14 +237,22 @@ def _start_bus_server(stack: contextlib.ExitStack, cfg: BusConfig, channel: str 
     if cfg.transport != "can" or cfg.can.interface != "remote":
         raise ValueError("needs a CAN bus file with interface: remote")
     url = channel or cfg.can.channel
-    try:
-        port = urllib.parse.urlsplit(url).port
-    except ValueError as exc:
-        raise ValueError(f"bad channel {url!r}: {exc}") from exc
-    if not port:
-        raise ValueError(f"channel {url!r} names no port (ws://127.0.0.1:PORT/)")
+    if url == AUTO:  # a free port, announced in the runtime folder for the daemon
+        port = 0
+    else:
+        try:
+            port = urllib.parse.urlsplit(url).port
+        except ValueError as exc:
+            raise ValueError(f"bad channel {url!r}: {exc}") from exc
+        if not port:
+            raise ValueError(f"channel {url!r} names no port (ws://127.0.0.1:PORT/)")
     server = stack.enter_context(RemoteBusServer("rbfbot", port))
-    log.info("rbfbot sim: hosting the CAN bus at %s", server.url)
+    if url == AUTO:
+        where = announce_channel(server.url)
+        stack.callback(withdraw_channel, server.url)
+        log.info("rbfbot sim: hosting the CAN bus at %s (announced in %s)", server.url, where)
+    else:
+        log.info("rbfbot sim: hosting the CAN bus at %s", server.url)
     return server.url
 
 
@@ -254,6 +269,14 @@ def _serve(args: argparse.Namespace, cfg: BusConfig, spec: TargetSpec, res: Plan
     target: CanTarget | SerialTarget
     if cfg.transport == "can":
         channel = args.channel or cfg.can.channel
+        if channel == AUTO:  # someone else hosts the bus and announced it
+            found = announced_channel()
+            if found is None:
+                print(f"rbfbot sim: channel: auto, but no bus is announced in "
+                      f"{channel_file()}: add --start-bus-server, or give --channel URL",
+                      file=sys.stderr)
+                return 2
+            channel = found
         try:
             bus = _open_can(cfg, channel, stop)
         except Exception as exc:  # any failure to reach the bus is fatal here

@@ -7,7 +7,7 @@ lockstep: true
 watchdog_timeout_s: 0.1
 can:
   interface: remote
-  channel: ws://127.0.0.1:54701/
+  channel: auto             # the bus rbfbot sim --start-bus-server announces (a free port)
   bitrate: 1000000
   remote_server_port: 0   # rbfbot sil picks a free port and rewrites the channel
 # The emulated drives, configured the way the daemon needs a board (real drives ignore

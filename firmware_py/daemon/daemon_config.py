@@ -16,6 +16,7 @@ from pathlib import Path
 from firmware_py.control.references import ReferenceSpec
 from firmware_py.core import config as cfgmod
 from firmware_py.core.config import ConfigError, choice, rng
+from firmware_py.core.runtime import runtime_dir
 from firmware_py.daemon.safety import SafetyConfig
 from firmware_py.daemon.telemetry import group_id
 from firmware_py.persistence.health import HealthPolicy
@@ -163,10 +164,7 @@ class DaemonConfig:
 
 def default_socket_dir() -> Path:
     """``$XDG_RUNTIME_DIR/rbfbot`` or ``/tmp/rbfbot-<uid>``."""
-    runtime = os.environ.get("XDG_RUNTIME_DIR")
-    if runtime:
-        return Path(runtime) / "rbfbot"
-    return Path("/tmp") / f"rbfbot-{os.getuid()}"
+    return runtime_dir()
 
 
 def load_daemon_config(name_or_path: str | os.PathLike[str]) -> DaemonConfig:

@@ -70,6 +70,7 @@ from typing import Any, Final
 
 import can
 
+from firmware_py.core.runtime import AUTO, announced_channel, channel_file
 from hal.bus_config import BusConfig
 from hal.errors import BusError
 from hal.odrive import can_codec as codec
@@ -121,6 +122,13 @@ class OdriveCanDrives(OdriveDrives):
                          lockstep=config.lockstep, bus_error_limit=bus_error_limit)
         spec = config.can
         self.channel = channel if channel is not None else spec.channel
+        if self.channel == AUTO:  # the bus that rbfbot sim --start-bus-server announced
+            found = announced_channel()
+            if found is None:
+                raise BusError(f"channel: auto, but no bus is announced in {channel_file()}: "
+                               "start the SIL target with rbfbot sim --bus can "
+                               "--start-bus-server, or name the channel in the bus file")
+            self.channel = found
         #: Firmware line of the drives ("0.6" or "0.5"), from the bus configuration.
         self.fw: str = codec.check_fw(config.odrive_fw)
         #: What :meth:`detect_firmware` found: "0.6", "0.5", or None (not run / no answer).

@@ -397,3 +397,43 @@ def test_daemon_started_before_its_target_waits_for_it(short_dir: Path) -> None:
                 assert snap is not None and snap["state"] == "RUNNING", log.read_text()
                 proc.send_signal(signal.SIGTERM)
                 assert proc.wait(20.0) == 0
+
+
+def test_the_bus_server_port_is_free_and_announced(short_dir: Path,
+                                                   monkeypatch: pytest.MonkeyPatch) -> None:
+    """The README's recipe: `rbfbot sim --start-bus-server` hosts the bus on a free port and
+    announces it in the runtime folder; a daemon whose bus file says `channel: auto` finds
+    it there. No fixed port is shared with other work; the announcement goes with the sim."""
+    monkeypatch.setenv("XDG_RUNTIME_DIR", str(short_dir))
+    announce = short_dir / "rbfbot" / "bus-channel"
+    sim = [sys.executable, "-m", "sim_target.main", "--bus", "can", "--bus-config",
+           "can_remote", "--scenario", SCENARIO, "--rate-hz", "500", "--start-bus-server"]
+    with child_process(sim, short_dir / "sim.log") as target:
+        deadline = time.monotonic() + 20.0
+        while not announce.exists() and time.monotonic() < deadline:
+            assert target.poll() is None, (short_dir / "sim.log").read_text()
+            time.sleep(0.05)
+        url = announce.read_text().strip()
+        assert url.startswith("ws://127.0.0.1:") and not url.endswith(":54701/")
+        cfg = {"scenario": SCENARIO, "rate_hz": 500, "bus": "can_remote", "timing": "lockstep",
+               "lockstep_clock": "simulated", "weights_dir": str(short_dir / "w"),
+               "run_log": "", "checkpoint_interval_s": 0, "run_for_s": 60}
+        cfg_path = short_dir / "d.yaml"
+        cfg_path.write_text(yaml.safe_dump(cfg))
+        with child_process([sys.executable, "-m", "firmware_py.cli.daemon", "run", "--config",
+                            str(cfg_path)], short_dir / "d.log") as proc:
+            sock = short_dir / "rbfbot" / "telemetry.sock"
+            deadline = time.monotonic() + 30.0
+            snap = None
+            while time.monotonic() < deadline:
+                snap = fetch_snapshot(sock, 1.0)
+                if snap is not None and snap["state"] == "RUNNING":
+                    break
+                time.sleep(0.1)
+            log = (short_dir / "d.log").read_text()
+            assert snap is not None and snap["state"] == "RUNNING", log
+            proc.send_signal(signal.SIGTERM)
+            assert proc.wait(20.0) == 0
+        target.send_signal(signal.SIGINT)
+        assert target.wait(20.0) == 0
+    assert not announce.exists()
