@@ -24,8 +24,9 @@ TARGET_SECTION = "target"
 class CanSpec:
     #: python-can interface name; nothing interface-specific lives in our code.
     interface: str = "remote"
-    #: python-can channel: "ws://127.0.0.1:54701/" for remote, "can0"/"vcan0" for socketcan.
-    channel: str = "ws://127.0.0.1:54701/"
+    #: python-can channel: "auto" (the announced bus, see firmware_py.core.runtime) or a URL
+    #: "ws://127.0.0.1:PORT/" for remote, "can0"/"vcan0" for socketcan.
+    channel: str = "auto"
     bitrate: int = field(default=1_000_000, metadata=rng(10_000, 8_000_000))
     #: Extra keyword arguments for ``can.Bus(...)``.
     options: dict[str, Any] = field(default_factory=dict)

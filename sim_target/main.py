@@ -15,7 +15,7 @@ Examples::
 
     rbfbot sim --bus can --realtime --start-bus-server
     rbfbot sim --bus can --scenario lemniscate --rate-hz 500 --start-bus-server
-    python -m sim_target.main --bus can --channel ws://127.0.0.1:54701/
+    python -m sim_target.main --bus can --channel ws://127.0.0.1:PORT/
     python -m sim_target.main --bus serial --pty-file /tmp/rbfbot.pty
     python -m sim_target.main --bus can --realtime --fault drive_error:right@5.0 \\
         --fault heartbeat_stop:left@3.0 --max-seconds 10
