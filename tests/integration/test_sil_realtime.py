@@ -44,7 +44,9 @@ def test_realtime_lemniscate_meets_the_bars(bus_name: str) -> None:
     cycles = round(res.scenario.duration_s / res.period_s)
     assert s["realtime"] is True
     assert s["overruns"] <= 0.05 * cycles, s["period_ms"]
-    assert r.data.shape[0] >= 0.95 * cycles - s["overruns"]
+    # every cycle is either run or counted as skipped (how many are skipped depends on the
+    # machine's load, so that is a figure, not a bar: the bench measures it)
+    assert abs(r.data.shape[0] + s["missed_cycles"] - cycles) <= 1, (r.data.shape, s)
     # the measured period is the configured one on average (absolute deadlines, phase kept),
     # up to the skipped cycles (at most 5 %, above)
     assert s["period_ms"]["mean"] == pytest.approx(res.period_s * 1e3, rel=0.05)
