@@ -47,9 +47,10 @@ def test_realtime_lemniscate_meets_the_bars(bus_name: str) -> None:
     # every cycle is either run or counted as skipped (how many are skipped depends on the
     # machine's load, so that is a figure, not a bar: the bench measures it)
     assert abs(r.data.shape[0] + s["missed_cycles"] - cycles) <= 1, (r.data.shape, s)
-    # the measured period is the configured one on average (absolute deadlines, phase kept),
-    # up to the skipped cycles (at most 5 %, above)
-    assert s["period_ms"]["mean"] == pytest.approx(res.period_s * 1e3, rel=0.05)
+    # absolute deadlines, phase kept: the periods of the cycles that ran add up to the run's
+    # duration, however many were skipped
+    total_ms = s["period_ms"]["mean"] * (r.data.shape[0] - 1)
+    assert total_ms == pytest.approx(res.scenario.duration_s * 1e3, rel=0.01), s["period_ms"]
     stats = s["drive_stats"]
     assert stats["malformed"] == 0 and stats["bus_errors"] == 0
     assert stats["received"] >= 2 * 0.9 * cycles  # two encoder estimates per period
