@@ -768,9 +768,8 @@ class ControlDaemon:
         fig.measured_period_s = info.measured_period_s
         allowed = sup.check(now, drives.state, (odo.x, odo.y, odo.theta, odo.v, odo.w),
                             self._figures)
-        if allowed:
-            self._last_running_s = now
         if allowed:  # the longest feedback gap seen while RUNNING, per wheel (telemetry)
+            self._last_running_s = now
             for i in (0, 1):
                 age = now - max(fb[i].stamp_s, sup.running_since_s)
                 if age > self.feedback_age_max_s[i]:

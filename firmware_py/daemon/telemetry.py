@@ -23,7 +23,6 @@ import errno
 import grp
 import json
 import logging
-import math
 import os
 import socket
 import stat
@@ -31,6 +30,8 @@ import time
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
+
+from firmware_py.core.jsonable import jsonable
 
 __all__ = ["TelemetryPublisher", "TelemetryReader", "bind_unix_listener", "encode_line",
            "jsonable", "remove_socket_file"]
@@ -41,23 +42,6 @@ _SEND_FLAGS = getattr(socket, "MSG_NOSIGNAL", 0) | getattr(socket, "MSG_DONTWAIT
 
 
 # --------------------------------------------------------------------------- helpers
-
-
-def jsonable(obj: Any) -> Any:
-    """``obj`` with non-finite floats replaced by None, tuples by lists, numpy scalars by
-    Python numbers (so that ``json.dumps(..., allow_nan=False)`` accepts it)."""
-    if isinstance(obj, float):
-        return obj if math.isfinite(obj) else None
-    if isinstance(obj, bool | int | str) or obj is None:
-        return obj
-    if isinstance(obj, dict):
-        return {str(k): jsonable(v) for k, v in obj.items()}
-    if isinstance(obj, list | tuple):
-        return [jsonable(v) for v in obj]
-    tolist = getattr(obj, "tolist", None)  # numpy array or scalar
-    if callable(tolist):
-        return jsonable(tolist())
-    return str(obj)
 
 
 def encode_line(snapshot: dict[str, Any]) -> bytes:

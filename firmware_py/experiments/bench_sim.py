@@ -36,6 +36,7 @@ import numpy as np
 from firmware_py.control.kanayama import Kanayama
 from firmware_py.control.references import Reference, RefSample
 from firmware_py.core.dynamics import Dynamics
+from firmware_py.core.jsonable import jsonable
 from firmware_py.experiments.batch import run_batch, spread
 from firmware_py.experiments.runner import run_scenario
 from firmware_py.experiments.scenario import SimScenario, load_sim_scenario
@@ -300,17 +301,6 @@ def print_table(doc: dict[str, Any]) -> None:
               f"{b['robot_s_per_s']:10.4g} {b['x_bare_loop']:7.1f}")
 
 
-def _no_nan(x: Any) -> Any:
-    """``x`` with every NaN or infinity replaced by None (strict JSON)."""
-    if isinstance(x, dict):
-        return {k: _no_nan(v) for k, v in x.items()}
-    if isinstance(x, list):
-        return [_no_nan(v) for v in x]
-    if isinstance(x, float) and not math.isfinite(x):
-        return None
-    return x
-
-
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="python -m firmware_py.experiments.bench_sim")
     p.add_argument("--quick", action="store_true",
@@ -326,7 +316,7 @@ def main(argv: list[str] | None = None) -> int:
     out = a.out if a.out is not None else (None if a.quick else Path("out/bench"))
     if out is not None:
         out.mkdir(parents=True, exist_ok=True)
-        (out / "sim.json").write_text(json.dumps(_no_nan(doc), indent=2, allow_nan=False)
+        (out / "sim.json").write_text(json.dumps(jsonable(doc), indent=2, allow_nan=False)
                                       + "\n")
         print(f"wrote {out / 'sim.json'}")
     return 0

@@ -112,18 +112,6 @@ def summarise(cols: dict[str, np.ndarray], spec: MetricsSpec, events: tuple[Even
     return out
 
 
-def json_ready(value: Any) -> Any:
-    """``value`` with every non-finite float as None: a figure over no samples is ``null``
-    in summary.json, never a bare NaN (which is not JSON)."""
-    if isinstance(value, float):
-        return value if math.isfinite(value) else None
-    if isinstance(value, dict):
-        return {k: json_ready(v) for k, v in value.items()}
-    if isinstance(value, list | tuple):
-        return [json_ready(v) for v in value]
-    return value
-
-
 def rms_trend(t: np.ndarray, ex: np.ndarray, ey: np.ndarray) -> np.ndarray:
     """Running RMS position error, sqrt(cumsum(e^2)/n) (the paper's Fig. 14)."""
     n = np.arange(1, t.size + 1)

@@ -19,9 +19,10 @@ import numpy as np
 
 from firmware_py.control.cycle import ControlCycle
 from firmware_py.control.stack import ControlStack
+from firmware_py.core.jsonable import jsonable
 from firmware_py.daemon.clock import MonotonicClock
 from firmware_py.daemon.scheduler import FixedRateScheduler
-from firmware_py.experiments.metrics import json_ready, summarise
+from firmware_py.experiments.metrics import summarise
 from firmware_py.experiments.scenario import SimScenario
 from firmware_py.persistence import weights_file
 from firmware_py.persistence.health import Health
@@ -91,7 +92,7 @@ class RunResult:
             np.savetxt(path, arr, delimiter=",", header=",".join(names), comments="",
                        fmt="%.9g")
         (out_dir / "summary.json").write_text(
-            json.dumps(json_ready(self.summary), indent=2, allow_nan=False) + "\n")
+            json.dumps(jsonable(self.summary), indent=2, allow_nan=False) + "\n")
         return path
 
 

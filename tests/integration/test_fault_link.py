@@ -45,12 +45,10 @@ def test_each_kind_does_what_it_says() -> None:
 
 def test_one_seed_one_outcome() -> None:
     rule = {"kind": "drop", "rate": 0.3}
-    runs = [[bool(faults(rule, seed=s).decide(FRAME, "to_host", 0.0)) for _ in range(1)]
-            for s in (1, 1)]
-    a, b = faults(rule, seed=11), faults(rule, seed=11)
-    seq_a = [bool(a.decide(FRAME, "to_host", 0.0)) for _ in range(200)]
-    seq_b = [bool(b.decide(FRAME, "to_host", 0.0)) for _ in range(200)]
-    assert seq_a == seq_b and 30 < seq_a.count(False) < 90 and runs[0] == runs[1]
+    a, b, c = faults(rule, seed=11), faults(rule, seed=11), faults(rule, seed=12)
+    seq_a, seq_b, seq_c = ([bool(x.decide(FRAME, "to_host", 0.0)) for _ in range(200)]
+                           for x in (a, b, c))
+    assert seq_a == seq_b and seq_a != seq_c and 30 < seq_a.count(False) < 90
 
 
 @pytest.mark.subprocess

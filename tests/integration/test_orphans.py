@@ -5,13 +5,14 @@ from __future__ import annotations
 
 import os
 import signal
-import socket
 import subprocess
 import sys
 import time
 from pathlib import Path
 
 import pytest
+
+from hal.can_remote_server import free_port
 
 pytestmark = [pytest.mark.subprocess, pytest.mark.timeout(90)]
 
@@ -43,12 +44,6 @@ def alive(pid: int) -> bool:
             return f.read().split(") ")[-1].split()[0] != "Z"
     except FileNotFoundError:
         return False
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def kill_and_check(proc: subprocess.Popen, want: int, timeout_s: float = 30.0) -> None:

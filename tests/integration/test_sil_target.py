@@ -24,6 +24,7 @@ import pytest
 import serial
 
 from hal.bus_config import load_bus
+from hal.can_remote_server import free_port
 from hal.odrive import ascii_codec
 from hal.odrive import can_codec as codec
 from sim_target.frontends.can_target import (
@@ -419,23 +420,6 @@ def test_realtime_mode_with_a_fake_clock(scenario: PlantScenario) -> None:
 # --------------------------------------------------------------------------- child processes
 
 
-@pytest.fixture
-def children() -> Iterator[list[subprocess.Popen[bytes]]]:
-    """Child processes to terminate AND wait for, whatever the test outcome."""
-    procs: list[subprocess.Popen[bytes]] = []
-    try:
-        yield procs
-    finally:
-        for p in reversed(procs):
-            if p.poll() is None:
-                p.terminate()
-                try:
-                    p.wait(5)
-                except subprocess.TimeoutExpired:
-                    p.kill()
-                    p.wait()
-
-
 def spawn(procs: list[subprocess.Popen[bytes]], args: list[str], log_dir: Path,
           name: str) -> subprocess.Popen[bytes]:
     with open(log_dir / f"{name}.out", "wb") as out, open(log_dir / f"{name}.err", "wb") as err:
@@ -571,12 +555,6 @@ def test_config_errors_exit_2(children: list[subprocess.Popen[bytes]], tmp_path:
         proc = spawn(children, sim_args(*extra), tmp_path, f"bad{i}")
         assert proc.wait(WAIT_S) == 2
         assert (tmp_path / f"bad{i}.err").read_text().strip()
-
-
-def free_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
 
 
 def accepts(port: int) -> bool:

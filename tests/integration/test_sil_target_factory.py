@@ -15,44 +15,22 @@ from __future__ import annotations
 
 import math
 import signal
-import socket
 import struct
 import subprocess
 import sys
 import time
-from collections.abc import Iterator
 from pathlib import Path
 
 import can
 import pytest
 from rig_common import no_leftovers  # noqa: F401 (autouse fixture)
 
+from hal.can_remote_server import free_port
+
 REPO = Path(__file__).resolve().parents[2]
 WAIT_S = 15.0
 
 pytestmark = [pytest.mark.subprocess, pytest.mark.realtime]
-
-
-@pytest.fixture
-def children() -> Iterator[list[subprocess.Popen[bytes]]]:
-    procs: list[subprocess.Popen[bytes]] = []
-    try:
-        yield procs
-    finally:
-        for p in reversed(procs):
-            if p.poll() is None:
-                p.terminate()
-                try:
-                    p.wait(5)
-                except subprocess.TimeoutExpired:
-                    p.kill()
-                    p.wait()
-
-
-def free_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
 
 
 def start_sim(children: list[subprocess.Popen[bytes]], tmp_path: Path,
