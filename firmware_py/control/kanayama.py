@@ -27,10 +27,11 @@ class KanayamaGains:
 
 
 class Kanayama:
-    __slots__ = ("g", "e_x", "e_y", "e_theta")
+    __slots__ = ("g", "e_x", "e_y", "e_theta", "_kx", "_ky", "_kth")
 
     def __init__(self, gains: KanayamaGains) -> None:
         self.g = gains
+        self._kx, self._ky, self._kth = float(gains.kx), float(gains.ky), float(gains.kth)
         self.e_x = self.e_y = self.e_theta = 0.0
 
     def reset(self) -> None:
@@ -42,12 +43,19 @@ class Kanayama:
 
     def update(self, x: float, y: float, theta: float, ref: RefSample, dt_s: float
                ) -> tuple[float, float]:
-        """(v_d m/s, w_d rad/s); ``dt_s`` is unused (the law is static)."""
+        """(v_d m/s, w_d rad/s); ``dt_s`` is unused (the law is static).
+
+        v_r, theta_r and w_r are :class:`RefSample`'s ``speed``, ``heading`` and
+        ``turn_rate``, computed here once from the same terms (the hot path)."""
         dx, dy = ref.x - x, ref.y - y
         c, s = math.cos(theta), math.sin(theta)
         ex, ey = c * dx + s * dy, -s * dx + c * dy
-        eth = wrap_angle(ref.heading - theta)
+        rdx, rdy = ref.dx, ref.dy
+        vr = math.hypot(rdx, rdy)
+        heading = math.atan2(rdy, rdx) if vr > 1e-9 else 0.0
+        v2 = rdx * rdx + rdy * rdy
+        turn = (rdx * ref.ddy - rdy * ref.ddx) / v2 if v2 > 1e-12 else 0.0
+        eth = wrap_angle(heading - theta)
         self.e_x, self.e_y, self.e_theta = ex, ey, eth
-        vr, g = ref.speed, self.g
-        vd = vr * math.cos(eth) + g.kx * ex
-        return vd, ref.turn_rate + vr * (g.ky * ey + g.kth * math.sin(eth))
+        vd = vr * math.cos(eth) + self._kx * ex
+        return vd, turn + vr * (self._ky * ey + self._kth * math.sin(eth))

@@ -12,7 +12,7 @@ import math
 from dataclasses import dataclass, field
 from typing import Any
 
-from firmware_py.control.filters import FilteredDerivative
+from firmware_py.control.filters import FilteredDerivativePair
 from firmware_py.control.laws import AdaptiveTorqueLaw, KinematicLaw, TorqueLaw
 from firmware_py.control.references import RefSample
 from firmware_py.control.registry import (
@@ -97,19 +97,25 @@ class ControlStack:
         self.torque_limit_nm = cfg.limits.torque_nm or nominal.torque_limit_nm
         r, big_r = nominal.wheel_radius_m, nominal.half_track_m
         self._r, self._big_r = r, big_r
-        self._dvd = FilteredDerivative(cfg.xd_dot_tau_s)
-        self._dwd = FilteredDerivative(cfg.xd_dot_tau_s)
+        self._dxd = FilteredDerivativePair(cfg.xd_dot_tau_s)
         self._vd_prev = 0.0
+        lim = cfg.limits
+        # The limits as plain floats for the hot path (the config is frozen).
+        self._wheel_max = float(lim.wheel_speed_rad_s)
+        self._accel = float(lim.accel_m_s2)
         self.out = StepOut()
 
     def _limit(self, vd: float, wd: float, dt_s: float) -> tuple[float, float]:
-        lim = self.cfg.limits
-        wmax = max(abs(vd + self._big_r * wd), abs(vd - self._big_r * wd)) / self._r
-        if wmax > lim.wheel_speed_rad_s:
-            k = lim.wheel_speed_rad_s / wmax
+        """(v_d, w_d) scaled together so that neither wheel's speed exceeds
+        ``limits.wheel_speed_rad_s``, then v_d rate-limited to ``limits.accel_m_s2``."""
+        rw = self._big_r * wd
+        a, b = abs(vd + rw), abs(vd - rw)
+        wmax = (a if a > b else b) / self._r
+        if wmax > self._wheel_max:
+            k = self._wheel_max / wmax
             vd, wd = vd * k, wd * k
-        if lim.accel_m_s2 > 0.0 and dt_s > 0.0:
-            dv = lim.accel_m_s2 * dt_s
+        if self._accel > 0.0 and dt_s > 0.0:
+            dv = self._accel * dt_s
             vd = min(max(vd, self._vd_prev - dv), self._vd_prev + dv)
         self._vd_prev = vd
         return vd, wd
@@ -120,8 +126,7 @@ class ControlStack:
         o = self.out
         vd, wd = self.kinematic.update(x, y, theta, ref, dt_s)
         vd, wd = self._limit(vd, wd, dt_s)
-        dvd = self._dvd.update(vd, dt_s)
-        dwd = self._dwd.update(wd, dt_s)
+        dvd, dwd = self._dxd.update(vd, wd, dt_s)
         tr, tl = self.torque.update(v, w, vd, wd, dvd, dwd, dt_s, adapt and math.isfinite(v + w))
         o.vd, o.wd, o.dvd, o.dwd = vd, wd, dvd, dwd
         o.tau_r, o.tau_l, o.ok = guard_torques(tr, tl, self.torque_limit_nm)

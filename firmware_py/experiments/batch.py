@@ -37,6 +37,7 @@ from firmware_py.experiments.scenario import SimScenario, load_sim_scenario
 from sim_target.physics.batch_plant import BatchPlant
 from sim_target.physics.encoder import EncoderSpec
 from sim_target.physics.events import EventSpec
+from sim_target.physics.plant import PlantOptions
 
 __all__ = ["BatchResult", "add_batch_subparser", "run_batch", "variant"]
 
@@ -44,7 +45,8 @@ __all__ = ["BatchResult", "add_batch_subparser", "run_batch", "variant"]
 def variant(res: SimScenario, *, true_robot: RobotParams | None = None,
             nominal: RobotParams | None = None, controller: Any = None,
             events: tuple[EventSpec, ...] | None = None, encoder: EncoderSpec | None = None,
-            start: StartSpec | None = None) -> SimScenario:
+            start: StartSpec | None = None, plant_options: PlantOptions | None = None
+            ) -> SimScenario:
     """``res`` with one robot's own parameters replaced (the rest shared)."""
     out = res if start is None else res.with_start(start)
     plant_cfg = out.plant.config
@@ -52,6 +54,8 @@ def variant(res: SimScenario, *, true_robot: RobotParams | None = None,
         plant_cfg = dataclasses.replace(plant_cfg, events=tuple(events))
     if encoder is not None:
         plant_cfg = dataclasses.replace(plant_cfg, encoder=encoder)
+    if plant_options is not None:
+        plant_cfg = dataclasses.replace(plant_cfg, plant=plant_options)
     plant = dataclasses.replace(out.plant, config=plant_cfg,
                                 true_robot=true_robot or out.plant.true_robot)
     return dataclasses.replace(out, plant=plant, nominal=nominal or out.nominal,

@@ -29,7 +29,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from firmware_py.core.config import choice, load, resolve, rng
+from firmware_py.core.config import ConfigError, choice, load, resolve, rng
 from firmware_py.core.scenario_base import StartSpec
 from firmware_py.experiments.scenario import SimScenario, load_sim_scenario
 
@@ -51,8 +51,9 @@ PARAMS = {
     "gain_scale": "RBF gain K x this",
     "sigma": "RBF leak sigma",
     "seed": "encoder noise seed",
+    "delay_periods": "transport delay, control periods (torque acts this many periods late)",
 }
-_INT_PARAMS = ("encoder_counts", "seed")
+_INT_PARAMS = ("encoder_counts", "seed", "delay_periods")
 
 
 @dataclass(frozen=True, slots=True)
@@ -65,6 +66,19 @@ class ParamSpec:
     values: tuple[float, ...] = ()
     #: Grid points over [low, high] (grid mode; ignored when ``values`` are given).
     points: int = field(default=3, metadata=rng(1, 1000))
+
+    def validate(self, source: str, prefix: str) -> None:
+        lo, hi = _PARAM_RANGES.get(self.name, (-1e6, 1e6))
+        for key, vals in (("values", self.values), ("low", (self.low,)),
+                          ("high", (self.high,))):
+            for v in vals:
+                if not lo <= v <= hi:
+                    raise ConfigError(source, f"{prefix}.{key}",
+                                      f"{v!r} is out of range for {self.name}: [{lo}, {hi}]")
+
+
+#: Parameters whose values have a narrower range than [-1e6, 1e6].
+_PARAM_RANGES = {"delay_periods": (0.0, 100.0)}
 
 
 @dataclass(frozen=True, slots=True)
@@ -154,8 +168,10 @@ def make_variant(base: SimScenario, run: dict[str, Any]) -> SimScenario:
         start = StartSpec(pose=(x - d * math.sin(math.radians(th)),
                                 y + d * math.cos(math.radians(th)), th),
                           velocity=start.velocity)
+    plant = dataclasses.replace(base.plant.config.plant, delay_steps=int(
+        run.get("delay_periods", base.plant.config.plant.delay_steps)))
     return variant(base, true_robot=true, controller=ctrl, events=events, encoder=enc,
-                   start=start)
+                   start=start, plant_options=plant)
 
 
 def run_chunk(scenario: str, runs: list[dict[str, Any]], bars: dict[str, float]

@@ -83,6 +83,14 @@ class BatchPlant:
         self._noise = np.zeros((2, self._noisy.size, 0))
         self._noise_k = 0
         self.applied_torque_nm = (np.zeros(n), np.zeros(n))
+        # The delay line (PlantOptions.delay_steps, each robot its own): a ring of the
+        # last L = max delay + 1 commanded torques, (L, 2, N); step k writes slot k mod L
+        # and robot i reads slot (k - d_i) mod L, which zero-fills before the first command.
+        delays = np.array([p.options.delay_steps for p in plants], dtype=np.intp)
+        self._delays = delays
+        self._ring = np.zeros((int(delays.max()) + 1, 2, n)) if delays.any() else None
+        self._ring_k = 0
+        self._robots = np.arange(n)
 
     # --- stepping --------------------------------------------------------------------------
     def _apply_due_payloads(self) -> None:
@@ -104,6 +112,13 @@ class BatchPlant:
         """Advance every robot ``dt_s`` s holding its commanded wheel torques (Nm)."""
         if self._next_payload_s <= self.t_s + 1e-12:
             self._apply_due_payloads()
+        if self._ring is not None:
+            ring, k = self._ring, self._ring_k
+            slot = k % ring.shape[0]
+            ring[slot, 0], ring[slot, 1] = tau_r, tau_l
+            old = ring[(k - self._delays) % ring.shape[0], :, self._robots]  # (N, 2)
+            tau_r, tau_l = old[:, 0], old[:, 1]
+            self._ring_k = k + 1
         lim = self.torque_limit
         tr, tl = np.clip(tau_r, -lim, lim), np.clip(tau_l, -lim, lim)
         self.applied_torque_nm = (tr, tl)

@@ -23,6 +23,10 @@ class PlantOptions:
     offset_terms: bool = True
     #: RK4 steps per control period.
     substeps: int = field(default=2, metadata=rng(1, 1000))
+    #: Transport delay in plant steps (= control periods in the runner): the torque
+    #: commanded in step k acts in step k + delay_steps; zero torque acts before. The
+    #: bus's command and feedback latencies lumped into one (a loop delay of d periods).
+    delay_steps: int = field(default=0, metadata=rng(0, 100))
 
 
 _NO_FORCE = (0.0, 0.0)
@@ -62,6 +66,11 @@ class Plant:
         self.encoders = (Encoder(spec, encoder_signs[0], 0), Encoder(spec, encoder_signs[1], 1))
         self.applied_torque_nm = (0.0, 0.0)
         self.external_force_n = (0.0, 0.0)
+        #: The delay line: torques (R, L) commanded in the last ``delay_steps`` steps, as a
+        #: ring of plain floats (no allocation per step); ``_slot`` is the oldest.
+        self._delay_r = [0.0] * self.options.delay_steps
+        self._delay_l = [0.0] * self.options.delay_steps
+        self._slot = 0
 
     # --- stepping --------------------------------------------------------------------------
     def _apply_due_payloads(self) -> None:
@@ -86,12 +95,19 @@ class Plant:
     def step(self, tau_r_nm: float, tau_l_nm: float, dt_s: float) -> None:
         """Advance ``dt_s`` seconds holding the commanded wheel torques (Nm).
 
-        Torques are clipped to the motor limit, the pulses acting at the step's start are
-        added, and the dynamics (eq. 7-10 plus the offset terms) advance ``substeps`` RK4
-        steps (:meth:`~firmware_py.core.dynamics.Dynamics.rk4_steps`, plain floats).
+        With ``delay_steps`` d > 0, the torques that act are the ones commanded d steps
+        before (the delay line). They are clipped to the motor limit, the pulses acting
+        at the step's start are added, and the dynamics (eq. 7-10 plus the offset terms)
+        advance ``substeps`` RK4 steps
+        (:meth:`~firmware_py.core.dynamics.Dynamics.rk4_steps`, plain floats).
         """
         if self._next_payload_s <= self.t_s + 1e-12:
             self._apply_due_payloads()
+        if self._delay_r:
+            k, dr, dl = self._slot, self._delay_r, self._delay_l
+            dr[k], tau_r_nm = tau_r_nm, dr[k]
+            dl[k], tau_l_nm = tau_l_nm, dl[k]
+            self._slot = k + 1 if k + 1 < len(dr) else 0
         lim = self.params.torque_limit_nm
         tr = lim if tau_r_nm > lim else -lim if tau_r_nm < -lim else tau_r_nm
         tl = lim if tau_l_nm > lim else -lim if tau_l_nm < -lim else tau_l_nm
