@@ -12,7 +12,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-from firmware_py.control.filters import FilteredDerivative
+from firmware_py.control.filters import FilteredDerivativePair
 from firmware_py.core.config import choice, rng
 
 
@@ -27,20 +27,22 @@ class PdConfig:
 
 
 class PdTorqueController:
-    __slots__ = ("cfg", "_dv", "_dw")
+    __slots__ = ("cfg", "_de", "_literal", "_kv", "_kvd", "_kw", "_kwd")
 
     def __init__(self, cfg: PdConfig) -> None:
         self.cfg = cfg
-        self._dv = FilteredDerivative(cfg.deriv_tau_s)
-        self._dw = FilteredDerivative(cfg.deriv_tau_s)
+        self._de = FilteredDerivativePair(cfg.deriv_tau_s)  # (e_v', e_w')
+        self._literal = cfg.form == "literal"
+        self._kv, self._kvd = float(cfg.kv), float(cfg.kvd)
+        self._kw, self._kwd = float(cfg.kw), float(cfg.kwd)
 
     def update(self, v: float, w: float, vd: float, wd: float, dvd: float, dwd: float,
                dt_s: float, adapt: bool = True) -> tuple[float, float]:
         """(tau_R, tau_L) in Nm; X_d' and ``adapt`` are unused (same signature as RBF)."""
-        c = self.cfg
         ev, ew = vd - v, wd - w
-        tv = c.kv * ev + c.kvd * self._dv.update(ev, dt_s)
-        tw = c.kw * ew + c.kwd * self._dw.update(ew, dt_s)
-        if c.form == "literal":
+        dev, dew = self._de.update(ev, ew, dt_s)
+        tv = self._kv * ev + self._kvd * dev
+        tw = self._kw * ew + self._kwd * dew
+        if self._literal:
             return tv, tw
         return 0.5 * (tv + tw), 0.5 * (tv - tw)

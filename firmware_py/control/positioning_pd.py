@@ -15,7 +15,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
-from firmware_py.control.filters import FilteredDerivative
+from firmware_py.control.filters import FilteredDerivativePair
 from firmware_py.control.references import RefSample
 from firmware_py.core.config import rng
 from firmware_py.core.robot import wrap_angle
@@ -34,19 +34,17 @@ class PositioningPdGains:
 class PositioningPd:
     """Eq. (4)-(6); state: the two derivative filters and the last errors."""
 
-    __slots__ = ("g", "_ds", "_dth", "e_s", "e_theta", "distance")
+    __slots__ = ("g", "_de", "e_s", "e_theta", "distance")
 
     def __init__(self, gains: PositioningPdGains) -> None:
         self.g = gains
-        self._ds = FilteredDerivative(gains.deriv_tau_s)
-        self._dth = FilteredDerivative(gains.deriv_tau_s)
+        self._de = FilteredDerivativePair(gains.deriv_tau_s)  # (e_s', e_theta')
         self.e_s = 0.0
         self.e_theta = 0.0
         self.distance = 0.0
 
     def reset(self) -> None:
-        self._ds.reset()
-        self._dth.reset()
+        self._de.reset()
 
     def tracking_errors(self) -> tuple[float, float]:
         """(e_s m, e_theta rad) of the last update."""
@@ -61,12 +59,10 @@ class PositioningPd:
         g = self.g
         if dist <= g.stop_radius_m:
             self.e_s = dist * math.cos(self.e_theta)
-            self._ds.reset()
-            self._dth.reset()
+            self._de.reset()
             return 0.0, 0.0
         e_th = wrap_angle(math.atan2(dy, dx) - theta)
         e_s = dist * math.cos(e_th)
         self.e_s, self.e_theta = e_s, e_th
-        de_s = self._ds.update(e_s, dt_s)
-        de_th = self._dth.update(e_th, dt_s)
+        de_s, de_th = self._de.update(e_s, e_th, dt_s)
         return g.ks * e_s + g.ksd * de_s, g.kth * e_th + g.kthd * de_th
