@@ -26,6 +26,8 @@ bench: $(STAMP)
 	$(BIN)/python -m firmware_py.experiments.bench
 	$(BIN)/python -m firmware_py.experiments.bench_sim
 	$(BIN)/python -m firmware_py.experiments.bench_daemon
+	$(BIN)/python -m firmware_py.experiments.bench_loop
+	$(BIN)/python -m firmware_py.experiments.bench_bus
 
 faults: $(STAMP)
 	$(BIN)/python -m firmware_py.experiments.fault_campaign
