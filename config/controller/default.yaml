@@ -29,6 +29,16 @@ rbf:                         # eq. (12)-(22)
   sigma: 0.002               # sigma-modification W' = -F (phi e^T + sigma W) (0 = off)
   weight_bound: 10.0         # projection of W onto |W|_F <= bound (0 = off)
   paper_sign: false          # true = the paper's printed (diverging) update sign
+  # Learnt input gain (beyond the paper, docs/paper.md "Learning the input gain"):
+  # U = Bu^-1 (diag(rho) (X_d' - W^T phi) + K e), rho' = gamma e (X_d' - W^T phi),
+  # rho = effective mass and yaw inertia over the nominal robot's, projected on [min, max].
+  gain_adapt: false          # true = learn it (not default: the one-hour push bar fails)
+  gain_rate_v: 2000.0        # gamma_v, s^2/m^2
+  gain_rate_w: 200.0         # gamma_w, s^2/rad^2
+  gain_min: 0.5              # projection bounds on rho (ratios to the nominal robot)
+  gain_max: 3.0
+  gain_gate_v_m_s: 0.01      # rho adapts only while |e_v| < this (0 = always)
+  gain_gate_w_rad_s: 0.03    # ... and |e_w| < this (0 = always)
 pd:                          # dynamic PD baseline, Section VI.B
   form: stable               # stable | literal (literal is unstable, see docs/paper.md)
   kv: 0.8

@@ -211,6 +211,17 @@ class BatchControl:
         self._w0 = np.repeat(w0, n_units, axis=1)
         self._w1 = self._w0.copy()
         self.update_count = np.zeros(self.n, dtype=np.int64)
+        # the learnt input gain rho_hat (beyond the paper), see RbfTorqueController
+        self.rho_v = np.ones(self.n)
+        self.rho_w = np.ones(self.n)
+        self._gain_on = np.array([bool(cfg.gain_adapt) for cfg in cfgs])
+        self._any_gain = bool(self._gain_on.any())
+        self._gv = _col([cfg.gain_rate_v for cfg in cfgs])
+        self._gw = _col([cfg.gain_rate_w for cfg in cfgs])
+        self._rho_lo = _col([cfg.gain_min for cfg in cfgs])
+        self._rho_hi = _col([cfg.gain_max for cfg in cfgs])
+        self._gate_v = _col([cfg.gain_gate_v_m_s or math.inf for cfg in cfgs])
+        self._gate_w = _col([cfg.gain_gate_w_rad_s or math.inf for cfg in cfgs])
 
     def _init_pd(self, controllers: Sequence[Any]) -> None:
         cfgs = [c.pd for c in controllers]
@@ -267,6 +278,14 @@ class BatchControl:
             raise ValueError(f"weights shape {w.shape} does not fit {(self._w0.shape[1], 2)}")
         self._w0[i], self._w1[i] = w[:, 0], w[:, 1]
         self.update_count[i] = update_count
+
+    @property
+    def gain_estimate(self) -> np.ndarray:
+        """rho_hat of each robot, (N, 2): effective mass and yaw inertia over the nominal
+        robot's (beyond the paper); ones for a torque law without it."""
+        if self.torque_law != "rbf":
+            return np.ones((self.n, 2))
+        return np.stack((self.rho_v, self.rho_w), axis=-1)
 
     @property
     def weight_norm(self) -> np.ndarray:
@@ -424,11 +443,22 @@ class BatchControl:
         w0, w1 = self._w0, self._w1
         f0 = np.einsum("ij,ij->i", phi, w0)  # f^ = W^T phi
         f1 = np.einsum("ij,ij->i", phi, w1)
-        a0 = -f0 + dvd + self._k0 * ev
-        a1 = -f1 + dwd + self._k1 * ew
+        y0 = dvd - f0  # y = X_d' - f^, a = diag(rho_hat) y + K e
+        y1 = dwd - f1
+        a0 = self.rho_v * y0 + self._k0 * ev
+        a1 = self.rho_w * y1 + self._k1 * ew
         tr = self._b00 * a0 + self._b01 * a1
         tl = self._b10 * a0 + self._b11 * a1
         learn = np.isfinite(v + w) if adapt else np.zeros(self.n, dtype=bool)
+        if self._any_gain and learn.any():  # rho_hat' = Gamma e y in the gate, projected
+            gate = (learn & self._gain_on & (np.abs(ev) < self._gate_v)
+                    & (np.abs(ew) < self._gate_w))
+            rv = self.rho_v + self._gv * dt_s * ev * y0
+            rw = self.rho_w + self._gw * dt_s * ew * y1
+            self.rho_v = np.where(gate, np.minimum(np.maximum(rv, self._rho_lo),
+                                                   self._rho_hi), self.rho_v)
+            self.rho_w = np.where(gate, np.minimum(np.maximum(rw, self._rho_lo),
+                                                   self._rho_hi), self.rho_w)
         if learn.any():
             g = self._sign_rate * dt_s
             if self._any_decay:  # sigma-modification, on the robots that learn

@@ -7,10 +7,25 @@ State X = [v, w], desired X_d = [v_d, w_d] from the kinematic controller, e = X_
     W' = -F phi e^T                                          eq. (20), sign corrected
     W <- W - F dt phi e^T                                    eq. (22), with the time step
 
-Only Bu, from the *nominal* robot parameters, is known (g(X) of eq. 11); f(X) is learnt.
+Bu is built from the *nominal* robot parameters (g(X) of eq. 11); f(X) is learnt.
 The printed sign (+F phi e^T) makes V of eq. (16) grow (PAPER_NOTES.md); it stays
 selectable as ``paper_sign`` for the Lyapunov test. Options beyond the paper:
 sigma-modification W' = -F (phi e^T + sigma W), and projection of W onto |W|_F <= bound.
+
+Beyond the paper, the input gain can be learnt too (``gain_adapt``, off by default: it
+breaks the one-hour push bar, docs/paper.md). Bu has the
+structure [[b_v, b_v], [b_w, -b_w]], so a robot whose mass or yaw inertia differs from the
+nominal one has Bu_true = Bu diag(1/rho_v, 1/rho_w), with rho the effective mass and yaw
+inertia over the nominal ones. With the estimate rho_hat (1 = the nominal robot) the law is
+
+    y = X_d' - W^T phi(X)
+    U = Bu^-1 (diag(rho_hat) y + K e)                       eq. (12) with the gain learnt
+    rho_hat_j' = gamma_j e_j y_j, projected onto [gain_min, gain_max]
+
+(docs/paper.md, "Learning the input gain", gives V and why it decreases); rho_hat adapts
+only while |e_v| < gain_gate_v_m_s and |e_w| < gain_gate_w_rad_s (a start transient or a
+push is not evidence about the mass). With ``gain_adapt: false`` rho_hat stays 1 and
+U = Bu^-1 (-W^T phi + X_d' + K e) is eq. (12) exactly.
 
 The step runs in plain floats on preallocated buffers (see :class:`RbfTorqueController`).
 """
@@ -42,6 +57,20 @@ class RbfConfig:
     weight_bound: float = field(default=10.0, metadata=rng(0.0, 1e6))
     #: Use the paper's printed update sign (+F phi e^T): unstable, for demonstrations.
     paper_sign: bool = False
+    #: Learn the input gain (beyond the paper): rho_hat, the effective mass and yaw inertia
+    #: over the nominal robot's; false = Bu of the nominal robot, as in the paper.
+    gain_adapt: bool = False
+    #: gamma_v of rho_v' = gamma_v e_v y_v, s^2/m^2.
+    gain_rate_v: float = field(default=2000.0, metadata=rng(0.0, 1e9))
+    #: gamma_w of rho_w' = gamma_w e_w y_w, s^2/rad^2.
+    gain_rate_w: float = field(default=200.0, metadata=rng(0.0, 1e9))
+    #: Projection of rho_hat onto [gain_min, gain_max] (ratios to the nominal robot).
+    gain_min: float = field(default=0.5, metadata=rng(0.0, 1.0, lo_open=True))
+    gain_max: float = field(default=3.0, metadata=rng(1.0, 100.0))
+    #: rho_hat adapts only while |e_v| < this, m/s (0 = always).
+    gain_gate_v_m_s: float = field(default=0.01, metadata=rng(0.0, 10.0))
+    #: rho_hat adapts only while |e_w| < this, rad/s (0 = always).
+    gain_gate_w_rad_s: float = field(default=0.03, metadata=rng(0.0, 100.0))
 
     def validate(self, source: str, prefix: str) -> None:
         if not self.centres:
@@ -94,6 +123,14 @@ class RbfTorqueController:
         self._rate = float(cfg.learning_rate)
         self._decay_rate = float(cfg.learning_rate * cfg.sigma)
         self._bound = float(cfg.weight_bound)
+        #: rho_hat = (rho_v, rho_w), the input-gain estimate: effective mass and yaw inertia
+        #: over the nominal robot's (1, 1 = the nominal robot; beyond the paper).
+        self.rho_v = self.rho_w = 1.0
+        self._gain_on = bool(cfg.gain_adapt)
+        self._gv, self._gw = float(cfg.gain_rate_v), float(cfg.gain_rate_w)
+        self._rho_lo, self._rho_hi = float(cfg.gain_min), float(cfg.gain_max)
+        self._gate_v = float(cfg.gain_gate_v_m_s) or math.inf
+        self._gate_w = float(cfg.gain_gate_w_rad_s) or math.inf
 
     @property
     def weights(self) -> np.ndarray:
@@ -106,7 +143,14 @@ class RbfTorqueController:
         w0 = float(self.cfg.initial_weight)
         for row in self._rows:
             row[0] = row[1] = w0
+        self.rho_v = self.rho_w = 1.0
         self.update_count = 0
+
+    @property
+    def gain_estimate(self) -> tuple[float, float]:
+        """rho_hat = (rho_v, rho_w): the effective mass and yaw inertia over the nominal
+        robot's, as the law believes them (1, 1 with ``gain_adapt: false``)."""
+        return self.rho_v, self.rho_w
 
     def load_weights(self, w: np.ndarray, update_count: int = 0) -> None:
         shape = (len(self._rows), self.N_OUT)
@@ -129,9 +173,12 @@ class RbfTorqueController:
     def update(self, v: float, w: float, vd: float, wd: float, dvd: float, dwd: float,
                dt_s: float, adapt: bool = True) -> tuple[float, float]:
         """(tau_R, tau_L) in Nm for measured X = (v m/s, w rad/s), desired X_d = (v_d, w_d)
-        and X_d' (m/s^2, rad/s^2): U = Bu^-1 (-W^T phi(X) + X_d' + K e), eq. (12) with
-        e = X_d - X; then, when ``adapt``, W <- W - F dt phi e^T, eq. (22) (the options:
-        sigma-modification, projection, the printed sign).
+        and X_d' (m/s^2, rad/s^2): U = Bu^-1 (diag(rho_hat) (X_d' - W^T phi(X)) + K e),
+        eq. (12) with e = X_d - X and the learnt input gain rho_hat (beyond the paper; 1
+        with ``gain_adapt: false``); then, when ``adapt``, W <- W - F dt phi e^T, eq. (22)
+        (the options: sigma-modification, projection, the printed sign), and
+        rho_hat_j <- clip(rho_hat_j + gamma_j dt e_j y_j) with y = X_d' - W^T phi, inside
+        the gate.
 
         One pass over the units computes phi_i, adds its share to f^ = W^T phi with the
         weights before the update, and updates row i (eq. 22 at row i reads only row i).
@@ -173,9 +220,18 @@ class RbfTorqueController:
             if self._bound > 0.0:
                 self._project()
             self.update_count += 1
-        # a = -f^ + X_d' + K e, then U = Bu^-1 a
-        a0 = -f0 + dvd + self._k0 * ev
-        a1 = -f1 + dwd + self._k1 * ew
+        # y = X_d' - f^, a = diag(rho_hat) y + K e, then U = Bu^-1 a
+        y0 = dvd - f0
+        y1 = dwd - f1
+        rv, rw = self.rho_v, self.rho_w
+        a0 = rv * y0 + self._k0 * ev
+        a1 = rw * y1 + self._k1 * ew
+        if adapt and self._gain_on and abs(ev) < self._gate_v and abs(ew) < self._gate_w:
+            lo, hi = self._rho_lo, self._rho_hi
+            rv += self._gv * dt_s * ev * y0  # rho_hat' = Gamma e y, then the projection
+            rw += self._gw * dt_s * ew * y1
+            self.rho_v = lo if rv < lo else (hi if rv > hi else rv)
+            self.rho_w = lo if rw < lo else (hi if rw > hi else rw)
         b00, b01, b10, b11 = self._bi
         return b00 * a0 + b01 * a1, b10 * a0 + b11 * a1
 

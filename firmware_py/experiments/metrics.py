@@ -12,6 +12,7 @@ from typing import Any
 
 import numpy as np
 
+from firmware_py.core.robot import RobotParams
 from firmware_py.scenario.spec import MetricsSpec
 from sim_target.physics.events import EventSpec
 
@@ -116,3 +117,16 @@ def rms_trend(t: np.ndarray, ex: np.ndarray, ey: np.ndarray) -> np.ndarray:
     """Running RMS position error, sqrt(cumsum(e^2)/n) (the paper's Fig. 14)."""
     n = np.arange(1, t.size + 1)
     return np.sqrt(np.cumsum(ex * ex + ey * ey) / n)
+
+
+def gain_figures(estimate: tuple[float, float], nominal: RobotParams, true: RobotParams
+                 ) -> dict[str, float]:
+    """The learnt input gain rho_hat against the true one (beyond the paper): rho_j is the
+    true robot's effective mass (v) and yaw inertia (w) over the nominal robot's,
+    rho_v = b_v,nominal / b_v,true and rho_w = b_w,nominal / b_w,true (Bu of eq. 10); the
+    errors are relative, (rho_hat - rho) / rho."""
+    nb, tb = nominal.bu, true.bu
+    tv, tw = nb[0][0] / tb[0][0], nb[1][0] / tb[1][0]
+    ev, ew = estimate
+    return {"rho_v": ev, "rho_w": ew, "true_rho_v": tv, "true_rho_w": tw,
+            "rel_err_v": (ev - tv) / tv, "rel_err_w": (ew - tw) / tw}

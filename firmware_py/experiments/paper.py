@@ -5,6 +5,9 @@
 3. Sinusoid with two pushes (Fig. 12-13): RBF against the stable dynamic PD baseline.
 4. Payload +60 % at mid-run, no retuning (the abstract's claim).
 5. Reboot (Fig. 14): a warm start from the first run's saved weights against a cold start.
+6. Warm start on the path with a payload.
+7. Learnt input gain (beyond the paper): payload +60 % and +100 % (mass and yaw inertia) at
+   60 s, the estimate rho_hat against the true ratio, and +100 % with the nominal Bu.
 """
 
 from __future__ import annotations
@@ -84,6 +87,32 @@ def exp_payload() -> tuple[dict[str, Any], dict[str, RunResult]]:
         p = v["payload"]
         p["ratio_after_before"] = p["rms_after_m"] / p["rms_before_m"]
     return out, runs
+
+
+def _gain_row(r: RunResult) -> dict[str, Any]:
+    p = r.summary["payload"]
+    return {"rms_before_m": p["rms_before_m"], "rms_after_m": p["rms_after_m"],
+            "ratio_after_before": p["rms_after_m"] / p["rms_before_m"],
+            "peak_torque_nm": r.summary["peak_torque_nm"],
+            "gain_estimate": r.summary.get("gain_estimate")}
+
+
+def exp_payload_gain(plus100_nominal: RunResult | None = None
+                     ) -> tuple[dict[str, Any], dict[str, RunResult]]:
+    """Payload +60 % and +100 % of mass and yaw inertia at 60 s with the input gain learnt
+    (``rbf.gain_adapt: true``, otherwise the default gains), and +100 % with the default
+    law (the nominal Bu)."""
+    from dataclasses import replace
+
+    def learnt(res: Any) -> Any:
+        c = res.controller
+        return replace(res, controller=replace(c, rbf=replace(c.rbf, gain_adapt=True)))
+
+    runs = {"plus60": run_scenario(learnt(load_sim_scenario("payload")), torque="rbf")}
+    res = load_sim_scenario("payload100")
+    runs["plus100"] = run_scenario(learnt(res), torque="rbf")
+    runs["plus100_nominal_bu"] = plus100_nominal or run_scenario(res, torque="rbf")
+    return {k: _gain_row(v) for k, v in runs.items()}, runs
 
 
 def exp_reboot(folder: Path | None = None) -> tuple[dict[str, Any], dict[str, RunResult]]:
@@ -190,6 +219,20 @@ def results_table(s: dict[str, Any]) -> Table:
                       f"{_fmt(wp[k]['rms_first_10s_m'], ' mm', 1e3, 2)} / "
                       f"{_fmt(wp[k]['rms_vel_err_first_10s_m_s'], ' m/s', 1, 5)}",
                       "warm v err <= 0.8 x cold" if k == "warm" else "")
+    pg = s.get("payload_gain")
+    if pg:
+        for k, label in (("plus60", "RBF, +60 %"), ("plus100", "RBF, +100 %"),
+                         ("plus100_nominal_bu", "RBF, +100 %, nominal Bu")):
+            v, g = pg[k], pg[k]["gain_estimate"]
+            est = (f"; rho v {g['rho_v']:.2f} (true {g['true_rho_v']:.2f}), "
+                   f"w {g['rho_w']:.2f} (true {g['true_rho_w']:.2f})"
+                   if g and k != "plus100_nominal_bu" else "")
+            t.add_row("7 learnt input gain" if k == "plus60" else "", label,
+                      "RMS before / after (ratio); estimate at 120 s",
+                      f"{_fmt(v['rms_before_m'], ' mm', 1e3, 2)} / "
+                      f"{_fmt(v['rms_after_m'], ' mm', 1e3, 2)} "
+                      f"({v['ratio_after_before']:.2f}){est}",
+                      "< 1.3 x; rho within 10 %" if k != "plus100_nominal_bu" else "")
     return t
 
 
@@ -200,7 +243,8 @@ def run_paper(out_dir: Path, plot: bool = True, console: Console | None = None) 
     runs: dict[str, Any] = {}
     for name, fn in (("setpoint", exp_setpoint), ("lemniscate", exp_lemniscate),
                      ("disturbance", exp_disturbance), ("payload", exp_payload),
-                     ("reboot", exp_reboot), ("warm_payload", exp_warm_payload)):
+                     ("reboot", exp_reboot), ("warm_payload", exp_warm_payload),
+                     ("payload_gain", exp_payload_gain)):
         with console.status(f"running {name} ..."):
             summary[name], runs[name] = fn()
         console.log(f"{name} done")

@@ -10,6 +10,7 @@ from __future__ import annotations
 import json
 import math
 import time
+from array import array
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -22,7 +23,7 @@ from firmware_py.control.stack import ControlStack
 from firmware_py.core.jsonable import jsonable
 from firmware_py.daemon.clock import MonotonicClock
 from firmware_py.daemon.scheduler import FixedRateScheduler
-from firmware_py.experiments.metrics import summarise
+from firmware_py.experiments.metrics import gain_figures, summarise
 from firmware_py.experiments.scenario import SimScenario
 from firmware_py.persistence import weights_file
 from firmware_py.persistence.health import Health
@@ -118,7 +119,11 @@ def run_loop(res: SimScenario, drives: WheelDrives, stack: ControlStack,
     sc = res.scenario
     dt = res.period_s
     n = int(round(sc.duration_s / dt))
-    rec = np.full((n, len(COLUMNS)), np.nan)
+    # The record grows as one flat buffer of floats, a row per cycle run (a tuple append
+    # costs a fraction of a numpy row assignment); it becomes an (n, 20) array at the end.
+    buf = array("d")
+    add = buf.extend
+    no_truth = (math.nan, math.nan, math.nan)
     cycle = ControlCycle(stack, sc.start.pose_rad, sc.reference)
     odo, rs = cycle.odo, cycle.rs
     kin = stack.kinematic
@@ -151,13 +156,11 @@ def run_loop(res: SimScenario, drives: WheelDrives, stack: ControlStack,
         cycle.observe(fb, t)
         o = cycle.act(step_dt)
         drives.send_torques(o.tau_r, o.tau_l)
-        row = rec[k]
-        row[0:14] = (t, odo.x, odo.y, odo.theta, rs.x, rs.y, rs.x - odo.x, rs.y - odo.y,
-                     odo.v, odo.w, o.vd, o.wd, o.tau_r, o.tau_l)
-        row[14], row[15] = kin.tracking_errors()
-        row[16] = rbf.weight_norm if rbf is not None else 0.0
-        if truth is not None:
-            row[17:20] = truth()
+        e_1, e_th = kin.tracking_errors()
+        add((t, odo.x, odo.y, odo.theta, rs.x, rs.y, rs.x - odo.x, rs.y - odo.y,
+             odo.v, odo.w, o.vd, o.wd, o.tau_r, o.tau_l, e_1, e_th,
+             rbf.weight_norm if rbf is not None else 0.0))
+        add(truth() if truth is not None else no_truth)
         if sched is None:
             drives.sync(k)
         if on_step is not None:
@@ -170,9 +173,8 @@ def run_loop(res: SimScenario, drives: WheelDrives, stack: ControlStack,
             timing["overruns"] = st.overruns
             timing["missed"] = st.missed
             timing["period_ms"] = {key: v * 1e3 for key, v in st.period.summary().items()}
-    if realtime:  # rows of skipped cycles stay NaN: drop them
-        rec = rec[~np.isnan(rec[:, 0])]
-    return rec
+    # Skipped cycles (real time) have no row.
+    return np.frombuffer(buf, dtype=float).reshape(-1, len(COLUMNS))
 
 
 def run_scenario(res: SimScenario, torque: str | None = None, kinematic: str | None = None,
@@ -235,6 +237,10 @@ def run_scenario(res: SimScenario, torque: str | None = None, kinematic: str | N
     if stack.rbf is not None:
         summary["final_weight_norm"] = stack.rbf.weight_norm
         summary["update_count"] = stack.rbf.update_count
+        est = getattr(stack.rbf, "gain_estimate", None)
+        if est is not None:  # the learnt input gain against the plant's at the end
+            summary["gain_estimate"] = gain_figures(
+                est, res.nominal, true_params() if true_params is not None else res.true_robot)
     if not math.isfinite(summary["rms_pos_err_m"]):
         summary["diverged"] = True
     return RunResult(res, res.controller.torque, rec, summary, stack, has_truth, wall)

@@ -137,7 +137,10 @@ def load_scenario(name_or_path: str) -> Resolved:
 def check_followable(spec: ReferenceSpec, robot: RobotParams, ctrl: ControllerConfig,
                      source: str) -> None:
     """A reference the robot cannot follow is refused: the wheel speed it needs (sampled
-    over one period) against the controller's wheel speed limit, with both figures.
+    over one period) against the controller's wheel speed limit, and the wheel
+    acceleration it needs against what the torque limit gives (tau = Bu^-1 X_r' on the
+    nominal robot, eq. 10 without friction) and against ``limits.accel_m_s2`` when set,
+    each with both figures.
 
     Raises:
         ConfigError: naming ``reference`` in ``source``.
@@ -146,13 +149,38 @@ def check_followable(spec: ReferenceSpec, robot: RobotParams, ctrl: ControllerCo
         return
     ref, s = Reference(spec), RefSample()
     r, half = robot.wheel_radius_m, robot.half_track_m
+    n = 2000
+    step = spec.period_s / n
     worst = 0.0
-    for i in range(2000):
-        ref.sample(spec.period_s * i / 2000.0, s)
+    vs, ws = [], []
+    for i in range(n + 1):
+        ref.sample(step * i, s)
         v, w = s.speed, s.turn_rate
+        vs.append(v)
+        ws.append(w)
         worst = max(worst, (abs(v) + half * abs(w)) / r)
     limit = ctrl.limits.wheel_speed_rad_s
     if worst > limit:
         raise ConfigError(source, "reference", f"needs a wheel speed of {worst:.4g} rad/s; "
                           f"the controller allows {limit:g} rad/s (limits.wheel_speed_rad_s)"
                           ": a longer period_s or a smaller amplitude_m")
+    # accelerations by central differences over the same grid (m/s^2, rad/s^2)
+    (b_v, _), (b_w, _) = robot.bu
+    acc = tq = dv_max = 0.0
+    for i in range(1, n):
+        dv = (vs[i + 1] - vs[i - 1]) / (2.0 * step)
+        dw = (ws[i + 1] - ws[i - 1]) / (2.0 * step)
+        acc = max(acc, (abs(dv) + half * abs(dw)) / r)
+        tq = max(tq, 0.5 * (abs(dv) / b_v + abs(dw) / b_w))
+        dv_max = max(dv_max, abs(dv))
+    t_lim = ctrl.limits.torque_nm or robot.torque_limit_nm
+    if tq > t_lim:
+        raise ConfigError(source, "reference", f"needs a wheel acceleration of {acc:.4g} "
+                          f"rad/s^2, a torque of {tq:.4g} Nm per wheel on the nominal robot; "
+                          f"the torque limit is {t_lim:g} Nm (torque_limit_nm): a longer "
+                          "period_s or a smaller amplitude_m")
+    a_lim = ctrl.limits.accel_m_s2
+    if a_lim > 0.0 and dv_max > a_lim:
+        raise ConfigError(source, "reference", f"needs an acceleration of {dv_max:.4g} m/s^2"
+                          f"; the controller allows {a_lim:g} m/s^2 (limits.accel_m_s2): a "
+                          "longer period_s or a smaller amplitude_m")

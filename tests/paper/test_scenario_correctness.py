@@ -3,6 +3,7 @@ are null; several payloads are each summarised; the Bernoulli lemniscate is exac
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 from pathlib import Path
@@ -11,8 +12,10 @@ import pytest
 
 from firmware_py.control.references import Reference, ReferenceSpec
 from firmware_py.core.config import ConfigError
+from firmware_py.core.robot import RobotParams
 from firmware_py.experiments.runner import run_scenario
 from firmware_py.experiments.scenario import load_sim_scenario
+from firmware_py.scenario.spec import check_followable, load_controller
 
 BASE = "name: s\nduration_s: 4\nreference: {kind: lemniscate, amplitude_m: 1.0, period_s: 30}\n"
 
@@ -96,3 +99,30 @@ def test_a_reference_the_robot_cannot_follow_is_refused(tmp_path: Path) -> None:
         load_sim_scenario(str(p))
     err = info.value
     assert err.key == "reference" and "rad/s" in err.message and "allows 15" in err.message
+
+
+def test_a_reference_too_fast_for_the_torque_limit_is_refused(tmp_path: Path) -> None:
+    """Wheel speeds inside the limit (0.6 m/s, a 50 um weave) but a wheel acceleration the
+    2 Nm torque limit cannot give: refused with the figure and the limit."""
+    p = tmp_path / "s.yaml"
+    p.write_text("name: s\nduration_s: 4\nreference: {kind: sinusoid, amplitude_m: 5.0e-5, "
+                 "period_s: 0.05, speed_m_s: 0.6}\nmetrics: {settle_s: 1, vel_settle_s: 1}\n")
+    with pytest.raises(ConfigError) as info:
+        load_sim_scenario(str(p))
+    err = info.value
+    assert err.key == "reference" and "rad/s^2" in err.message
+    assert "3.514 Nm" in err.message and "limit is 2 Nm" in err.message
+
+
+def test_a_reference_above_the_acceleration_limit_is_refused() -> None:
+    ctrl = load_controller("default")
+    lem = ReferenceSpec(kind="lemniscate", amplitude_m=1.5, period_s=60.0)
+    check_followable(lem, RobotParams(), ctrl, "x.yaml")  # no limit set: followable
+    limited = dataclasses.replace(ctrl, limits=dataclasses.replace(ctrl.limits,
+                                                                   accel_m_s2=0.005))
+    with pytest.raises(ConfigError) as info:
+        check_followable(lem, RobotParams(), limited, "x.yaml")
+    assert "allows 0.005 m/s^2" in info.value.message and "m/s^2" in info.value.message
+    relaxed = dataclasses.replace(ctrl, limits=dataclasses.replace(ctrl.limits,
+                                                                   accel_m_s2=0.05))
+    check_followable(lem, RobotParams(), relaxed, "x.yaml")

@@ -41,12 +41,15 @@ def _robots(res: SimScenario) -> list[SimScenario]:
                                          seed=7),
                 start=StartSpec(pose=(0.8, 2.9, 10.0), velocity=(0.0, 0.0)),
                 controller=dataclasses.replace(c, rbf=dataclasses.replace(
-                    c.rbf, learning_rate=80.0, sigma=0.01, weight_bound=3.0),
+                    c.rbf, learning_rate=80.0, sigma=0.01, weight_bound=3.0,
+                    gain_adapt=True),
                     kanayama=dataclasses.replace(c.kanayama, ky=5.0))),
         variant(res, events=(EventSpec(at_s=0.5, kind="wheel_torque", right_nm=0.5,
                                        duration_s=0.2),),
                 encoder=EncoderSpec(counts_per_rev=2048, seed=3),
-                nominal=dataclasses.replace(res.nominal, mass_kg=4.5)),
+                nominal=dataclasses.replace(res.nominal, mass_kg=4.5),
+                controller=dataclasses.replace(c, rbf=dataclasses.replace(
+                    c.rbf, gain_adapt=False))),
     ]
 
 
@@ -78,7 +81,12 @@ def test_batch_equals_single_runs_rbf() -> None:
         assert single.stack.rbf is not None
         np.testing.assert_allclose(batch.control.weights[i], single.stack.rbf.weights,
                                    rtol=0, atol=TOL)
+        np.testing.assert_allclose(batch.control.gain_estimate[i],
+                                   single.stack.rbf.gain_estimate, rtol=0, atol=TOL)
         assert batch.control.update_count[i] == single.stack.rbf.update_count
+    # the learnt input gain moved (robot 2) and stayed 1 where it is off (robot 3)
+    rho = batch.control.gain_estimate
+    assert np.all(np.abs(rho[2] - 1.0) > 1e-4) and np.all(rho[3] == 1.0)
     # the robots really differ (each its own parameters, events, seed)
     finals = batch.data[-1, :, COLUMNS.index("x_true_m")]
     assert len({round(float(x), 6) for x in finals}) == 4

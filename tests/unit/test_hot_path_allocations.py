@@ -55,7 +55,9 @@ def _assert_no_per_cycle_allocation(fn: Callable[[], object]) -> None:
 
 
 def test_rbf_step_allocates_nothing() -> None:
-    for cfg in (RbfConfig(), RbfConfig(sigma=0.1, weight_bound=0.5)):
+    for cfg in (RbfConfig(), RbfConfig(sigma=0.1, weight_bound=0.5),
+                RbfConfig(gain_adapt=False), RbfConfig(gain_gate_v_m_s=0.0,
+                                                       gain_gate_w_rad_s=0.0)):
         ctrl = RbfTorqueController(cfg, P)
         state = [0.0]
 
