@@ -15,7 +15,7 @@ import signal
 import sys
 from collections.abc import Callable
 
-__all__ = ["die_with_parent"]
+__all__ = ["die_with_parent", "tie_to_parent"]
 
 _PR_SET_PDEATHSIG = 1
 
@@ -32,8 +32,24 @@ def die_with_parent(sig: int = signal.SIGTERM) -> Callable[[], None] | None:
         return None
 
     def preexec() -> None:
-        prctl(_PR_SET_PDEATHSIG, int(sig), 0, 0, 0)
-        if os.getppid() != parent:  # the parent died before the prctl took effect
-            os._exit(1)
+        _arm(prctl, parent, sig)
 
     return preexec
+
+
+def _arm(prctl: Callable[..., int], parent_pid: int, sig: int) -> None:
+    prctl(_PR_SET_PDEATHSIG, int(sig), 0, 0, 0)
+    if os.getppid() != parent_pid:  # the parent died before the prctl took effect
+        os._exit(1)
+
+
+def tie_to_parent(parent_pid: int, sig: int = signal.SIGTERM) -> None:
+    """Called in a child that this process did not exec (a multiprocessing worker): the
+    same as :func:`die_with_parent`'s preexec, for the parent ``parent_pid``."""
+    if not sys.platform.startswith("linux"):
+        return
+    try:
+        prctl = ctypes.CDLL(None, use_errno=True).prctl
+    except (OSError, AttributeError):
+        return
+    _arm(prctl, parent_pid, sig)

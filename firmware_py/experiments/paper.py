@@ -14,6 +14,8 @@ from __future__ import annotations
 
 import json
 import math
+import multiprocessing
+import os
 import tempfile
 from pathlib import Path
 from typing import Any
@@ -160,6 +162,123 @@ def exp_warm_payload() -> tuple[dict[str, Any], dict[str, RunResult]]:
     return out, {"cold": cold, "warm": warm}
 
 
+def between_pushes_rms(r: RunResult) -> list[float]:
+    """RMS position error (m) from 5 s after each push to the next push (or the end)."""
+    t = r.col("t_s")
+    e2 = r.col("ex_m") ** 2 + r.col("ey_m") ** 2
+    at = [d["at_s"] for d in r.summary["disturbances"]]
+    out = []
+    for a, b in zip(at, [*at[1:], t[-1]]):
+        sel = (t >= a + 5.0) & (t < b)
+        out.append(float(np.sqrt(e2[sel].mean())))
+    return out
+
+
+def push_hour_figures(r: RunResult) -> dict[str, Any]:
+    """The bars of the hour of pushes: the weight norm's 10-minute means (it rises at each
+    push and decays between them, so means, not samples) from 10 min on, and the peak
+    torque and the RMS error between pushes, first five pushes against the last five."""
+    t, wn = r.col("t_s"), r.col("weight_norm")
+    end = float(r.resolved.scenario.duration_s)
+    means = [float(wn[(t >= a) & (t < a + 600.0)].mean())
+             for a in np.arange(600.0, end - 599.0, 600.0)]
+    peaks = [d["peak_torque_after_nm"] for d in r.summary["disturbances"]]
+    rms = between_pushes_rms(r)
+    step = max(1, int(round(1.0 / r.resolved.period_s)))  # a 1 Hz trace for the figure
+    return {"pushes": len(peaks), "weight_norm_10min_means": means,
+            "norm_last_30min_over_10min": max(means[2:]) / means[0] if len(means) > 2
+            else None, "final_weight_norm": r.summary["final_weight_norm"],
+            "peak_torque_first5_nm": float(np.mean(peaks[:5])),
+            "peak_torque_last5_nm": float(np.mean(peaks[-5:])),
+            "rms_between_first5_m": float(np.mean(rms[:5])),
+            "rms_between_last5_m": float(np.mean(rms[-5:])),
+            "trace": {"t_s": t[::step].tolist(), "weight_norm": wn[::step].tolist(),
+                      "pos_err_m": np.hypot(r.col("ex_m"), r.col("ey_m"))[::step].tolist()}}
+
+
+def exp_push_hour(**rbf: Any) -> dict[str, Any]:
+    """One hour of pushes (``push_hour``) with the default law, or with ``rbf`` settings
+    replaced (e.g. ``sigma=0.0, weight_bound=0.0`` to see the drift)."""
+    from dataclasses import replace
+
+    res = load_sim_scenario("push_hour")
+    if rbf:
+        c = res.controller
+        res = replace(res, controller=replace(c, rbf=replace(c.rbf, **rbf)))
+    return push_hour_figures(run_scenario(res, torque="rbf"))
+
+
+def _push_hour_worker(conn: Any, parent_pid: int) -> None:
+    """The hour of pushes in a worker process: dies with the parent, ignores Ctrl-C (the
+    parent handles it and stops the worker), sends ("ok", figures) or ("error", text)."""
+    import signal
+
+    from firmware_py.core.processes import tie_to_parent
+
+    tie_to_parent(parent_pid)
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        conn.send(("ok", exp_push_hour()))
+    except Exception as exc:  # reported by the parent, which fails the run with it
+        conn.send(("error", f"{type(exc).__name__}: {exc}"))
+    finally:
+        conn.close()
+
+
+class _Background:
+    """:func:`exp_push_hour` in a spawned worker process while the parent runs the rest."""
+
+    def __init__(self) -> None:
+        ctx = multiprocessing.get_context("spawn")
+        self._recv, send = ctx.Pipe(duplex=False)
+        self._proc = ctx.Process(target=_push_hour_worker, args=(send, os.getpid()),
+                                 name="rbfbot-paper-push-hour", daemon=True)
+        self._proc.start()
+        send.close()
+
+    def result(self) -> dict[str, Any]:
+        while not self._recv.poll(0.2):
+            if not self._proc.is_alive():
+                raise RuntimeError(f"the push_hour worker died (exit code "
+                                   f"{self._proc.exitcode}) before sending its result")
+        kind, value = self._recv.recv()
+        if kind != "ok":
+            raise RuntimeError(f"push_hour failed in its worker: {value}")
+        return value
+
+    def stop(self) -> None:
+        if self._proc.is_alive():
+            self._proc.terminate()
+        self._proc.join(5.0)
+        self._recv.close()
+
+
+def exp_offset_start() -> tuple[dict[str, Any], dict[str, RunResult]]:
+    """Starts 0.5 m behind and 0.3 m beside the lemniscate's start (500 Hz), heading 60 deg
+    off either way, standing, against a start on the path at the reference's speed: RMS
+    after settling and the peak torque."""
+    from firmware_py.control.references import Reference
+    from firmware_py.core.scenario_base import StartSpec
+
+    base = load_sim_scenario("lemniscate").with_rate(500.0)
+    s = Reference(base.scenario.reference).sample(0.0)
+    th, h = math.degrees(s.heading), s.heading
+    x = s.x - 0.5 * math.cos(h) - 0.3 * math.sin(h)
+    y = s.y - 0.5 * math.sin(h) + 0.3 * math.cos(h)
+    runs = {"on_path": run_scenario(base.with_start(
+        StartSpec(pose=(s.x, s.y, th), velocity=(s.speed, 0.0))))}
+    for off in (60.0, -60.0):
+        runs[f"offset_{off:+.0f}deg"] = run_scenario(base.with_start(
+            StartSpec(pose=(x, y, th + off), velocity=(0.0, 0.0))))
+    ref = runs["on_path"].summary["rms_pos_err_after_settle_m"]
+    out: dict[str, Any] = {}
+    for k, r in runs.items():
+        rms = r.summary["rms_pos_err_after_settle_m"]
+        out[k] = {"rms_pos_err_after_settle_m": rms, "over_on_path": rms / ref,
+                  "peak_torque_nm": r.summary["peak_torque_nm"]}
+    return out, runs
+
+
 def _fmt(x: Any, unit: str = "", scale: float = 1.0, nd: int = 2) -> str:
     if x is None:
         return "never"
@@ -233,6 +352,24 @@ def results_table(s: dict[str, Any]) -> Table:
                       f"{_fmt(v['rms_after_m'], ' mm', 1e3, 2)} "
                       f"({v['ratio_after_before']:.2f}){est}",
                       "< 1.3 x; rho within 10 %" if k != "plus100_nominal_bu" else "")
+    ph = s.get("push_hour")
+    if ph:
+        t.add_row("8 one hour of pushes", "Kanayama + RBF, 250 Hz",
+                  f"|W| 10-min mean at 10 min / last 30 min max; {ph['pushes']} pushes: "
+                  "peak torque, RMS between, first 5 / last 5",
+                  f"{ph['weight_norm_10min_means'][0]:.2f} / "
+                  f"{max(ph['weight_norm_10min_means'][2:]):.2f}; "
+                  f"{ph['peak_torque_first5_nm']:.2f} / {ph['peak_torque_last5_nm']:.2f} Nm, "
+                  f"{_fmt(ph['rms_between_first5_m'], '', 1e3)} / "
+                  f"{_fmt(ph['rms_between_last5_m'], ' mm', 1e3)}", "no growth beyond 10 %")
+    off = s.get("offset_start")
+    if off:
+        for k, v in off.items():
+            t.add_row("9 offset starts" if k == "on_path" else "", f"Kanayama + RBF, {k}",
+                      "RMS after 30 s (x on-path) / peak torque",
+                      f"{_fmt(v['rms_pos_err_after_settle_m'], ' mm', 1e3, 3)} "
+                      f"({v['over_on_path']:.2f}) / {_fmt(v['peak_torque_nm'], ' Nm')}",
+                      "<= 1.3 x, <= 1 Nm" if k != "on_path" else "")
     return t
 
 
@@ -241,13 +378,22 @@ def run_paper(out_dir: Path, plot: bool = True, console: Console | None = None) 
     out_dir.mkdir(parents=True, exist_ok=True)
     summary: dict[str, Any] = {}
     runs: dict[str, Any] = {}
-    for name, fn in (("setpoint", exp_setpoint), ("lemniscate", exp_lemniscate),
-                     ("disturbance", exp_disturbance), ("payload", exp_payload),
-                     ("reboot", exp_reboot), ("warm_payload", exp_warm_payload),
-                     ("payload_gain", exp_payload_gain)):
-        with console.status(f"running {name} ..."):
-            summary[name], runs[name] = fn()
-        console.log(f"{name} done")
+    hour = _Background()  # row 8, the longest, on the other core
+    try:
+        for name, fn in (("setpoint", exp_setpoint), ("lemniscate", exp_lemniscate),
+                         ("disturbance", exp_disturbance), ("payload", exp_payload),
+                         ("reboot", exp_reboot), ("warm_payload", exp_warm_payload),
+                         ("payload_gain", exp_payload_gain),
+                         ("offset_start", exp_offset_start)):
+            with console.status(f"running {name} ..."):
+                summary[name], runs[name] = fn()
+            console.log(f"{name} done")
+        with console.status("running push_hour (one hour of pushes, in a worker) ..."):
+            summary["push_hour"] = hour.result()
+        trace = summary["push_hour"].pop("trace")  # for the figure, not summary.json
+        console.log("push_hour done")
+    finally:
+        hour.stop()
     (out_dir / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
     console.print(results_table(summary))
     if plot:
@@ -256,7 +402,8 @@ def run_paper(out_dir: Path, plot: bool = True, console: Console | None = None) 
         except ImportError as exc:  # matplotlib is the optional extra `plot`
             console.print(f"[yellow]no figures: {exc} (pip install 'rbfbot[plot]')[/]")
         else:
-            for p in plots.paper_figures(runs, out_dir):
+            for p in [*plots.paper_figures(runs, out_dir),
+                      plots.push_hour_figure(trace, out_dir)]:
                 console.print(f"figure: {p}")
     console.print(f"summary: {out_dir / 'summary.json'}")
     return summary

@@ -138,6 +138,17 @@ def paper_figures(runs: dict[str, Any], out: Path) -> list[Path]:
     return paths
 
 
+def push_hour_figure(trace: dict[str, list[float]], out: Path) -> Path:
+    """Row 8: the weight norm and the position error over the hour of pushes (1 Hz)."""
+    t = np.asarray(trace["t_s"]) / 60.0
+    fig, (a, b) = plt.subplots(2, 1, figsize=(10, 5), sharex=True)
+    a.plot(t, trace["weight_norm"], lw=0.8)
+    a.set(ylabel="|W|_F", title="one hour of pushes (every 40 s): the weights stay bounded")
+    b.plot(t, np.asarray(trace["pos_err_m"]) * 1e3, lw=0.6)
+    b.set(xlabel="t [min]", ylabel="position error [mm]", yscale="log")
+    return _save(fig, out / "push_hour.png")
+
+
 def scenario_figure(r: RunResult, out: Path) -> Path:
     """One overview figure for `rbfbot scenario/sil --plot`: path, errors, torques, and for
     a real-time run the measured control periods."""

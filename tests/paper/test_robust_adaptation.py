@@ -7,9 +7,9 @@ from __future__ import annotations
 import dataclasses
 from pathlib import Path
 
-import numpy as np
 import pytest
 
+from firmware_py.experiments import paper
 from firmware_py.experiments.runner import RunResult, run_scenario
 from firmware_py.experiments.scenario import load_sim_scenario
 
@@ -45,31 +45,18 @@ def norm_at(r: RunResult, t_s: float) -> float:
     return float(r.col("weight_norm")[int(t_s / r.resolved.period_s)])
 
 
-def between_pushes_rms(r: RunResult) -> list[float]:
-    """RMS position error from 5 s after each push to the next push."""
-    t = r.col("t_s")
-    e2 = r.col("ex_m") ** 2 + r.col("ey_m") ** 2
-    at = [d["at_s"] for d in r.summary["disturbances"]]
-    out = []
-    for a, b in zip(at, [*at[1:], t[-1]]):
-        sel = (t >= a + 5.0) & (t < b)
-        out.append(float(np.sqrt(e2[sel].mean())))
-    return out
-
-
 @pytest.mark.slow
-def test_one_hour_of_pushes_stays_bounded(tmp_path: Path) -> None:
-    r = run(push_scenario(tmp_path, 3600.0))
-    peaks = [d["peak_torque_after_nm"] for d in r.summary["disturbances"]]
-    rms = between_pushes_rms(r)
-    # The norm rises at each push and decays between them: compare 10-minute means. The
-    # one from 10 min on against each of the last 30 min: no growth beyond 10 %.
-    t, wn = r.col("t_s"), r.col("weight_norm")
-    means = [float(wn[(t >= a) & (t < a + 600.0)].mean()) for a in range(600, 3600, 600)]
-    assert max(means[2:]) <= 1.1 * means[0], means
-    assert norm_at(r, 3599.0) < 10.0  # and far inside the projection bound
-    assert np.mean(peaks[-5:]) <= 1.1 * np.mean(peaks[:5])
-    assert np.mean(rms[-5:]) <= 1.1 * np.mean(rms[:5]) + 2e-4
+def test_one_hour_of_pushes_stays_bounded() -> None:
+    """Row 8 of `rbfbot paper` (the shipped ``push_hour`` scenario), with its bars: the
+    weight norm's 10-minute means of the last 30 min within 10 % of the one at 10 min, and
+    the peak torque and RMS error per push, last five against first five, within 10 %."""
+    f = paper.exp_push_hour()
+    assert f["pushes"] == 89
+    means = f["weight_norm_10min_means"]
+    assert len(means) == 5 and f["norm_last_30min_over_10min"] <= 1.1, means
+    assert f["final_weight_norm"] < 10.0  # and far inside the projection bound
+    assert f["peak_torque_last5_nm"] <= 1.1 * f["peak_torque_first5_nm"]
+    assert f["rms_between_last5_m"] <= 1.1 * f["rms_between_first5_m"] + 2e-4
 
 
 def test_without_the_leak_the_weights_drift(tmp_path: Path) -> None:
@@ -91,22 +78,20 @@ def test_projection_bounds_the_weights_on_its_own(tmp_path: Path) -> None:
 
 
 def test_a_start_transient_leaves_no_lasting_cost() -> None:
-    """Starting 0.5 m behind and 0.3 m beside the path, heading 60 deg off either way: the
-    error after settling is within 1.3 x that of an on-path start, the torque within 1 Nm."""
-    import math
+    """Row 9 of `rbfbot paper`: starting 0.5 m behind and 0.3 m beside the path, heading
+    60 deg off either way, the error after settling is within 1.3 x that of an on-path
+    start, the torque within 1 Nm."""
+    out, _ = paper.exp_offset_start()
+    assert set(out) == {"on_path", "offset_+60deg", "offset_-60deg"}
+    for k in ("offset_+60deg", "offset_-60deg"):
+        assert out[k]["over_on_path"] <= 1.3, out
+        assert out[k]["peak_torque_nm"] <= 1.0, out
 
-    from firmware_py.control.references import Reference
-    from firmware_py.core.scenario_base import StartSpec
 
-    base = load_sim_scenario("lemniscate").with_rate(500.0)
-    s = Reference(base.scenario.reference).sample(0.0)
-    th = math.degrees(s.heading)
-    h = s.heading
-    x = s.x - 0.5 * math.cos(h) - 0.3 * math.sin(h)
-    y = s.y - 0.5 * math.sin(h) + 0.3 * math.cos(h)
-    on = run_scenario(base.with_start(StartSpec(pose=(s.x, s.y, th), velocity=(s.speed, 0.0))))
-    ref = on.summary["rms_pos_err_after_settle_m"]
-    for off in (60.0, -60.0):
-        r = run_scenario(base.with_start(StartSpec(pose=(x, y, th + off), velocity=(0.0, 0.0))))
-        assert r.summary["rms_pos_err_after_settle_m"] <= 1.3 * ref
-        assert r.summary["peak_torque_nm"] <= 1.0
+def test_the_shipped_hour_is_the_drift_scenario(tmp_path: Path) -> None:
+    """config/scenario/push_hour.yaml holds the pushes this file generates, at 250 Hz."""
+    shipped = load_sim_scenario("push_hour")
+    made = load_sim_scenario(str(push_scenario(tmp_path, 3600.0)))
+    assert shipped.plant.config.events == made.plant.config.events
+    assert shipped.scenario.reference == made.scenario.reference
+    assert shipped.scenario.control_rate_hz == 250.0
