@@ -39,6 +39,10 @@ class CanSpec:
     #: On connect, ask the drives which firmware line they run (Get_Version) and log it
     #: (a mismatch with ``odrive_fw`` is a warning).
     detect_firmware: bool = False
+    #: Real time: what python-can's ``msg.timestamp`` is. ``wall``: ``time.time()`` (the
+    #: virtual, remote and socketcan interfaces), so frames are stamped with their receive
+    #: time; ``poll``: an interface of its own time base: frames are stamped at the poll.
+    rx_timestamps: str = field(default="wall", metadata=choice("wall", "poll"))
 
 
 @dataclass(frozen=True, slots=True)
@@ -68,6 +72,17 @@ class BusConfig:
     arm_timeout_s: float = field(default=2.0, metadata=rng(0.0, 600.0))
     #: Drive watchdog timeout the host configures / expects, s.
     watchdog_timeout_s: float = field(default=0.1, metadata=rng(0.0, 10.0))
+    #: How often the drives send a heartbeat, s, as configured on them
+    #: (``can.heartbeat_rate_ms`` / 1000; ODrive's default 0.1): heartbeats of a node
+    #: arriving faster come from a second source, a fault. 0 = no rate check. (What the SIL
+    #: target sends is set in its section ``target``.)
+    heartbeat_period_s: float = field(default=0.1, metadata=rng(0.0, 10.0))
+    #: How often the drives send an encoder estimate, s (``can.encoder_rate_ms`` / 1000);
+    #: 0 = once per control period (lockstep: one per SYNC). Faster is a fault.
+    encoder_period_s: float = field(default=0.0, metadata=rng(0.0, 10.0))
+    #: Ask the drives for bus voltage/current and Iq this often, s (the supervisor checks
+    #: them against the daemon's bounds); 0 = never.
+    electrical_poll_s: float = field(default=0.1, metadata=rng(0.0, 60.0))
     can: CanSpec = CanSpec()
     serial: SerialSpec = SerialSpec()
 

@@ -30,6 +30,8 @@ class InProcessDrives(WheelDrives):
         self.signs = signs
         self._tau = (0.0, 0.0)
         self._armed = False
+        # one encoder estimate and one status per poll, i.e. per control period
+        self.state.heartbeat_period_s = self.state.feedback_period_s = period_s
 
     def connect(self, timeout_s: float) -> None:
         for st in self.state.status:
@@ -53,7 +55,10 @@ class InProcessDrives(WheelDrives):
             fb = self.state.feedback[i]
             s = self.signs[i]
             fb.pos_turns, fb.vel_turns_s, fb.stamp_s = s * enc[i][0], s * enc[i][1], now_s
-            self.state.status[i].stamp_s = now_s
+            fb.seq += 1
+            st = self.state.status[i]
+            st.stamp_s = now_s
+            st.seq += 1
         self.state.stats.received += 2
 
     def disarm(self) -> None:

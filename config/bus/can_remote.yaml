@@ -5,11 +5,15 @@ node_ids: [0, 1]          # right, left
 directions: [1, -1]       # the left motor is mirrored
 lockstep: true
 watchdog_timeout_s: 0.1
+heartbeat_period_s: 0.1   # the drives' can.heartbeat_rate_ms / 1000; faster = a second sender
+encoder_period_s: 0.0     # one per control period (the target: encoder_period_s 0)
+electrical_poll_s: 0.1    # bus voltage/current and Iq this often (0 = never)
 can:
   interface: remote
   channel: auto             # the bus rbfbot sim --start-bus-server announces (a free port)
   bitrate: 1000000
   remote_server_port: 0   # rbfbot sil picks a free port and rewrites the channel
+  rx_timestamps: wall     # frames are stamped with python-can's receive time
 # The emulated drives, configured the way the daemon needs a board (real drives ignore
 # this section; a bare `rbfbot sim` uses factory settings instead).
 target:

@@ -5,6 +5,7 @@ node_ids: [0, 1]          # axis numbers on the serial link: right, left
 directions: [1, -1]
 lockstep: true
 watchdog_timeout_s: 0.1
+electrical_poll_s: 0.1    # vbus_voltage, ibus and Iq this often (0 = never)
 serial:
   port: ""                # rbfbot sil fills in the pty the SIL target opened
   baudrate: 921600

@@ -5,12 +5,16 @@ node_ids: [0, 1]
 directions: [1, -1]
 lockstep: false
 watchdog_timeout_s: 0.1
+heartbeat_period_s: 0.1   # the drives' can.heartbeat_rate_ms / 1000; faster = a second sender
+encoder_period_s: 0.002   # can.encoder_msg_rate_ms / 1000 on the drives (500 Hz loop)
+electrical_poll_s: 0.1    # bus voltage/current and Iq this often (0 = never)
 can:
   interface: socketcan
   channel: can0
   bitrate: 1000000
   kernel_filters: true    # the kernel passes only our two nodes' frames
   detect_firmware: true   # log the firmware line the drives report
+  rx_timestamps: wall     # kernel receive times (time.time() base)
 # Only for the SIL target on vcan0 (real drives ignore it): as configured with odrivetool
 # for the daemon (docs/odrive.md).
 target:

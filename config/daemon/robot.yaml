@@ -30,6 +30,13 @@ safety:
   feedback_frozen_count: 50
   feedback_frozen_min_torque_nm: 0.02
   max_consecutive_overruns: 5
+  frame_rate_margin: 0.5     # a node's heartbeats/estimates up to 50 % faster than the bus
+  frame_rate_burst: 4        # file's periods (+4 early) over 0.5 s; beyond: second_source
+  frame_rate_window_s: 0.5
+  bus_voltage_min_v: 8.0     # DC bus plausible within [min, max] V
+  bus_voltage_max_v: 60.0
+  torque_constant_nm_per_a: 0.0306  # 8.27 / KV (270 KV)
+  current_margin: 1.5        # |Iq| <= 1.5 x torque limit / torque constant
   max_bus_errors: 0
   require_closed_loop: true
   closed_loop_state: 8

@@ -300,7 +300,8 @@ class ControlDaemon:
         self.rs = self.control.rs
         self.shape = res.network_shape()
         self.sched = FixedRateScheduler(self.period_s, self.clock, cfg.stats_window)
-        self.supervisor = SafetySupervisor(cfg.safety)
+        self.supervisor = SafetySupervisor(cfg.safety,
+                                           torque_limit_nm=self.stack.torque_limit_nm)
         self._figures = LoopFigures(self.period_s)
         self.store = CheckpointStore(cfg.weights_path(), keep=cfg.keep_generations)
         self._ckpt = _CheckpointWriter(self.store, checkpoint_thread)
@@ -937,7 +938,9 @@ class ControlDaemon:
                            "feedback_age_s": f.age_s(now),
                            "feedback_age_max_s": self.feedback_age_max_s[i],
                            "pos_turns": f.pos_turns,
-                           "vel_turns_s": f.vel_turns_s})
+                           "vel_turns_s": f.vel_turns_s,
+                           "bus_voltage_v": ds.electrical[i].bus_voltage_v,
+                           "iq_measured_a": ds.electrical[i].iq_measured_a})
         rbf = self.stack.rbf
         last = sup.last_fault
         tr = sup.last_transition
@@ -973,7 +976,7 @@ class ControlDaemon:
                            "warm_start_from": self.warm_start_from,
                            "dir": str(self.store.folder)},
             "faults": {"count": sup.fault_count, "rearms": sup.rearms,
-                       "io_errors": self.io_errors,
+                       "io_errors": self.io_errors, "rate_violations": sup.too_fast,
                        "last": last.as_dict() if last is not None else None,
                        "last_age_s": now - last.t_s if last is not None else None},
             "state_since_s": sup.state_since_s,

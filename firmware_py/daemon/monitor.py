@@ -254,6 +254,13 @@ def _drives_table(snap: dict[str, Any]) -> Table:
     return drv
 
 
+#: Bus counters highlighted when non-zero.
+_BAD_COUNTERS = frozenset({"dropped", "malformed", "timeouts", "bus_errors",
+                           "foreign_commands", "conflicts", "bad_stamps"})
+#: Bus counters a narrow terminal shows only when non-zero.
+_RARE_COUNTERS = frozenset({"foreign_commands", "foreign", "conflicts", "bad_stamps"})
+
+
 def _bus_line(snap: dict[str, Any], wide: bool = False) -> Text:
     bus = dict(snap.get("bus") or {})
     rate, load = bus.pop("frames_per_s", None), bus.pop("load_pct_max", None)
@@ -263,7 +270,9 @@ def _bus_line(snap: dict[str, Any], wide: bool = False) -> Text:
                                                else "") + "  ")
     names = {"received": "recv"}
     for k, v in bus.items():
-        bad = k in ("dropped", "malformed", "timeouts", "bus_errors") and v
+        if not wide and not v and k in _RARE_COUNTERS:
+            continue  # 80 columns: shown only once they count something
+        bad = k in _BAD_COUNTERS and v
         text.append(f"{names.get(k, k)} {v}", style="bold yellow" if bad else "")
         text.append("  " if wide else " ")
     return text
@@ -349,6 +358,7 @@ def _details(snap: dict[str, Any]) -> Table:
     lp = snap.get("loop") or {}
     per = lp.get("period_s") or {}
     exe = lp.get("exec_s") or {}
+    late = lp.get("late_s") or {}
     faults = snap.get("faults") or {}
     ck = snap.get("checkpoint") or {}
     tel = snap.get("telemetry") or {}
@@ -358,6 +368,8 @@ def _details(snap: dict[str, Any]) -> Table:
                         f"p99 {_us(per.get('p99'))}  max {_us(per.get('max'))}")
     t.add_row("exec", f"mean {_us(exe.get('mean'))}  p99 {_us(exe.get('p99'))}  "
                       f"max {_us(exe.get('max'))}")
+    t.add_row("wake-up late", f"mean {_us(late.get('mean'))}  p99 {_us(late.get('p99'))}  "
+                              f"max {_us(late.get('max'))}")
     t.add_row("cycles", f"{lp.get('cycles', '-')}  late in lockstep "
                         f"{snap.get('late_lockstep_cycles', 0)}")
     t.add_row("faults", f"{faults.get('count', 0)}  re-arms {faults.get('rearms', 0)}  "

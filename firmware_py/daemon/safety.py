@@ -31,7 +31,18 @@ Faults checked (each becomes a typed :class:`Fault` record):
   for the SYNC) and is only counted; the lockstep timeout is the fault there;
 * ``feedback_implausible``: a finite but physically impossible estimate (a wheel speed
   beyond ``max_wheel_speed_turns_s``, a position beyond :data:`MAX_POSITION_TURNS`);
-  like a jump, the odometry is held and adaptation stops with the torque;
+  like a jump, the odometry is held and adaptation stops with the torque. Also an
+  electrical reading (polled at a low rate, ``DriveSet.electrical``) out of bounds: a bus
+  voltage outside [``bus_voltage_min_v``, ``bus_voltage_max_v``], an Iq or bus current
+  beyond ``current_margin`` x the torque limit / ``torque_constant_nm_per_a``, or a
+  non-finite one (that cycle's odometry is skipped; it is not held);
+* ``second_source``: frames of one of our nodes that another sender must have sent:
+  heartbeats or encoder estimates arriving faster than the drive sends them
+  (``DriveSet.heartbeat_period_s`` / ``feedback_period_s`` from the bus file, with
+  ``frame_rate_margin`` over ``frame_rate_window_s`` and ``frame_rate_burst`` early: a
+  token bucket on the loop clock), or contradicting each other within one cycle (the
+  HAL's ``conflicts``: two heartbeats with different states or error bits, an estimate
+  stepping back further than the speeds explain); that cycle's odometry is skipped;
 * ``encoder_jump``: a wheel position moved further between two encoder messages than
   ``max_wheel_speed_turns_s`` allows (a drive reboot, a new target, a corrupted value);
   the loop then holds the odometry (:meth:`SafetySupervisor.screen_feedback`) until a
@@ -60,7 +71,7 @@ from dataclasses import dataclass, field
 from enum import StrEnum
 from typing import Any
 
-from firmware_py.core.config import choice, rng
+from firmware_py.core.config import ConfigError, choice, rng
 from hal.interface import DriveSet
 from hal.odrive.can_codec import AxisState
 
@@ -92,6 +103,7 @@ class FaultKind(StrEnum):
     ENCODER_JUMP = "encoder_jump"
     FEEDBACK_IMPLAUSIBLE = "feedback_implausible"
     FOREIGN_MASTER = "foreign_master"
+    SECOND_SOURCE = "second_source"
 
 
 @dataclass(frozen=True, slots=True)
@@ -117,6 +129,24 @@ class SafetyConfig:
     #: Fastest plausible wheel, turns/s: a larger position step between two encoder
     #: messages is a discontinuity (``encoder_jump``); 0 = off.
     max_wheel_speed_turns_s: float = field(default=50.0, metadata=rng(0.0, 1e6))
+    #: Heartbeats and encoder estimates of a node may arrive this much faster than the
+    #: drive sends them (0.5 = 50 %) before it is a ``second_source`` fault ...
+    frame_rate_margin: float = field(default=0.5, metadata=rng(0.0, 100.0))
+    #: ... plus this many messages early (jitter) ...
+    frame_rate_burst: int = field(default=4, metadata=rng(1, 1_000_000))
+    #: ... averaged over this long, s: a sender that stalled and catches up sends a burst
+    #: (up to ``frame_rate_margin`` x this window of messages at once).
+    frame_rate_window_s: float = field(default=0.5, metadata=rng(0.0, 60.0))
+    #: Plausible DC bus voltage, V (ODrive: undervoltage trip 8 V, 56 V boards trip near
+    #: 60 V); outside is ``feedback_implausible``.
+    bus_voltage_min_v: float = field(default=8.0, metadata=rng(0.0, 1000.0))
+    bus_voltage_max_v: float = field(default=60.0, metadata=rng(0.0, 1000.0))
+    #: Motor torque constant, Nm/A (ODrive: 8.27 / KV; the SIL's 270 KV motor: 0.0306).
+    torque_constant_nm_per_a: float = field(default=8.27 / 270.0,
+                                            metadata=rng(0.0, 100.0, lo_open=True))
+    #: |Iq| and |bus current| above this many times torque limit / torque constant are
+    #: ``feedback_implausible``.
+    current_margin: float = field(default=1.5, metadata=rng(1.0, 1000.0))
     #: Fault when the transport counted more bus errors than this since arming.
     max_bus_errors: int = field(default=0, metadata=rng(0, 1_000_000))
     #: Fault when a drive leaves closed-loop control while RUNNING.
@@ -129,6 +159,13 @@ class SafetyConfig:
     rearm_delay_s: float = field(default=1.0, metadata=rng(0.0, 3600.0))
     #: Re-arm at most this many times in the daemon's life.
     max_rearms: int = field(default=3, metadata=rng(0, 1_000_000))
+
+    def validate(self, source: str, prefix: str) -> None:
+        if not self.bus_voltage_min_v < self.bus_voltage_max_v:
+            key = f"{prefix}.bus_voltage_min_v" if prefix else "bus_voltage_min_v"
+            raise ConfigError(source, key, f"{self.bus_voltage_min_v:g} is not below "
+                              f"bus_voltage_max_v ({self.bus_voltage_max_v:g}); allowed "
+                              f"[0.0, bus_voltage_max_v)")
 
 
 @dataclass(frozen=True, slots=True)
@@ -195,8 +232,21 @@ class SafetySupervisor:
         transitions: recent ``(t_s, from, to, reason)``.
     """
 
-    def __init__(self, cfg: SafetyConfig | None = None, history: int = 64) -> None:
+    def __init__(self, cfg: SafetyConfig | None = None, history: int = 64, *,
+                 torque_limit_nm: float = 0.0) -> None:
         self.cfg = cfg or SafetyConfig()
+        #: Largest plausible |Iq| and |bus current|, A (inf: no torque limit given).
+        self.current_limit_a = (self.cfg.current_margin * torque_limit_nm
+                                / self.cfg.torque_constant_nm_per_a
+                                if torque_limit_nm > 0.0 else math.inf)
+        # per wheel and kind (heartbeat, feedback): (seq seen, tokens, t_s) of the rate
+        # check; conflict counts seen; electrical readings seen
+        self._rate: list[list[tuple[int, float, float] | None]] = [[None, None], [None, None]]
+        self._conflicts_seen: list[tuple[int, int]] | None = None
+        self._el_seen = [0, 0]
+        #: Times a node's frames were found faster than its drive sends them (telemetry:
+        #: ``faults.rate_violations``).
+        self.too_fast = 0
         self.state = SafetyState.INIT
         self.torque_allowed = False
         self.idle_pending = False
@@ -214,6 +264,10 @@ class SafetySupervisor:
         self._fb_same = [0, 0]
         # per wheel: stamp and position of the last encoder message screened
         self._fb_prev: list[tuple[float, float]] = [(math.nan, math.nan)] * 2
+        # per wheel: ``seq`` of the last encoder message screened / checked for freezing (a
+        # new message may carry an equal stamp: receive times are clamped monotonic)
+        self._fb_prev_seq = [-1, -1]
+        self._fb_last_seq = [-1, -1]
         self._pending: list[Fault] = []
         #: An encoder discontinuity was seen: the odometry is held until a re-arm.
         self.odometry_hold = False
@@ -275,6 +329,8 @@ class SafetySupervisor:
         self.running_since_s = t_s
         self._fb_same = [0, 0]
         self._pending.clear()
+        self._rate = [[None, None], [None, None]]
+        self._conflicts_seen = None
         self._go(t_s, SafetyState.RUNNING, "armed")
 
     def arm_failed(self, t_s: float, message: str) -> None:
@@ -366,16 +422,17 @@ class SafetySupervisor:
           onto the old pose. ``gaps_count`` False turns this off for a cycle (lockstep: a
           wall-clock gap with no missed SYNC answer is the host's own stall, not a loss).
         """
+        ok = self._screen_sources(t_s, drives) & self._screen_electrical(t_s, drives)
         vmax = self.cfg.max_wheel_speed_turns_s
         if vmax <= 0.0:
-            return True
-        ok = True
+            return ok
         for i in (0, 1):
             fb = drives.feedback[i]
             stamp, pos = self._fb_prev[i]
-            if fb.stamp_s == stamp:
+            if fb.stamp_s == stamp and fb.seq == self._fb_prev_seq[i]:
                 continue
             self._fb_prev[i] = (fb.stamp_s, fb.pos_turns)
+            self._fb_prev_seq[i] = fb.seq
             if (abs(fb.vel_turns_s) > vmax or abs(fb.pos_turns) > MAX_POSITION_TURNS) and (
                     math.isfinite(fb.vel_turns_s) and math.isfinite(fb.pos_turns)):
                 ok = False
@@ -417,6 +474,96 @@ class SafetySupervisor:
                 self._pending.append(f)
             else:
                 self._record(f)
+        return ok
+
+    def _fault_now(self, f: Fault) -> None:
+        """A fault found while screening: this cycle's :meth:`check` enters FAULT."""
+        (self._pending.append if self.state is SafetyState.RUNNING else self._record)(f)
+
+    def _screen_sources(self, t_s: float, drives: DriveSet) -> bool:
+        """RUNNING only: one source per node (see ``second_source`` in the module doc).
+        False when a wheel's frames of this cycle came from a second sender."""
+        if self.state is not SafetyState.RUNNING:
+            return True
+        ok = True
+        seen = [(drives.status[i].conflicts, drives.feedback[i].conflicts) for i in (0, 1)]
+        before, self._conflicts_seen = self._conflicts_seen, seen
+        if before is not None:
+            for i in (0, 1):
+                hb, fb = seen[i][0] - before[i][0], seen[i][1] - before[i][1]
+                if hb > 0 or fb > 0:
+                    ok = False
+                    what = (f"{hb} heartbeat(s) with another state or other error bits"
+                            if hb else f"{fb} encoder estimate(s) no speed explains")
+                    self._fault_now(Fault(FaultKind.SECOND_SOURCE, i,
+                                          {"heartbeat_conflicts": hb, "feedback_conflicts": fb},
+                                          t_s, f"{_WHEEL[i]} node: {what} in one cycle: a "
+                                               "second sender on its ID"))
+        cfg = self.cfg
+        rate = 1.0 + cfg.frame_rate_margin
+        for i in (0, 1):
+            for k, (seq, period, name) in enumerate((
+                    (drives.status[i].seq, drives.heartbeat_period_s, "heartbeats"),
+                    (drives.feedback[i].seq, drives.feedback_period_s, "encoder estimates"))):
+                if period <= 0.0:
+                    continue
+                full = cfg.frame_rate_burst + cfg.frame_rate_margin * (
+                    cfg.frame_rate_window_s / period)
+                prev = self._rate[i][k]
+                if prev is None:
+                    self._rate[i][k] = (seq, full, t_s)
+                    continue
+                seq0, tokens, t0 = prev
+                new = seq - seq0
+                tokens += max(0.0, t_s - t0) * rate / period - new
+                self._rate[i][k] = (seq, min(tokens, full), t_s)
+                if tokens < 0.0:
+                    ok = False
+                    self.too_fast += 1
+                    self._rate[i][k] = (seq, full, t_s)
+                    self._fault_now(Fault(
+                        FaultKind.SECOND_SOURCE, i,
+                        {"messages": new, "period_s": period, "excess": -tokens}, t_s,
+                        f"{_WHEEL[i]} node: {name} arrive faster than the drive sends them "
+                        f"(one per {period * 1e3:g} ms, {cfg.frame_rate_margin:.0%} margin "
+                        f"over {cfg.frame_rate_window_s:g} s, {cfg.frame_rate_burst} early): "
+                        "a second sender on its ID"))
+        return ok
+
+    def _screen_electrical(self, t_s: float, drives: DriveSet) -> bool:
+        """RUNNING only: new electrical readings within bounds (module doc); False when
+        one is not (a ``feedback_implausible`` fault of this cycle)."""
+        ok = True
+        cfg = self.cfg
+        for i in (0, 1):
+            el = drives.electrical[i]
+            if el.seq == self._el_seen[i]:
+                continue
+            self._el_seen[i] = el.seq
+            if self.state is not SafetyState.RUNNING:
+                continue
+            why = ""
+            v = el.bus_voltage_v
+            if not math.isnan(v) and not cfg.bus_voltage_min_v <= v <= cfg.bus_voltage_max_v:
+                why = (f"bus voltage {v:.4g} V outside [{cfg.bus_voltage_min_v:g}, "
+                       f"{cfg.bus_voltage_max_v:g}] V")
+            else:
+                for name, a in (("Iq setpoint", el.iq_setpoint_a),
+                                ("Iq measured", el.iq_measured_a),
+                                ("bus current", el.bus_current_a)):
+                    if not math.isnan(a) and not (math.isfinite(a)
+                                                  and abs(a) <= self.current_limit_a):
+                        why = (f"{name} {a:.4g} A beyond {self.current_limit_a:.4g} A "
+                               f"({cfg.current_margin:g} x torque limit / torque constant)")
+                        break
+            if why:
+                ok = False
+                self._fault_now(Fault(FaultKind.FEEDBACK_IMPLAUSIBLE, i,
+                                      {"bus_voltage_v": v, "bus_current_a": el.bus_current_a,
+                                       "iq_setpoint_a": el.iq_setpoint_a,
+                                       "iq_measured_a": el.iq_measured_a,
+                                       "current_limit_a": self.current_limit_a}, t_s,
+                                      f"{_WHEEL[i]} drive: {why}"))
         return ok
 
     def release_odometry(self) -> bool:
@@ -479,8 +626,9 @@ class SafetySupervisor:
         while the wheel was under torque; True once ``feedback_frozen_count`` is reached."""
         fb = drives.feedback[i]
         stamp, pos, vel = self._fb_last[i]
-        if fb.stamp_s == stamp:
+        if fb.stamp_s == stamp and fb.seq == self._fb_last_seq[i]:
             return False  # no new message this cycle
+        self._fb_last_seq[i] = fb.seq
         under_torque = abs(loop.last_tau_nm[i]) >= self.cfg.feedback_frozen_min_torque_nm
         if fb.pos_turns == pos and fb.vel_turns_s == vel and under_torque:
             self._fb_same[i] += 1

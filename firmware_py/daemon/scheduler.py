@@ -112,6 +112,8 @@ class LoopStats:
     Attributes:
         period: ring of measured periods, s.
         exec: ring of execution times (cycle start to the next ``wait_next`` call), s.
+        late: ring of wake-up latencies (wake-up time minus the deadline), s; what
+            cyclictest measures (``make bench``'s loop rows compare the two).
         cycles: executed cycles.
         overruns: cycles whose work ended after the next deadline.
         missed: deadlines skipped because of overruns.
@@ -119,12 +121,13 @@ class LoopStats:
         max_consecutive_overruns: the longest such run so far.
     """
 
-    __slots__ = ("period", "exec", "cycles", "overruns", "missed", "consecutive_overruns",
-                 "max_consecutive_overruns")
+    __slots__ = ("period", "exec", "late", "cycles", "overruns", "missed",
+                 "consecutive_overruns", "max_consecutive_overruns")
 
     def __init__(self, n: int = 4096) -> None:
         self.period = RingStats(n)
         self.exec = RingStats(n)
+        self.late = RingStats(n)
         self.cycles = 0
         self.overruns = 0
         self.missed = 0
@@ -132,8 +135,10 @@ class LoopStats:
         self.max_consecutive_overruns = 0
 
     def summary(self) -> dict[str, Any]:
-        """Plain dict for telemetry: ``period_s`` and ``exec_s`` summaries and counters."""
+        """Plain dict for telemetry: ``period_s``, ``exec_s`` and ``late_s`` summaries and
+        counters."""
         return {"period_s": self.period.summary(), "exec_s": self.exec.summary(),
+                "late_s": self.late.summary(),
                 "cycles": self.cycles, "overruns": self.overruns, "missed": self.missed,
                 "consecutive_overruns": self.consecutive_overruns,
                 "max_consecutive_overruns": self.max_consecutive_overruns}
@@ -232,5 +237,7 @@ class FixedRateScheduler:
         self._last_start = now
         info.k, info.deadline_s, info.now_s = k, deadline, now
         info.measured_period_s, info.missed, info.overrun = measured, missed, missed > 0
-        info.late_s = now - deadline
+        info.late_s = late = now - deadline
+        if primed:
+            st.late.add(late)
         return info

@@ -13,11 +13,41 @@ Frames. The controller works in the WHEEL frame; drive ``i`` (0 = right, 1 = lef
 ways: commands are sent as ``directions[i] * tau_wheel`` and feedback is stored as
 ``directions[i] * value_from_drive``. Units: turns, turns/s, Nm.
 
-Clock. Nothing here reads the wall clock for data. Every message processed is stamped with
-the ``now_s`` most recently passed to :meth:`~OdriveDrives.poll` or
-:meth:`~OdriveDrives.wait_feedback` (0.0 before the first call; so messages processed inside
-``connect``/``arm`` carry that value too). Blocking waits use :func:`time.monotonic` for their
-own deadlines only.
+Clock. Every message is stamped on the caller's clock (the ``now_s`` passed to
+:meth:`~OdriveDrives.poll` / :meth:`~OdriveDrives.wait_feedback`, 0.0 before the first call):
+
+* lockstep (``lockstep=True``): with the ``now_s`` of the poll that processed it, as before:
+  deterministic on plant time (the feedback awaited is by construction the cycle's);
+* real time: with its RECEIVE time. The transport hands each message over with the time it
+  was received on its own time base (:meth:`~OdriveDrives._bus_clock`: python-can's
+  ``msg.timestamp``, on ``time.time()`` for the virtual, remote and socketcan interfaces;
+  serial: the ``time.monotonic()`` at which the reply line's last bytes were read). Each
+  poll takes the offset ``now_s - bus_clock()`` and maps ``stamp = rx + offset``, so a frame
+  that arrived 300 ms before a late poll is 300 ms old, and a host stall makes the feedback
+  stale instead of fresh. A mapped stamp is never later than ``now_s`` (nor earlier than
+  the previous stamp of the same kind of that wheel). A receive time that cannot be true
+  (non-finite; later than the bus clock now by more than :data:`RX_FUTURE_TOLERANCE_S`;
+  older than :data:`RX_MAX_AGE_S`) is never taken as fresh: the message is dropped and
+  counted in ``stats.bad_stamps`` (and ``dropped``); a heartbeat's error bits are still
+  latched. A transport without receive times (``rx=None``) gets the poll's ``now_s``.
+
+Blocking waits use :func:`time.monotonic` for their own deadlines only.
+
+One source per node. Within one cycle (one poll or wait_feedback) a second heartbeat of a
+wheel with another axis state or other error bits, closer to the first than half the
+drives' heartbeat period, or an encoder estimate that steps back from the previous one further
+than their speeds explain (:meth:`~OdriveDrives._on_encoder`), is counted in
+``conflicts`` (the wheel's and ``stats.conflicts``) and stored; the supervisor faults on it.
+The expected rates (``DriveSet.heartbeat_period_s`` / ``feedback_period_s``) come from the
+bus configuration, for the supervisor's rate check.
+
+Electrical readings. Every ``electrical_every`` cycles (counted in
+:meth:`~OdriveDrives.send_torques`, so the request rides on the command path and cannot keep
+a watchdog fed on its own) the transport asks both drives for bus voltage/current and Iq
+(:meth:`~OdriveDrives._request_electrical`: CAN RTR Get_Bus_Voltage_Current and Get_Iq;
+serial ``r vbus_voltage``, ``r ibus``, ``r axisN.motor.current_control.Iq_measured`` in the
+next query batch); the answers land in ``DriveSet.electrical`` through
+:meth:`~OdriveDrives._on_electrical`. 0 = never.
 
 Watchdog. Drives are fed only by :meth:`~OdriveDrives.send_torques` (and by the explicit
 state changes of arm/disarm). In real time (``lockstep=False``) :meth:`~OdriveDrives.arm`
@@ -26,7 +56,9 @@ CLOSED_LOOP_CONTROL: heartbeats come every 100 ms on an ODrive's defaults, so a 
 with a 100 ms watchdog would otherwise trip before the loop's first setpoint reaches it.
 Receiving or waiting for feedback never sends anything that could feed a drive's watchdog
 (CAN: only the RTR requests of lockstep connect/arm and cycle 0, which the SIL target does
-not count as feeds; serial: ``f``/``r`` queries, which do not feed it).
+not count as feeds; serial: ``f``/``r`` queries, which do not feed it). The electrical
+requests (a 0.5 drive counts any frame to it as a feed) go out from ``send_torques``
+only, after the torques: they never outlive the command path.
 
 Lockstep. ``sync(seq)`` sends the transport's SYNC (lockstep mode only) and takes a *mark* of
 the feedback received so far; ``wait_feedback`` then blocks until BOTH wheels have feedback
@@ -62,7 +94,8 @@ from hal.odrive.can_codec import (
     describe_axis_error,
 )
 
-__all__ = ["DEFAULT_BUS_ERROR_LIMIT", "WHEEL_NAMES", "OdriveDrives", "describe_errors"]
+__all__ = ["DEFAULT_BUS_ERROR_LIMIT", "RX_FUTURE_TOLERANCE_S", "RX_MAX_AGE_S", "WHEEL_NAMES",
+           "OdriveDrives", "describe_errors", "electrical_every"]
 
 WHEEL_NAMES: Final = ("right", "left")
 DEFAULT_BUS_ERROR_LIMIT: Final = 5
@@ -77,6 +110,20 @@ _ARM_FEED_S: Final = 0.01
 _MAX_DRAIN: Final = 10_000
 #: Largest magnitude a float32 field can carry; bigger torques are treated as non-finite.
 _F32_MAX: Final = 3.4028234663852886e38
+RX_FUTURE_TOLERANCE_S: Final = 0.005
+"""A receive time later than the bus clock now by more than this is not true, s."""
+RX_MAX_AGE_S: Final = 60.0
+"""A receive time older than this at its poll is absurd, s (a real queue holds less)."""
+#: Slack of the encoder contradiction check (f32 rounding, a quantised estimate, the
+#: acceleration of a reversal within a burst), turns: 3.6 degrees of a wheel.
+_CONFLICT_SLACK_TURNS: Final = 0.01
+
+
+def electrical_every(poll_s: float, period_s: float) -> int:
+    """Cycles between two electrical polls for ``poll_s`` s at ``period_s``; 0 = never."""
+    if not poll_s > 0.0:
+        return 0
+    return max(2, round(poll_s / period_s))
 
 def describe_errors(bits: int, fw: str = DEFAULT_FW) -> str:
     """``0x01000000 (WATCHDOG_TIMER_EXPIRED)``-style text for an axis error word of the
@@ -105,6 +152,15 @@ class OdriveDrives(WheelDrives):
             protocol allows (0 = leave the drives' setting alone).
         bus_error_limit: Consecutive failed sends (or receives) before :meth:`send_torques`
             raises :class:`~hal.errors.BusError` (>= 1).
+        heartbeat_period_s: How often the drives send a heartbeat (or are asked for their
+            status), s; 0 = unknown. Published as ``state.heartbeat_period_s``.
+        encoder_period_s: How often they send an encoder estimate, s; 0 = once per control
+            period. Published as ``state.feedback_period_s``.
+        electrical_poll_s: Ask for bus voltage/current and Iq about this often, s (0 =
+            never); see the module doc.
+        rx_timestamps: Real time: stamp messages with their receive time (module doc);
+            False = with the poll's ``now_s``, for transports whose receive times are not
+            on :meth:`_bus_clock`.
 
     Attributes:
         armed: True between a confirmed :meth:`arm` and :meth:`disarm` / :meth:`estop`. While
@@ -118,7 +174,9 @@ class OdriveDrives(WheelDrives):
     def __init__(self, node_ids: tuple[int, int], directions: tuple[int, int], *,
                  period_s: float, lockstep: bool,
                  bus_error_limit: int = DEFAULT_BUS_ERROR_LIMIT,
-                 watchdog_timeout_s: float = 0.0) -> None:
+                 watchdog_timeout_s: float = 0.0, heartbeat_period_s: float = 0.0,
+                 encoder_period_s: float = 0.0, electrical_poll_s: float = 0.0,
+                 rx_timestamps: bool = True) -> None:
         super().__init__()
         if len(node_ids) != 2 or node_ids[0] == node_ids[1]:
             raise ValueError(f"need two different node ids, got {node_ids!r}")
@@ -134,9 +192,24 @@ class OdriveDrives(WheelDrives):
         self.lockstep = bool(lockstep)
         self.bus_error_limit = int(bus_error_limit)
         self.watchdog_timeout_s = float(watchdog_timeout_s)
+        self.rx_timestamps = bool(rx_timestamps)
+        self.state.heartbeat_period_s = max(0.0, float(heartbeat_period_s))
+        self.state.feedback_period_s = (float(encoder_period_s) if encoder_period_s > 0.0
+                                        else self.period_s)
+        #: Cycles between two electrical polls (0 = never).
+        self.electrical_every = electrical_every(electrical_poll_s, self.period_s)
+        self._cycles = 0
         self.armed = False
         self.nonfinite_torques = 0
         self._now_s = 0.0
+        self._rx_offset = 0.0
+        self._bus_at_poll = math.nan
+        # per wheel: the first heartbeat (rx, error, state) and encoder (rx, pos, vel) of the
+        # current cycle; None outside a cycle or before one arrived
+        self._cycle_hb: list[tuple[float, int, int] | None] = [None, None]
+        # (the latest estimate of the cycle)
+        self._cycle_fb: list[tuple[float, float, float] | None] = [None, None]
+        self._in_cycle = False
         self._seen = [False, False]
         self._fb_gen = [0, 0]
         self._status_gen = [0, 0]
@@ -207,6 +280,15 @@ class OdriveDrives(WheelDrives):
     def _abandon_requests(self) -> None:  # noqa: B027 - optional hook
         """Forget outstanding requests after a timeout (their late replies get dropped)."""
 
+    def _request_electrical(self) -> None:  # noqa: B027 - optional hook
+        """Ask both drives for bus voltage/current and Iq (answers go to
+        :meth:`_on_electrical`); called from :meth:`send_torques` every
+        :attr:`electrical_every` cycles. Default: nothing."""
+
+    def _bus_clock(self) -> float:
+        """Now on the time base of the receive times the transport passes in, s."""
+        return time.monotonic()
+
     # ------------------------------------------------------------------ shared handlers
 
     def _index_of(self, node_id: int) -> int | None:
@@ -214,25 +296,125 @@ class OdriveDrives(WheelDrives):
         ids = self.node_ids
         return 0 if node_id == ids[0] else 1 if node_id == ids[1] else None
 
-    def _on_heartbeat(self, i: int, axis_error: int, axis_state: int, now_s: float) -> None:
-        """Record drive ``i``'s state and error word, stamped ``now_s``; marks it present."""
+    def _begin_cycle(self, now_s: float) -> None:
+        """A poll / wait_feedback starts: the loop's clock reading, the offset that maps
+        receive times onto it, and a fresh cycle for the contradiction checks."""
+        self._now_s = now_s
+        bus_now = self._bus_clock()
+        self._bus_at_poll = bus_now
+        self._rx_offset = now_s - bus_now
+        self._cycle_hb = [None, None]
+        self._cycle_fb = [None, None]
+        self._in_cycle = True
+
+    def _rx_stamp(self, rx_s: float | None, previous_s: float) -> float | None:
+        """The loop-clock stamp of a message received at ``rx_s`` (bus time base; None =
+        the transport has none), or None when that receive time cannot be true (counted
+        in ``stats.bad_stamps`` and ``dropped``). See the module doc."""
+        now = self._now_s
+        if (self.lockstep or not self.rx_timestamps or rx_s is None
+                or not math.isfinite(self._bus_at_poll)):  # (before the first poll)
+            return now
+        if not math.isfinite(rx_s) or (
+                rx_s > self._bus_clock() + RX_FUTURE_TOLERANCE_S
+                or rx_s < self._bus_at_poll - RX_MAX_AGE_S):
+            self.state.stats.bad_stamps += 1
+            self.state.stats.dropped += 1
+            return None
+        stamp = min(rx_s + self._rx_offset, now)
+        return stamp if not stamp < previous_s else min(previous_s, now)
+
+    def _on_heartbeat(self, i: int, axis_error: int, axis_state: int,
+                      rx_s: float | None = None) -> None:
+        """Record drive ``i``'s state and error word received at ``rx_s`` (the transport's
+        time base, see :meth:`_rx_stamp`); marks it present. The error bits latch even when
+        the receive time is unusable (then nothing else is stored)."""
         st = self.state.status[i]
-        st.axis_error = int(axis_error) & _U32_MASK
-        st.latched_error |= st.axis_error
-        st.axis_state = int(axis_state)
-        st.stamp_s = now_s
+        err = int(axis_error) & _U32_MASK
+        state = int(axis_state)
+        stamp = self._rx_stamp(rx_s, st.stamp_s)
+        st.latched_error |= err
+        if stamp is None:
+            return
+        first = self._cycle_hb[i]
+        if self._in_cycle:
+            if first is None:
+                self._cycle_hb[i] = (stamp, err, state)
+            elif (first[1], first[2]) != (err, state) and (
+                    self.state.heartbeat_period_s <= 0.0
+                    or stamp - first[0] < 0.5 * self.state.heartbeat_period_s):
+                st.conflicts += 1
+                self.state.stats.conflicts += 1
+        st.axis_error = err
+        st.axis_state = state
+        st.stamp_s = stamp
+        st.seq += 1
         self._seen[i] = True
         self._status_gen[i] += 1
 
-    def _on_encoder(self, i: int, pos_turns: float, vel_turns_s: float, now_s: float) -> None:
+    def _on_encoder(self, i: int, pos_turns: float, vel_turns_s: float,
+                    rx_s: float | None = None) -> None:
         """Record drive ``i``'s encoder estimate (DRIVE frame, turns and turns/s) in the
-        WHEEL frame, stamped ``now_s``."""
+        WHEEL frame, received at ``rx_s`` (see :meth:`_rx_stamp`; unusable: dropped).
+
+        Two estimates in a row within one cycle contradict each other when the second is
+        BEHIND the first (against the direction both speeds agree on) by more than the
+        faster speed covers in two encoder periods (plus :data:`_CONFLICT_SLACK_TURNS`), or,
+        at a standstill or a reversal (the speeds disagree in sign), apart in either
+        direction by more than that speed covers in the time between them plus two
+        periods. A catch-up burst of a sender that stalled moves forward and passes; two
+        sources interleaving with different positions step back on every other frame."""
         d = self.directions[i]
         fb = self.state.feedback[i]
-        fb.pos_turns = d * pos_turns
-        fb.vel_turns_s = d * vel_turns_s
-        fb.stamp_s = now_s
+        stamp = self._rx_stamp(rx_s, fb.stamp_s)
+        if stamp is None:
+            return
+        pos, vel = d * pos_turns, d * vel_turns_s
+        if self._in_cycle:
+            prev = self._cycle_fb[i]
+            self._cycle_fb[i] = (stamp, pos, vel)
+            if prev is not None and self._contradicts(prev, (stamp, pos, vel)):
+                fb.conflicts += 1
+                self.state.stats.conflicts += 1
+        fb.pos_turns = pos
+        fb.vel_turns_s = vel
+        fb.stamp_s = stamp
+        fb.seq += 1
         self._fb_gen[i] += 1
+
+    def _contradicts(self, a: tuple[float, float, float], b: tuple[float, float, float]
+                     ) -> bool:
+        """Estimate ``b`` (stamp, pos, vel) cannot follow ``a`` from the same source (see
+        :meth:`_on_encoder`)."""
+        two = 2.0 * max(self.state.feedback_period_s, self.period_s)
+        speed = max(abs(a[2]), abs(b[2]))
+        step = b[1] - a[1]
+        slack = _CONFLICT_SLACK_TURNS + 1e-6 * abs(b[1])
+        if a[2] > 0.0 and b[2] > 0.0 or a[2] < 0.0 and b[2] < 0.0:
+            behind = -step if a[2] > 0.0 else step
+            return behind > speed * two + slack
+        return abs(step) > speed * (abs(b[0] - a[0]) + two) + slack
+
+    def _on_electrical(self, i: int, *, bus_voltage_v: float | None = None,
+                       bus_current_a: float | None = None, iq_setpoint_a: float | None = None,
+                       iq_measured_a: float | None = None, rx_s: float | None = None) -> None:
+        """Record drive ``i``'s electrical readings (DRIVE frame currents; the ones given)
+        received at ``rx_s``; currents are stored in the WHEEL frame."""
+        el = self.state.electrical[i]
+        stamp = self._rx_stamp(rx_s, el.stamp_s)
+        if stamp is None:
+            return
+        d = self.directions[i]
+        if bus_voltage_v is not None:
+            el.bus_voltage_v = float(bus_voltage_v)
+        if bus_current_a is not None:
+            el.bus_current_a = float(bus_current_a)
+        if iq_setpoint_a is not None:
+            el.iq_setpoint_a = d * float(iq_setpoint_a)
+        if iq_measured_a is not None:
+            el.iq_measured_a = d * float(iq_measured_a)
+        el.stamp_s = stamp
+        el.seq += 1
 
     def _tx_ok(self, n: int = 1) -> None:
         """A send of ``n`` messages succeeded (resets the consecutive send failure count)."""
@@ -282,6 +464,7 @@ class OdriveDrives(WheelDrives):
                     feed_zero_torque: bool = False) -> bool:
         """Run the status/receive loop until ``done()`` or ``timeout_s`` elapsed; with
         ``feed_zero_torque`` send 0 Nm to both drives every :data:`_ARM_FEED_S`."""
+        self._in_cycle = False  # connect/arm: state changes are expected, not contradictions
         deadline = time.monotonic() + max(0.0, timeout_s)
         next_feed = time.monotonic()
         while True:
@@ -356,7 +539,8 @@ class OdriveDrives(WheelDrives):
 
     def send_torques(self, tau_r_nm: float, tau_l_nm: float) -> None:
         """Send the two torque setpoints [Nm, WHEEL frame]; the command path that feeds the
-        drives' watchdogs.
+        drives' watchdogs. Every :attr:`electrical_every` calls, then the electrical
+        requests (:meth:`_request_electrical`).
 
         Each value is sent as ``direction * tau`` to its drive. A NaN/inf value (or one beyond
         the float32 range) is replaced by 0 Nm and counted in :attr:`nonfinite_torques`;
@@ -373,6 +557,9 @@ class OdriveDrives(WheelDrives):
                 self._tx_torque(i, 0.0)
             else:
                 self._tx_torque(i, self.directions[i] * float(tau))
+        self._cycles += 1
+        if self.electrical_every and self._cycles % self.electrical_every == 0:
+            self._request_electrical()
         limit = self.bus_error_limit
         if self._tx_fail_streak >= limit or self._rx_fail_streak >= limit:
             streak = max(self._tx_fail_streak, self._rx_fail_streak)
@@ -380,9 +567,10 @@ class OdriveDrives(WheelDrives):
                            f"(limit {limit}); last: {self._last_io_error!r}")
 
     def poll(self, now_s: float) -> None:
-        """Process everything received so far (stamped ``now_s``) without blocking."""
+        """Process everything received so far (stamped as the module doc says) without
+        blocking."""
         self._ensure_open()
-        self._now_s = now_s
+        self._begin_cycle(now_s)
         self._drain()
 
     def sync(self, seq: int) -> None:
@@ -405,7 +593,7 @@ class OdriveDrives(WheelDrives):
         ``seq`` is the cycle number (the feedback awaited is the answer to ``sync(seq - 1)``).
         """
         self._ensure_open()
-        self._now_s = now_s
+        self._begin_cycle(now_s)
         if (self._fb_mark is None or not self._feedback_fresh()) and self._request_feedback():
             self._take_mark()
         deadline = time.monotonic() + max(0.0, timeout_s)

@@ -25,7 +25,14 @@ Wire conventions (drive ``i`` = node ``config.node_ids[i]``; 0 right, 1 left):
   state/errors. Apart from that single lockstep cycle-0 request, poll/wait_feedback/sync
   never send requests (RTR), so reading feedback cannot keep a watchdog fed (and the SIL
   target does not feed its watchdog on requests at all). Real time: nothing, ever.
+* electrical (every ``electrical_poll_s``, from ``send_torques`` right after the torques,
+  so only with the command path alive): RTR Get_Bus_Voltage_Current and Get_Iq per node
+  (right, then left). Their answers, cyclic or requested, fill ``state.electrical``.
 * disarm: Set_Input_Torque(0) to both, then Set_Axis_State(IDLE=1) to both. estop: Estop.
+
+Stamps (real time): python-can's ``msg.timestamp`` is the receive time (``time.time()``
+base with ``can.rx_timestamps: wall``, see :mod:`hal.odrive.backend_base`); with
+``poll`` the frames carry the poll's ``now_s``.
 
 Firmware line: ``config.odrive_fw`` ("0.6" or "0.5") selects the codec table
 (:data:`~hal.odrive.can_codec.TABLES`): heartbeat layout, error words, Clear_Errors' payload
@@ -44,9 +51,10 @@ given as ``can.options.can_filters``.
 Received frames that fail to decode (:class:`~hal.odrive.can_codec.FrameError`: wrong DLC,
 unknown cmd, NaN/inf floats...) count in ``stats.malformed`` (by reason in
 :attr:`OdriveCanDrives.malformed_reasons`); valid ODrive messages of our nodes that we do
-not use (Get_Error answers, cyclic Get_Iq, commands from another host...) count in
+not use (Get_Error answers, Get_Temperature, commands from another host...) count in
 ``stats.dropped`` and by message name in :attr:`OdriveCanDrives.ignored`; frames of other
-nodes, extended IDs and SYNC count in ``stats.dropped`` only; error frames count in
+nodes count in ``stats.dropped`` and ``stats.foreign``; extended IDs and SYNC in
+``stats.dropped`` only; error frames count in
 ``stats.bus_errors``. None of them raises.
 
 ``can.CanError`` on send or receive counts in ``stats.bus_errors``; ``send_torques`` raises
@@ -118,9 +126,13 @@ class OdriveCanDrives(OdriveDrives):
     def __init__(self, config: BusConfig, period_s: float, *, channel: str | None = None,
                  log_path: str | os.PathLike[str] | None = None,
                  bus_error_limit: int = DEFAULT_BUS_ERROR_LIMIT) -> None:
-        super().__init__(config.node_ids, config.directions, period_s=period_s,
-                         lockstep=config.lockstep, bus_error_limit=bus_error_limit)
         spec = config.can
+        super().__init__(config.node_ids, config.directions, period_s=period_s,
+                         lockstep=config.lockstep, bus_error_limit=bus_error_limit,
+                         heartbeat_period_s=config.heartbeat_period_s,
+                         encoder_period_s=config.encoder_period_s,
+                         electrical_poll_s=config.electrical_poll_s,
+                         rx_timestamps=spec.rx_timestamps == "wall")
         self.channel = channel if channel is not None else spec.channel
         if self.channel == AUTO:  # the bus that rbfbot sim --start-bus-server announced
             found = announced_channel()
@@ -213,6 +225,18 @@ class OdriveCanDrives(OdriveDrives):
                        remote=True)
         return True
 
+    def _request_electrical(self) -> None:
+        """RTR Get_Bus_Voltage_Current and Get_Iq to each node (right, then left); sent from
+        send_torques only (see the module doc)."""
+        for i in (0, 1):
+            for cmd in (codec.Cmd.GET_BUS_VOLTAGE_CURRENT, codec.Cmd.GET_IQ):
+                self._send(codec.encode_request(self.node_ids[i], cmd, self.fw), remote=True)
+
+    def _bus_clock(self) -> float:
+        """python-can stamps received frames with ``time.time()`` (virtual, remote,
+        socketcan)."""
+        return time.time()
+
     def _request_status(self) -> None:
         """Lockstep only: simulated time (and so the cyclic heartbeat) stands still until the
         first SYNC, so connect/arm ask for heartbeats with RTR requests instead, at most once
@@ -241,18 +265,20 @@ class OdriveCanDrives(OdriveDrives):
         self._rx_ok()
         if msg is None:
             return False
+        rx_s = float(msg.timestamp)
         if self._log is not None:
             msg.timestamp = self._now_s
             msg.is_rx = True
             msg.channel = None  # as on the frames we send: one bus per log
             self._log.on_message_received(msg)
-        self._handle(msg)
+        self._handle(msg, rx_s)
         return True
 
-    def _handle(self, msg: can.Message) -> None:
+    def _handle(self, msg: can.Message, rx_s: float | None = None) -> None:
         """One received frame: feedback and heartbeats of our nodes are used; a command
         frame to our nodes (we never receive our own) is another master's and counted in
-        ``stats.foreign_commands``; the rest is counted as dropped or malformed."""
+        ``stats.foreign_commands``; the rest is counted as dropped or malformed. ``rx_s``:
+        the receive time (``msg.timestamp``), None = stamp at the poll."""
         stats = self.state.stats
         if msg.is_error_frame:
             stats.bus_errors += 1
@@ -264,6 +290,8 @@ class OdriveCanDrives(OdriveDrives):
             else None
         if i is None:  # another node's frame, or our SYNC echo: not decoded at all
             stats.dropped += 1
+            if msg.arbitration_id != codec.SYNC_ID:
+                stats.foreign += 1
             return
         if (msg.arbitration_id & 0x1F) == codec.Cmd.GET_VERSION and not msg.is_remote_frame \
                 and len(msg.data) == 8:
@@ -282,11 +310,19 @@ class OdriveCanDrives(OdriveDrives):
             return
         if type(m) is codec.EncoderEstimates:
             stats.received += 1
-            self._on_encoder(i, m.pos_turns, m.vel_turns_s, self._now_s)
+            self._on_encoder(i, m.pos_turns, m.vel_turns_s, rx_s)
         elif type(m) is codec.Heartbeat:
             stats.received += 1
             self._hb_byte7[i] = msg.data[7] if len(msg.data) == 8 else None
-            self._on_heartbeat(i, m.axis_error, m.axis_state, self._now_s)
+            self._on_heartbeat(i, m.axis_error, m.axis_state, rx_s)
+        elif type(m) is codec.BusVoltageCurrent:
+            stats.received += 1
+            self._on_electrical(i, bus_voltage_v=m.voltage_v, bus_current_a=m.current_a,
+                                rx_s=rx_s)
+        elif type(m) is codec.Iq:
+            stats.received += 1
+            self._on_electrical(i, iq_setpoint_a=m.setpoint_a, iq_measured_a=m.measured_a,
+                                rx_s=rx_s)
         else:
             if isinstance(m, _COMMANDS):  # only a master sends these, and not us (no echo)
                 stats.foreign_commands += 1

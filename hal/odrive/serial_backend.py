@@ -18,6 +18,11 @@ Lines the host sends (``N`` = axis number; drive ``i`` = axis ``node_ids[i]``):
   (``r axisN.error`` on the 0.5 line, ``config.odrive_fw``) for both axes, during
   connect/arm, and appended to the feedback queries every ``status_poll_every`` cycles
   (default 50). ``f`` and ``r`` never feed the watchdog.
+* electrical (every ``electrical_poll_s``, requested from ``send_torques``): ``r
+  vbus_voltage``, ``r ibus`` (the board's, stored for both wheels) and ``r
+  axisN.motor.current_control.Iq_measured`` for both axes, appended to the next feedback
+  batch. A board that answers one of them with an error (no such property) gets no more
+  electrical queries (a warning is logged): that batch is lost, the next ones are not.
 * disarm: ``c N 0`` for both, then ``w axisN.requested_state 1`` for both. estop: ASCII has no
   estop command, so it is ``w axisN.requested_state 1`` for both (no torque line first).
 
@@ -38,6 +43,9 @@ So a lost or garbled reply can never shift a value onto the wrong wheel:
   dropped; pending input is drained before every new batch, and ``sync`` first waits (at most
   the reply timeout) for an outstanding batch so that ``y`` never overtakes its queries.
 
+Stamps (real time): each reply is stamped with the ``time.monotonic()`` at which the read
+that completed its line returned, mapped onto the loop clock (:mod:`hal.odrive.backend_base`).
+
 ``sc`` clears the errors of the whole board; it is sent once per axis in arm and
 :meth:`~OdriveSerialDrives.clear_errors` (twice in all), which is harmless.
 
@@ -47,6 +55,7 @@ Serial exceptions on read/write count in ``stats.bus_errors``; ``send_torques`` 
 
 from __future__ import annotations
 
+import logging
 import math
 import select
 import time
@@ -62,6 +71,8 @@ from hal.odrive.can_codec import AxisState
 
 __all__ = ["DEFAULT_STATUS_POLL_EVERY", "OdriveSerialDrives"]
 
+log = logging.getLogger(__name__)
+
 DEFAULT_STATUS_POLL_EVERY: Final = 50
 _READ_CHUNK: Final = 4096
 _RX_ERROR_BACKOFF_S: Final = 0.001
@@ -69,6 +80,9 @@ _RX_ERROR_BACKOFF_S: Final = 0.001
 _NO_FD_POLL_S: Final = 0.0005
 
 _FB, _STATE, _ERR = "f", "state", "err"
+_VBUS, _IBUS, _IQ = "vbus", "ibus", "iq"
+#: Slots whose reply is a float property.
+_FLOAT_SLOTS = frozenset({_VBUS, _IBUS, _IQ})
 
 
 class OdriveSerialDrives(OdriveDrives):
@@ -91,7 +105,11 @@ class OdriveSerialDrives(OdriveDrives):
                  bus_error_limit: int = DEFAULT_BUS_ERROR_LIMIT) -> None:
         super().__init__(config.node_ids, config.directions, period_s=period_s,
                          lockstep=config.lockstep, bus_error_limit=bus_error_limit,
-                         watchdog_timeout_s=config.watchdog_timeout_s)
+                         watchdog_timeout_s=config.watchdog_timeout_s,
+                         # ASCII has no heartbeats: a status answer every N batches
+                         heartbeat_period_s=period_s * status_poll_every,
+                         encoder_period_s=period_s,
+                         electrical_poll_s=config.electrical_poll_s)
         if any(n not in (0, 1) for n in self.node_ids):
             raise ValueError(f"serial axis numbers must be 0 or 1, got {self.node_ids!r}")
         if status_poll_every < 1:
@@ -109,7 +127,9 @@ class OdriveSerialDrives(OdriveDrives):
         self.reader = ascii_codec.LineReader(require_checksum=self.checksums)
         self._reader_malformed = 0
         self._slots: list[tuple[str, int]] = []
-        self._replies: list[str] = []
+        #: Replies to the batch so far: (text, time.monotonic() when read).
+        self._replies: list[tuple[str, float]] = []
+        self._want_electrical = False
         self._batch_deadline = -math.inf
         self._batches = 0
         try:
@@ -183,6 +203,13 @@ class OdriveSerialDrives(OdriveDrives):
                 texts.append(ascii_codec.format_feedback_request(a))
             elif kind == _STATE:
                 texts.append(ascii_codec.format_read(f"axis{a}.current_state"))
+            elif kind == _VBUS:
+                texts.append(ascii_codec.format_read("vbus_voltage"))
+            elif kind == _IBUS:
+                texts.append(ascii_codec.format_read("ibus"))
+            elif kind == _IQ:
+                texts.append(ascii_codec.format_read(f"axis{a}.motor.current_control."
+                                                     "Iq_measured"))
             else:
                 texts.append(ascii_codec.format_read(f"axis{a}.{self._error_property}"))
         self._slots = slots
@@ -227,8 +254,15 @@ class OdriveSerialDrives(OdriveDrives):
         self._batches += 1
         if self._batches % self.status_poll_every == 0:
             slots += self._status_slots()
+        if self._want_electrical:
+            self._want_electrical = False
+            slots += [(_VBUS, 0), (_IBUS, 0), (_IQ, 0), (_IQ, 1)]
         self._send_batch(slots)
         return True
+
+    def _request_electrical(self) -> None:
+        """The next feedback batch also reads vbus_voltage, ibus and both axes' Iq."""
+        self._want_electrical = True
 
     def _reply_deadline(self) -> float:
         # Feedback only ever comes as a reply: with nothing outstanding, none can arrive.
@@ -239,34 +273,62 @@ class OdriveSerialDrives(OdriveDrives):
 
     def _complete_batch(self) -> None:
         stats = self.state.stats
-        values: list[tuple[str, int, object]] = []
-        for (kind, i), text in zip(self._slots, self._replies):
+        values: list[tuple[str, int, object, float]] = []
+        for (kind, i), (text, rx) in zip(self._slots, self._replies):
             try:
                 if kind == _FB:
                     value: object = ascii_codec.parse_feedback_reply(text)
+                elif kind in _FLOAT_SLOTS:
+                    value = ascii_codec.parse_float_reply(text)
                 else:
                     value = ascii_codec.parse_int_reply(text)
             except ascii_codec.LineError:
+                if kind in _FLOAT_SLOTS and self.electrical_every:
+                    # a board without that property (another firmware): stop asking, so
+                    # that its error reply cannot cost the feedback of every poll
+                    self.electrical_every = 0
+                    log.warning("serial: %r answered %r: electrical readings off",
+                                kind, text[:40])
                 stats.malformed += 1
                 stats.dropped += len(self._replies) - 1
                 self._slots, self._replies = [], []
                 self._batch_deadline = -math.inf
                 return
-            values.append((kind, i, value))
+            values.append((kind, i, value, rx))
         self._slots, self._replies = [], []
         self._batch_deadline = -math.inf
         stats.received += len(values)
         status: dict[int, dict[str, int]] = {}
-        now = self._now_s
-        for kind, i, value in values:
+        status_rx: dict[int, float] = {}
+        electrical: dict[str, tuple[float, float]] = {}
+        for kind, i, value, rx in values:
             if kind == _FB:
                 pos, vel = value  # type: ignore[misc]
-                self._on_encoder(i, pos, vel, now)
+                self._on_encoder(i, pos, vel, rx)
+            elif kind in _FLOAT_SLOTS:
+                name = f"{_IQ}{i}" if kind == _IQ else kind
+                electrical[name] = (value, rx)  # type: ignore[assignment]
             else:
                 status.setdefault(i, {})[kind] = value  # type: ignore[assignment]
+                status_rx[i] = rx
         for i, st in status.items():
             if _STATE in st and _ERR in st:
-                self._on_heartbeat(i, st[_ERR], st[_STATE], now)
+                self._on_heartbeat(i, st[_ERR], st[_STATE], status_rx[i])
+        if electrical:
+            self._store_electrical(electrical)
+
+    def _store_electrical(self, got: dict[str, tuple[float, float]]) -> None:
+        """``got``: slot name -> (value, receive time). The board's vbus/ibus go to both
+        wheels, each axis' Iq to its own."""
+        vbus, ibus = got.get(_VBUS), got.get(_IBUS)
+        for i in (0, 1):
+            iq = got.get(f"{_IQ}{i}")
+            parts = [v for v in (vbus, ibus, iq) if v is not None]
+            if parts:
+                self._on_electrical(i, bus_voltage_v=None if vbus is None else vbus[0],
+                                    bus_current_a=None if ibus is None else ibus[0],
+                                    iq_measured_a=None if iq is None else iq[0],
+                                    rx_s=max(v[1] for v in parts))
 
     # ------------------------------------------------------------------ lines in
 
@@ -294,20 +356,21 @@ class OdriveSerialDrives(OdriveDrives):
         self._rx_ok()
         if not data:
             return False
+        rx = time.monotonic()
         lines = self.reader.feed(data)
         bad = self.reader.malformed - self._reader_malformed
         if bad:
             self._reader_malformed = self.reader.malformed
             self.state.stats.malformed += bad
         for line in lines:
-            self._on_line(line.text)
+            self._on_line(line.text, rx)
         return True
 
-    def _on_line(self, text: str) -> None:
+    def _on_line(self, text: str, rx_s: float) -> None:
         if not self._slots:
             self.state.stats.dropped += 1
             return
-        self._replies.append(text)
+        self._replies.append((text, rx_s))
         if len(self._replies) == len(self._slots):
             self._complete_batch()
 

@@ -803,3 +803,55 @@ def test_weights_learnt_while_diverging_are_never_kept(tmp_path: Path) -> None:
         assert float(w[0].meta["health_rms_err_m"]) <= policy.max_rms_err_m
         assert w[0].frobenius_norm < max(norms)
     d2.shutdown()
+
+
+@pytest.mark.parametrize("attack", ["spoofed_estimate", "doubled_heartbeats", "bus_voltage",
+                                    "iq"])
+def test_second_sources_and_implausible_electrics_stop_the_robot(tmp_path: Path,
+                                                                 attack: str) -> None:
+    """A second sender on a node (an estimate that contradicts the cycle's, heartbeats
+    faster than the drive sends them) is ``second_source``; a bus voltage or an Iq out of
+    bounds is ``feedback_implausible``: zero torque in the detecting cycle, IDLE, no
+    adaptation."""
+    d, drives, _ = make_daemon(make_cfg(tmp_path), checkpoint_thread=False)
+    d.start()
+    run_cycles(d, 100)
+    assert d.supervisor.state is SafetyState.RUNNING
+    assert d.stack.rbf is not None
+    weights = d.stack.rbf.weights.copy()
+    real_poll = drives.poll
+    st, fb, el = drives.state.status[1], drives.state.feedback[1], drives.state.electrical[1]
+
+    def attacked(now_s: float) -> None:
+        real_poll(now_s)
+        if attack == "spoofed_estimate":
+            fb.conflicts += 1  # what the HAL counts for a contradicting second estimate
+            drives.state.stats.conflicts += 1
+        elif attack == "doubled_heartbeats":
+            st.seq += 1  # one extra heartbeat every cycle: 2 per period
+        else:
+            el.bus_voltage_v, el.iq_measured_a = (75.0, 1.0) if attack == "bus_voltage" else (
+                24.0, -250.0)
+            el.seq += 1
+
+    drives.poll = attacked  # type: ignore[method-assign]
+    rbf = d.stack.rbf
+    updates: list[int] = []  # the RBF update count at each write
+    drives.on_send = lambda: updates.append(rbf.update_count)
+    n = len(drives.events)
+    run_cycles(d, 400)  # doubled heartbeats: within 0.5 s (the rate window), 250 cycles
+    f = d.supervisor.last_fault
+    kind = (FaultKind.SECOND_SOURCE if attack in ("spoofed_estimate", "doubled_heartbeats")
+            else FaultKind.FEEDBACK_IMPLAUSIBLE)
+    assert f is not None and f.kind is kind and f.wheel == 1, f
+    assert d.supervisor.state is SafetyState.SAFE_STOP
+    after = drives.events[n:]
+    first_zero = next(k for k, e in enumerate(after) if e[0] == "send" and e[2:] == (0.0, 0.0))
+    assert after[first_zero + 1][0] == "disarm"  # zero torque, then IDLE
+    assert all(e[2:] == (0.0, 0.0) for e in after[first_zero:] if e[0] == "send")
+    # the faulting cycle adapted nothing (nor any after it)
+    k = sum(1 for e in after[:first_zero] if e[0] == "send")
+    assert len(set(updates[max(k - 1, 0):])) == 1
+    if k == 0:
+        assert np.array_equal(rbf.weights, weights)
+    d.shutdown()

@@ -284,7 +284,8 @@ def test_second_signal_exits_at_once_after_zero_torque(short_dir: Path) -> None:
                 time.sleep(0.05)
             time.sleep(1.0)  # some cycles of traffic (the logger subscribes after connecting)
             snap = run.snapshot()
-            assert abs(snap["torque"]["r_nm"]) + abs(snap["torque"]["l_nm"]) > 1e-4  # driving
+            driving = abs(snap["torque"]["r_nm"]) + abs(snap["torque"]["l_nm"]) > 1e-4
+            assert driving, run.log()
             os.kill(run.proc.pid, signal.SIGINT)
             os.kill(run.proc.pid, signal.SIGTERM)
             assert run.proc.wait(10.0) == 1, run.log()

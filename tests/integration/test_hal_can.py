@@ -163,6 +163,10 @@ class FakeDrive:
             elif m.cmd == codec.Cmd.GET_ENCODER_ESTIMATES:
                 self._send(codec.encode(node, codec.EncoderEstimates(
                     script_pos(-1, node), script_vel(-1, node))))
+            elif m.cmd == codec.Cmd.GET_BUS_VOLTAGE_CURRENT:
+                self._send(codec.encode(node, codec.BusVoltageCurrent(24.0, 0.5 + node)))
+            elif m.cmd == codec.Cmd.GET_IQ:
+                self._send(codec.encode(node, codec.Iq(1.0 + node, 1.5 + node)))
         elif isinstance(m, codec.ClearErrors):
             self.errors[node] = self.sticky_errors.get(node, 0)
         elif isinstance(m, codec.SetAxisState):
@@ -467,13 +471,12 @@ def test_valid_odrive_messages_we_do_not_use_are_ignored_not_malformed(
     probe = rig.virtual()
     if fw == "0.6":
         frames = [codec.encode(0, codec.GetError(0, 0), fw),
-                  codec.encode(1, codec.Iq(1.0, 1.0), fw),
                   codec.encode(0, codec.Temperature(30.0, 40.0), fw),
                   codec.encode(1, codec.Powers(1.0, 2.0), fw),
                   codec.encode(0, codec.Opaque(0x05, bytes(8)), fw),   # TxSdo
                   codec.encode(0, codec.SetInputTorque(0.0), fw),       # another host
                   codec.encode(0, codec.GetVersion(), fw)]
-        names = {"Get_Error": 1, "Get_Iq": 1, "Get_Temperature": 1, "Get_Powers": 1,
+        names = {"Get_Error": 1, "Get_Temperature": 1, "Get_Powers": 1,
                  "TxSdo": 1, "Set_Input_Torque": 1, "Get_Version": 1}
     else:
         frames = [codec.encode(0, codec.MotorError(0x10), fw),
@@ -822,3 +825,105 @@ def test_error_bits_latch_until_clear_errors(rig: Rig) -> None:
     assert st.axis_error == 0 and st.latched_error == 0x800
     drives.clear_errors()
     assert st.latched_error == 0
+
+
+# --------------------------------------------------------------------------- receive times
+
+
+def test_realtime_frames_are_stamped_with_their_receive_time(rig: Rig) -> None:
+    """python-can's msg.timestamp, mapped onto the loop clock: frames that arrived 0.3 s
+    before a late poll are 0.3 s old there, and the supervisor calls that stale; in
+    lockstep the poll's now_s stamps them (plant time)."""
+    from firmware_py.daemon.safety import FaultKind, LoopFigures, SafetySupervisor
+
+    drives = rig.drives(lockstep=False)
+    probe = rig.virtual()
+    for n in NODES:
+        for msg in (codec.Heartbeat(0, 8), codec.EncoderEstimates(0.5, 0.0)):
+            arb, data = codec.encode(n, msg)
+            probe.send(can.Message(arbitration_id=arb, data=data, is_extended_id=False))
+    time.sleep(0.3)
+    drives.poll(100.0)  # the loop clock's origin is its own
+    ages = [100.0 - fb.stamp_s for fb in drives.state.feedback]
+    assert all(0.29 <= a <= 0.5 for a in ages), ages
+    sup = SafetySupervisor()
+    sup.begin_connect(99.0)
+    sup.connected(99.0)
+    sup.armed(99.0, 0)
+    assert not sup.check(100.0, drives.state, (), LoopFigures(DT, realtime=False))
+    stale = [f for f in sup.faults if f.kind is FaultKind.FEEDBACK_STALE]
+    assert [f.wheel for f in stale] == [0, 1] and stale[0].figures["age_s"] >= 0.29
+    ls = rig.drives(lockstep=True)
+    arb, data = codec.encode(0, codec.EncoderEstimates(0.5, 0.0))
+    probe.send(can.Message(arbitration_id=arb, data=data, is_extended_id=False))
+    time.sleep(0.05)
+    ls.poll(7.0)
+    assert ls.state.feedback[0].stamp_s == 7.0
+
+
+def test_future_or_absurd_frame_timestamps_are_counted_never_fresh(rig: Rig) -> None:
+    drives = rig.drives(lockstep=False)
+    probe = can.Bus(interface="virtual", channel=rig.channel, preserve_timestamps=True)
+    rig.closers.append(probe.shutdown)
+    now = time.time()
+    for ts in (now + 3600.0, 1.0, now - 120.0):
+        arb, data = codec.encode(0, codec.EncoderEstimates(9.0, 0.0))
+        probe.send(can.Message(arbitration_id=arb, data=data, is_extended_id=False,
+                               timestamp=ts))
+    arb, data = codec.encode(1, codec.Heartbeat(0x800, 8))
+    probe.send(can.Message(arbitration_id=arb, data=data, is_extended_id=False,
+                           timestamp=now + 3600.0))
+    arb, data = codec.encode(1, codec.EncoderEstimates(0.25, 0.0))
+    probe.send(can.Message(arbitration_id=arb, data=data, is_extended_id=False,
+                           timestamp=time.time()))
+    drives.poll(5.0)
+    st = drives.state.stats
+    assert (st.bad_stamps, st.malformed, st.received) == (4, 0, 5)
+    fb = drives.state.feedback
+    assert fb[0].stamp_s == -math.inf and fb[0].pos_turns == 0.0  # never fresh, never used
+    assert fb[1].pos_turns == -0.25 and 4.9 < fb[1].stamp_s <= 5.0
+    hb = drives.state.status[1]
+    assert hb.stamp_s == -math.inf and hb.latched_error == 0x800  # the error still latches
+
+
+def test_contradictions_and_foreign_nodes_are_counted_apart(rig: Rig) -> None:
+    drives = rig.drives()
+    probe = rig.virtual()
+    frames = [codec.encode(0, codec.Heartbeat(0, 8)), codec.encode(0, codec.Heartbeat(0, 8)),
+              codec.encode(1, codec.Heartbeat(0, 8)), codec.encode(1, codec.Heartbeat(0, 1)),
+              codec.encode(0, codec.EncoderEstimates(1.0, 0.0)),
+              codec.encode(0, codec.EncoderEstimates(1.5, 0.0)),
+              codec.encode(7, codec.EncoderEstimates(1.5, 0.0))]
+    for arb, data in frames:
+        probe.send(can.Message(arbitration_id=arb, data=data, is_extended_id=False))
+    drives.poll(1.0)
+    st = drives.state.stats
+    assert (st.conflicts, st.foreign, st.dropped, st.malformed) == (2, 1, 1, 0)
+    assert [s.conflicts for s in drives.state.status] == [0, 1]
+    assert [f.conflicts for f in drives.state.feedback] == [1, 0]
+
+
+def test_electrical_readings_polled_from_the_command_path(rig: Rig) -> None:
+    drives, fake = armed_pair(rig)
+    assert drives.electrical_every == 10  # 0.1 s at DT = 0.01
+    n0 = len(fake.requests())
+    for _ in range(9):
+        drives.send_torques(0.0, 0.0)
+    fake.barrier()
+    assert len(fake.requests()) == n0
+    drives.send_torques(0.0, 0.0)
+    fake.barrier()
+    asked = [(n, m.cmd) for n, m in fake.requests()[n0:]]  # type: ignore[attr-defined]
+    C = codec.Cmd
+    assert asked == [(0, C.GET_BUS_VOLTAGE_CURRENT), (0, C.GET_IQ),
+                     (1, C.GET_BUS_VOLTAGE_CURRENT), (1, C.GET_IQ)]
+    deadline = time.monotonic() + 5.0
+    el = drives.state.electrical
+    while el[1].seq < 2:
+        assert time.monotonic() < deadline
+        drives.poll(1.0)
+        time.sleep(0.002)
+    assert (el[0].bus_voltage_v, el[0].bus_current_a, el[0].iq_measured_a) == (24.0, 0.5, 1.5)
+    # the left drive is mirrored: its currents are stored in the wheel frame
+    assert (el[1].iq_setpoint_a, el[1].iq_measured_a, el[1].bus_current_a) == (-2.0, -2.5, 1.5)
+    assert drives.state.stats.malformed == 0

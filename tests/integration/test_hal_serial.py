@@ -8,6 +8,7 @@ a checksum iff the request carried one.
 
 from __future__ import annotations
 
+import math
 import os
 import select
 import threading
@@ -66,6 +67,9 @@ class FakeSerialDrive:
         self.noise_before_feedback = False
         self.corrupt_feedback_axis: int | None = None
         self.unchecked_feedback = False
+        self.vbus = 24.0
+        #: Answer the Iq property as a board without it does.
+        self.no_iq = False
         self._lock = threading.Lock()
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, name="fake-serial-drive", daemon=True)
@@ -121,6 +125,12 @@ class FakeSerialDrive:
             self.errors = list(self.sticky_errors)
         elif isinstance(cmd, a.Sync):
             self.seq = cmd.seq
+        elif isinstance(cmd, a.ReadProperty) and cmd.name in ("vbus_voltage", "ibus"):
+            self._reply(a.format_property_reply(self.vbus if cmd.name == "vbus_voltage"
+                                                else 1.25), line.checksummed)
+        elif isinstance(cmd, a.ReadProperty) and cmd.name.endswith("Iq_measured"):
+            self._reply(a.REPLY_INVALID_PROPERTY if self.no_iq
+                        else a.format_property_reply(3.5 + int(cmd.name[4])), line.checksummed)
         elif isinstance(cmd, a.ReadProperty):
             axis, prop = int(cmd.name[4]), cmd.name[6:]
             value = {"current_state": self.state[axis], "active_errors": self.errors[axis]}
@@ -367,3 +377,62 @@ def test_factory_and_errors(rig: PtyRig) -> None:
         d.close()
     with pytest.raises(BusError, match="cannot open"):
         open_drives(cfg, DT, serial_port=rig.path + "-does-not-exist")
+
+
+# --------------------------------------------------------------------------- receive times
+
+
+def test_realtime_replies_are_stamped_when_read_not_when_polled(rig: PtyRig) -> None:
+    """Replies read (here by a drain outside the poll, as sync's settle does) and then
+    processed after a 0.3 s stall are 0.3 s old, not fresh. (Bytes still unread in the
+    kernel's buffer cannot be dated: they are read, and stamped, at the poll.)"""
+    d = armed(rig, lockstep=False)
+    n0 = len(rig.fake.wait_lines(16))
+    d.poll(time.monotonic())  # sends f 0, f 1 (the loop clock: monotonic, as the daemon's)
+    rig.fake.wait_lines(n0 + 2)
+    time.sleep(0.05)  # the replies are in
+    d._rx_once(0.0)  # read now
+    read_at = time.monotonic()
+    time.sleep(0.3)
+    now = time.monotonic()
+    d.poll(now)
+    ages = [now - fb.stamp_s for fb in d.state.feedback]
+    assert all(now - read_at <= age <= 0.5 for age in ages), ages
+
+
+def test_electrical_readings_in_the_feedback_batch(rig: PtyRig) -> None:
+    d = armed(rig, lockstep=False)
+    n0 = len(rig.fake.wait_lines(16))
+    assert d.electrical_every == 10
+    assert d.wait_feedback(0.0, 0, 2.0)
+    for _ in range(10):
+        d.send_torques(0.0, 0.0)
+    d.sync(0)
+    assert d.wait_feedback(DT, 1, 2.0)
+    got = rig.fake.wait_lines(n0 + 28)[n0:]
+    assert got[-6:] == ["f 0", "f 1", "r vbus_voltage", "r ibus",
+                        "r axis0.motor.current_control.Iq_measured",
+                        "r axis1.motor.current_control.Iq_measured"]
+    el = d.state.electrical
+    assert [e.bus_voltage_v for e in el] == [24.0, 24.0]
+    assert [e.bus_current_a for e in el] == [1.25, 1.25]
+    assert [e.iq_measured_a for e in el] == [3.5, -4.5]  # the left one mirrored
+    st = d.state.stats
+    assert (st.malformed, st.timeouts) == (0, 0)
+
+
+def test_a_board_without_the_electrical_properties_loses_one_batch_only(rig: PtyRig) -> None:
+    rig.fake.no_iq = True
+    d = armed(rig, lockstep=False)
+    assert d.wait_feedback(0.0, 0, 2.0)
+    for _ in range(10):
+        d.send_torques(0.0, 0.0)
+    d.sync(0)
+    assert not d.wait_feedback(DT, 1, 2.0)  # that batch is discarded whole ...
+    assert d.electrical_every == 0 and d.state.stats.malformed == 1
+    for k in range(2, 30):  # ... and no later one
+        d.send_torques(0.0, 0.0)
+        d.sync(k)
+        assert d.wait_feedback(k * DT, k, 2.0)
+    assert d.state.stats.malformed == 1
+    assert math.isnan(d.state.electrical[0].iq_measured_a)

@@ -228,3 +228,18 @@ def test_real_clock_smoke() -> None:
     assert info.k >= 19
     assert time.monotonic() - t >= 19 * 0.005
     assert on_grid(s, info.deadline_s)
+
+
+def test_wake_up_latency_is_recorded_as_cyclictest_measures_it() -> None:
+    """late = wake-up time - deadline, one value per primed cycle, in the telemetry summary."""
+    clock = SimClock()
+    s = FixedRateScheduler(P, clock)
+    s.start()
+    s.wait_next()  # cycle 0 runs at once: not a wake-up from a sleep
+    for late in (0.0, 0.3 * P, 0.1 * P):
+        clock.inject_delay(late, at_s=s.next_deadline())
+        assert s.wait_next().late_s == pytest.approx(late)
+    sm = s.stats.summary()["late_s"]
+    assert s.stats.late.count == 3
+    assert sm["max"] == pytest.approx(0.3 * P) and sm["min"] == pytest.approx(0.0)
+    assert sm["mean"] == pytest.approx(0.4 * P / 3)
