@@ -6,7 +6,7 @@ VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 
-.PHONY: demo test lint bench faults clean
+.PHONY: demo test lint bench faults fuzz clean
 
 $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
@@ -31,6 +31,13 @@ bench: $(STAMP)
 
 faults: $(STAMP)
 	$(BIN)/python -m firmware_py.experiments.fault_campaign
+
+# atheris on each parser of outside input (FUZZ_SECONDS each; the fuzz extra).
+FUZZ_SECONDS ?= 60
+fuzz: $(STAMP)
+	$(BIN)/python -m pip install --quiet -e '.[fuzz]'
+	for t in can ascii config command weights; do \
+	  $(BIN)/python -m firmware_py.experiments.fuzz $$t --seconds $(FUZZ_SECONDS) || exit 1; done
 
 clean:
 	rm -rf out .pytest_cache

@@ -158,6 +158,12 @@ class WheelDrives(ABC):
     def clear_errors(self) -> None:  # noqa: B027 - optional hook
         """Clear latched drive errors (the drives must then be re-armed)."""
 
+    def reconnect(self) -> str | None:
+        """Reopen the transport when its peer has moved (a restarted SIL target announced a
+        new bus for ``channel: auto``); returns what changed, or None (nothing moved, or a
+        transport that cannot move). Only called while the drives are not armed."""
+        return None
+
     @abstractmethod
     def close(self) -> None:
         """Release the transport (safe to call twice)."""

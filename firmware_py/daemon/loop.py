@@ -97,6 +97,8 @@ SERVICE_MAX_GAP_S = 0.2
 IDLE_FEEDBACK_WAIT_S = 0.02
 #: While waiting for the drives at start, one attempt this often, s.
 CONNECT_RETRY_S = 0.5
+#: While not armed, how often the transport is asked whether its peer moved, s.
+RECONNECT_CHECK_S = 1.0
 _WHEELS = ("right", "left")
 
 
@@ -326,6 +328,7 @@ class ControlDaemon:
         self.stop_reason = ""
         self._last_service_s = -math.inf
         self._next_connect_s = -math.inf
+        self._next_reconnect_s = -math.inf
         self.connect_attempts = 0
         self.connect_error = ""
         #: Wall-clock cycles that ended after the next deadline in lockstep (reported, not
@@ -861,6 +864,19 @@ class ControlDaemon:
             log.warning("re-arming (%d/%d)", sup.rearms, self.cfg.safety.max_rearms)
             self._rearm()
             return
+        if (sup.state in (SafetyState.FAULT, SafetyState.SAFE_STOP)
+                and now >= self._next_reconnect_s):
+            # Not armed: a restarted SIL target may have announced a new bus; follow it so
+            # its heartbeats come in and `rbfbot ctl rearm` can succeed.
+            self._next_reconnect_s = now + RECONNECT_CHECK_S
+            try:
+                moved = self.drives.reconnect()
+            except HalError as exc:
+                moved = None
+                log.warning("reconnect failed: %s", exc)
+            if moved:
+                log.warning("transport moved: %s; rbfbot ctl rearm when the drives answer",
+                            moved)
         margin = 0.25 * self.period_s
         # Served in the slack while RUNNING; in any other state (nothing to keep on time)
         # and at least every SERVICE_MAX_GAP_S regardless, so the daemon never goes mute.

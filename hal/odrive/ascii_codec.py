@@ -21,8 +21,9 @@ Float formatting (our choice, documented here so both sides agree):
 * Drive replies (feedback ``f``, float property values) use fixed 6 decimals
   (printf ``%f``, e.g. ``12.500000``), as ODrive's firmware prints them: positions keep a
   1e-6 turn resolution however many turns the wheel has made.
-* Parsers accept any plain decimal number (optional sign, digits, optional fraction,
-  optional exponent) and reject NaN/inf, hex, underscores and other ``float()`` extras.
+* Parsers accept any plain decimal number (optional sign, ASCII digits, optional fraction,
+  optional exponent) and reject NaN/inf, hex, underscores, other scripts' digits and other
+  ``float()`` extras; integers of more than 40 digits are out of range.
 
 Our extension: ``y <seq>`` (:class:`Sync`) is NOT an ODrive command. In the lockstep SIL
 mode it tells the simulated drive to advance exactly one control period; ``seq`` is a u32
@@ -500,10 +501,12 @@ Command: TypeAlias = (
     | Sync
 )
 
-_FLOAT_RE: Final = re.compile(r"[+-]?(?:\d+\.?\d*|\.\d+)(?:[eE][+-]?\d+)?")
-_NONFINITE_RE: Final = re.compile(r"[+-]?(?:nan|inf|infinity)", re.IGNORECASE)
-_UINT_RE: Final = re.compile(r"\d+")
-_INT_RE: Final = re.compile(r"[+-]?\d+")
+# re.ASCII: ``\d`` is 0-9 only (str.isdigit, int() and float() also take other scripts'
+# digits, such as "\uff11", which no drive sends).
+_FLOAT_RE: Final = re.compile(r"[+-]?(?:\d+\.?\d*|\.\d+)(?:[eE][+-]?\d+)?", re.ASCII)
+_NONFINITE_RE: Final = re.compile(r"[+-]?(?:nan|inf|infinity)", re.IGNORECASE | re.ASCII)
+_UINT_RE: Final = re.compile(r"\d+", re.ASCII)
+_INT_RE: Final = re.compile(r"[+-]?\d+", re.ASCII)
 _PROPERTY_RE: Final = re.compile(r"[A-Za-z_][A-Za-z0-9_]*(?:\.[A-Za-z_][A-Za-z0-9_]*)*")
 _VALUE_RE: Final = re.compile(r"[A-Za-z0-9_.+\-]+")
 _isfinite = math.isfinite
@@ -520,9 +523,15 @@ def _parse_float(tok: str) -> float:
     return v
 
 
+_MAX_INT_DIGITS: Final = 40
+"""Longest integer text converted (far beyond u64; Python refuses > 4300 digits)."""
+
+
 def _parse_uint(tok: str, limit: int) -> int:
     if _UINT_RE.fullmatch(tok) is None:
-        raise LineError("number", tok)
+        raise LineError("number", tok[:40])
+    if len(tok) > _MAX_INT_DIGITS:
+        raise LineError("range", f"{tok[:20]}... ({len(tok)} digits)")
     v = int(tok)
     if v > limit:
         raise LineError("range", tok)
@@ -541,6 +550,17 @@ def _parse_property(tok: str) -> str:
     if _PROPERTY_RE.fullmatch(tok) is None:
         raise LineError("property", tok)
     return tok
+
+
+def _check_value(value: str) -> str:
+    """The value text of ``w``: letters, digits, ``_.+-``; not NaN/inf (nor 1e999)."""
+    if _NONFINITE_RE.fullmatch(value) is not None:
+        raise LineError("non_finite", value)
+    if _VALUE_RE.fullmatch(value) is None:
+        raise LineError("format", f"value {value[:40]!r}")
+    if _FLOAT_RE.fullmatch(value) is not None and not _isfinite(float(value)):
+        raise LineError("non_finite", value[:40])
+    return value
 
 
 def _nargs(toks: list[str], lo: int, hi: int | None = None) -> None:
@@ -599,15 +619,7 @@ def parse_command(line: str) -> Command:
         return ReadProperty(_parse_property(toks[1]))
     if op == "w":
         _nargs(toks, 2)
-        name = _parse_property(toks[1])
-        value = toks[2]
-        if _NONFINITE_RE.fullmatch(value) is not None:
-            raise LineError("non_finite", value)
-        if _VALUE_RE.fullmatch(value) is None:
-            raise LineError("format", f"value {value!r}")
-        if _FLOAT_RE.fullmatch(value) is not None and not _isfinite(float(value)):
-            raise LineError("non_finite", value)
-        return WriteProperty(name, value)
+        return WriteProperty(_parse_property(toks[1]), _check_value(toks[2]))
     if op == "sc":
         _nargs(toks, 0)
         return _SC
@@ -711,17 +723,21 @@ def format_read(name: str) -> str:
 
 
 def format_write(name: str, value: bool | int | float | str) -> str:
-    """``w <property> <value>``: bools as 1/0, ints in decimal, floats with 6 sig. digits."""
+    """``w <property> <value>``: bools as 1/0, ints in decimal (``|value| < 2**64``),
+    floats with 6 sig. digits, text as it is. Raises :class:`LineError` for a value the
+    parser would refuse (NaN/inf, ``1e999``, characters outside ``A-Za-z0-9_.+-``)."""
     if isinstance(value, bool):
         text = "1" if value else "0"
     elif isinstance(value, int):
+        if not -(1 << 64) < value < 1 << 64:
+            raise LineError("range", "integer value beyond 64 bits")
         text = str(value)
     elif isinstance(value, float):
         text = _fmt_cmd_float(value)
+    elif isinstance(value, str):
+        text = _check_value(value)  # the parser's rule: no line it would refuse
     else:
-        text = value
-        if _VALUE_RE.fullmatch(text) is None:
-            raise LineError("format", f"value {text!r}")
+        raise LineError("format", f"value of type {type(value).__name__}")
     return f"w {_parse_property(name)} {text}"
 
 
@@ -828,7 +844,9 @@ def parse_int_reply(line: str) -> int:
     if text in _ERROR_REPLIES:
         raise LineError("error_reply", text)
     if _INT_RE.fullmatch(text) is None:
-        raise LineError("number", text)
+        raise LineError("number", text[:40])
+    if len(text) > _MAX_INT_DIGITS:
+        raise LineError("range", f"{text[:20]}... ({len(text)} characters)")
     return int(text)
 
 

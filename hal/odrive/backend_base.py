@@ -531,6 +531,11 @@ class OdriveDrives(WheelDrives):
 
         if self._wait_until(lambda: armed(0) and armed(1), timeout_s,
                             feed_zero_torque=not self.lockstep):
+            # The status that confirmed CLOSED_LOOP is newer than the Clear_Errors: errors
+            # latched from heartbeats still in flight before it (sent before the drive
+            # cleared) are history; an error still active shows in that status and stays.
+            for st in self.state.status:
+                st.latched_error = st.axis_error
             self.armed = True
             return
         failed = [self._describe(i) for i in (0, 1) if not armed(i)]

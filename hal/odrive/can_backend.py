@@ -134,7 +134,10 @@ class OdriveCanDrives(OdriveDrives):
                          electrical_poll_s=config.electrical_poll_s,
                          rx_timestamps=spec.rx_timestamps == "wall")
         self.channel = channel if channel is not None else spec.channel
-        if self.channel == AUTO:  # the bus that rbfbot sim --start-bus-server announced
+        #: ``channel: auto``: the bus is the one rbfbot sim --start-bus-server announced,
+        #: looked up again by :meth:`reconnect` (a restarted target announces a new one).
+        self.auto_channel = self.channel == AUTO
+        if self.auto_channel:
             found = announced_channel()
             if found is None:
                 raise BusError(f"channel: auto, but no bus is announced in {channel_file()}: "
@@ -162,17 +165,46 @@ class OdriveCanDrives(OdriveDrives):
                 self._log = can.Logger(os.fspath(log_path))
             except (OSError, ValueError) as exc:
                 raise BusError(f"cannot open CAN log {os.fspath(log_path)!r}: {exc}") from exc
+        self._spec = spec
+        try:
+            self.bus: can.BusABC = self._open_bus(self.channel)
+        except BusError:
+            if self._log is not None:
+                self._log.stop()
+            raise
+
+    def _open_bus(self, channel: str) -> can.BusABC:
+        spec = self._spec
         options = dict(spec.options)
         if (spec.kernel_filters and spec.interface in KERNEL_FILTER_INTERFACES
                 and "can_filters" not in options):
             options["can_filters"] = node_filters(self.node_ids)
         try:
-            self.bus: can.BusABC = can.Bus(interface=spec.interface, channel=self.channel,
-                                           bitrate=spec.bitrate, **options)
+            return can.Bus(interface=spec.interface, channel=channel, bitrate=spec.bitrate,
+                           **options)
         except Exception as exc:  # python-can raises interface-specific types
-            if self._log is not None:
-                self._log.stop()
-            raise BusError(f"cannot open CAN bus {spec.interface}:{self.channel}: {exc}") from exc
+            raise BusError(f"cannot open CAN bus {spec.interface}:{channel}: {exc}") from exc
+
+    def reconnect(self) -> str | None:
+        """With ``channel: auto``: when the announced bus is not ours any more (the SIL
+        target restarted on a new port), shut ours down and open the announced one; the
+        drives' heartbeats then arrive again and a re-arm can succeed."""
+        if not self.auto_channel:
+            return None
+        found = announced_channel()
+        if found is None or found == self.channel:
+            return None
+        try:
+            bus = self._open_bus(found)
+        except BusError as exc:
+            log.warning("announced bus %s cannot be opened yet: %s", found, exc)
+            return None
+        old, self.channel = self.channel, found
+        _shutdown_quietly(self.bus)  # the old bus is usually gone already
+        self.bus = bus
+        self._sync_sent = False
+        self._asked_initial_feedback = False
+        return f"CAN bus {old} -> {found} (announced in {channel_file()})"
 
     # ------------------------------------------------------------------ frames out
 
@@ -380,11 +412,21 @@ class OdriveCanDrives(OdriveDrives):
 
     def _close_transport(self) -> None:
         try:
-            self.bus.shutdown()
-        except Exception as exc:  # a transport already gone must not fail the exit path
-            self._tx_failed(exc)
-            with contextlib.suppress(Exception):  # mark it shut down (no retry in __del__)
-                can.BusABC.shutdown(self.bus)
+            exc = _shutdown_quietly(self.bus)
+            if exc is not None:  # a transport already gone must not fail the exit path
+                self._tx_failed(exc)
         finally:
             if self._log is not None:
                 self._log.stop()
+
+
+def _shutdown_quietly(bus: can.BusABC) -> Exception | None:
+    """Shut ``bus`` down; when its transport is already gone, mark it shut down anyway (no
+    retry and traceback from ``__del__`` at exit) and return what it raised."""
+    try:
+        bus.shutdown()
+    except Exception as exc:  # can.CanError, or an interface's own (OSError, websocket)
+        with contextlib.suppress(Exception):
+            can.BusABC.shutdown(bus)
+        return exc
+    return None

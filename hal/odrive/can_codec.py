@@ -954,9 +954,14 @@ def encode(node_id: int, msg: CanMessage, fw: str = DEFAULT_FW) -> tuple[int, by
         raise FrameError("type", f"unknown firmware line {fw!r}")
     if type(msg) is Opaque:
         cmd = msg.cmd
-        if cmd not in TABLES[fw] or TABLES[fw][cmd].cls is not Opaque:
-            raise FrameError("type", f"cmd 0x{cmd:02X} is not an opaque message on {fw}")
+        if (not isinstance(cmd, int) or cmd not in TABLES[fw]
+                or TABLES[fw][cmd].cls is not Opaque):
+            raise FrameError("type", f"cmd {cmd!r:.20} is not an opaque message on {fw}")
+        if not isinstance(msg.data, bytes | bytearray | memoryview):
+            raise FrameError("type", f"Opaque data must be bytes, not {type(msg.data).__name__}")
         data = bytes(msg.data)
+        if len(data) > 8:
+            raise FrameError("range", f"Opaque data of {len(data)} bytes (classic CAN: 0..8)")
     else:
         cmd_opt = table.get(type(msg))
         if cmd_opt is None:

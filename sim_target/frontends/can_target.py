@@ -38,6 +38,12 @@ value the axis refuses (unknown state or mode) is counted in
 Frames for other node ids, extended-ID frames, error frames and drive->host payloads on our
 IDs are ignored (counted in :attr:`CanTarget.ignored`).
 
+One master (our extension, ``single_master`` of the bus file's ``target``, on by default):
+a command stream no single master sends (setpoints beyond one per period, two interleaved
+SYNC sequences; :mod:`sim_target.frontends.master_guard`) disarms both drives with a
+latched error (0.6 SYSTEM_LEVEL 0x2, 0.5 INVALID_STATE 0x1) until Clear_Errors; counted in
+:attr:`TargetFrontEnd.second_master_trips`. See ``docs/odrive.md``, "One master per bus".
+
 Fault injection (tests, and ``--fault`` of ``rbfbot sim``): no control message of ours is
 allowed on the ODrive IDs, so faults are methods (:meth:`TargetFrontEnd.inject_error`,
 :meth:`TargetFrontEnd.stop_heartbeats`, :meth:`TargetFrontEnd.freeze_feedback`) or
@@ -60,7 +66,8 @@ from dataclasses import dataclass
 import can
 
 from hal.odrive import can_codec as codec
-from sim_target.odrive.axis import LINEAR_COUNT_CPR, U32_MASK, AxisError, OdriveAxis
+from sim_target.frontends.master_guard import MasterGuard
+from sim_target.odrive.axis import ERROR_BITS, LINEAR_COUNT_CPR, U32_MASK, AxisError, OdriveAxis
 from sim_target.odrive.endpoints import Endpoint, endpoint_table
 from sim_target.target_core import TargetCore
 
@@ -271,6 +278,10 @@ class TargetFrontEnd:
         rejected_commands: Decoded commands the axis refused (unknown state or mode...).
         ignored_syncs: Sync messages received in real-time mode (ignored).
         sync_gaps: Syncs whose sequence number was not the previous one + 1 (mod 2**32).
+        master_guard: The single-master check (None when the bus file's ``target`` says
+            ``single_master: false``); see :mod:`sim_target.frontends.master_guard`.
+        second_master_trips: How often a second master disarmed both drives.
+        second_master_refused: Setpoints dropped while the drives wait for a clear.
     """
 
     def __init__(self, core: TargetCore, period_s: float, lockstep: bool) -> None:
@@ -290,6 +301,9 @@ class TargetFrontEnd:
         self._heartbeats_on = [True, True]
         self._feedback_on = [True, True]
         self._stop = False
+        self.master_guard = MasterGuard(self.period_s) if core.spec.single_master else None
+        self.second_master_trips = 0
+        self.second_master_refused = 0
 
     # ----------------------------------------------------------------- stop / limits
 
@@ -405,6 +419,50 @@ class TargetFrontEnd:
         self._last_seq = seq
         self.syncs += 1
 
+    # ----------------------------------------------------------------- one master
+
+    def _setpoint_allowed(self, idx: int, key: object, wall_s: float) -> bool:
+        """Count setpoint ``key`` for axis index ``idx`` with the single-master check; False
+        when it must be dropped (the check tripped now, or earlier and no clear came)."""
+        g = self.master_guard
+        if g is None:
+            return True
+        if g.tripped:
+            self.second_master_refused += 1
+            return False
+        reason = g.setpoint(idx, key, lockstep=self.lockstep, wall_s=wall_s)
+        if reason is None:
+            return True
+        self._second_master(reason)
+        self.second_master_refused += 1
+        return False
+
+    def _sync_seen(self, seq: int) -> None:
+        """Count a lockstep SYNC with the single-master check."""
+        g = self.master_guard
+        if g is not None:
+            reason = g.sync(seq)
+            if reason is not None:
+                self._second_master(reason)
+
+    def _master_cleared(self) -> None:
+        """An explicit clear (Clear_Errors / ``sc``): the single-master check starts over."""
+        if self.master_guard is not None and self.master_guard.tripped:
+            self.master_guard.reset()
+            log.warning("rbfbot sim: errors cleared: commands accepted again at t=%.4f s",
+                        self.core.t_s)
+
+    def _second_master(self, reason: str) -> None:
+        """Disarm both drives with the line's ``second_master`` error bit (latched until
+        Clear_Errors / ``sc``) and say so once."""
+        bits = ERROR_BITS[self.core.fw]["second_master"]
+        for ax in self.core.axes:
+            ax.inject_error(bits, self.core.t_s)
+        self.second_master_trips += 1
+        log.warning("rbfbot sim: a second master is commanding the drives (%s) at t=%.4f s: "
+                    "both drives disarmed to IDLE with error 0x%X until Clear_Errors",
+                    reason, self.core.t_s, bits)
+
     def _guard(self, what: str, fn: Callable[[OdriveAxis, float], object]
                ) -> Callable[[OdriveAxis, float], None]:
         """Wrap an axis command so that a refused value is counted, never raised.
@@ -498,6 +556,7 @@ class CanTarget(TargetFrontEnd):
         self.malformed = 0
         self.malformed_reasons: dict[str, int] = {}
         self.deadlines: Deadlines | None = None
+        self._rx_wall_s = 0.0
 
     @property
     def node_ids(self) -> tuple[int, int]:
@@ -534,6 +593,9 @@ class CanTarget(TargetFrontEnd):
     def handle(self, msg: can.Message) -> None:
         """Handle one received frame (never raises for any frame content)."""
         self.frames_rx += 1
+        ts = msg.timestamp
+        self._rx_wall_s = ts if isinstance(ts, float) and math.isfinite(ts) and ts > 0.0 \
+            else time.time()
         if msg.is_error_frame or msg.is_extended_id:
             self.ignored += 1
             return
@@ -588,6 +650,8 @@ class CanTarget(TargetFrontEnd):
         c = codec
         if isinstance(m, c.Request):
             self._answer(idx, m.cmd)
+        elif isinstance(m, _SETPOINTS) and not self._setpoint_allowed(idx, m, self._rx_wall_s):
+            return
         elif isinstance(m, c.SetInputTorque):
             t = m.torque_nm
             self._cmd(idx, "Set_Input_Torque", lambda ax, now: ax.set_input_torque(t, now))
@@ -632,6 +696,7 @@ class CanTarget(TargetFrontEnd):
             self._cmd(idx, "Set_Linear_Count",
                       lambda ax, now: ax.set_absolute_position(turns, now))
         elif isinstance(m, c.ClearErrors):
+            self._master_cleared()
             # 0.5 clears the whole board (odrv.clear_errors()); 0.6 the addressed drive.
             for i in ((0, 1) if self.fw == c.FW_05 else (idx,)):
                 self._cmd(i, "Clear_Errors", lambda ax, now: ax.clear_errors(now))
@@ -701,6 +766,7 @@ class CanTarget(TargetFrontEnd):
         """Run a function endpoint (see :data:`~sim_target.odrive.endpoints.FUNCTIONS`)."""
         name = ep.path
         if name == "clear_errors":
+            self._master_cleared()
             self._cmd(idx, "clear_errors()", lambda ax, now: ax.clear_errors(now))
         elif name == "save_configuration":
             self._cmd(idx, "save_configuration()", lambda ax, now: ax.save_configuration())
@@ -816,6 +882,7 @@ class CanTarget(TargetFrontEnd):
             log.info("rbfbot sim: SYNC received at t=%.4f s: lockstep from now on",
                      self.core.t_s)
         self._count_sync(seq)
+        self._sync_seen(seq)
         self._step()
         self._emit(encoders=True)
 
@@ -898,6 +965,8 @@ class CanTarget(TargetFrontEnd):
             "rejected_commands": self.rejected_commands, "tx_errors": self.tx_errors,
             "rx_errors": self.rx_errors, "ignored_syncs": self.ignored_syncs,
             "skipped_periods": self.deadlines.skipped if self.deadlines else 0,
+            "second_master_trips": self.second_master_trips,
+            "second_master_refused": self.second_master_refused,
         }
 
     def close(self) -> None:

@@ -40,6 +40,10 @@ number is the right and which the left wheel drive):
   with ``checksums=True`` (``require_checksums`` of the bus file's ``target`` section;
   the firmware never requires one) lines without a checksum are dropped too.
 
+One master: the CAN front-end's check applies to whole lines (``c``/``v``/``p``/``q``/``t``
+per axis and ``y`` period, the ``y`` sequence): two processes writing the slave device
+disarm both axes until ``sc`` (see ``docs/odrive.md``, "One master per bus").
+
 Every reply carries a checksum exactly when its request did. Lines are handled strictly in
 arrival order, so in lockstep ``c 0 ..``, ``c 1 ..``, ``y k``, ``f 0``, ``f 1`` yields two
 feedback replies that already reflect the period advanced by ``y k``.
@@ -97,6 +101,9 @@ MAX_PENDING_OUTPUT = 1 << 20
 """Reply bytes [B] buffered for a host that does not read; beyond this replies are dropped."""
 
 _READ_CHUNK = 4096
+_SETPOINT_LINES = (ascii_codec.TorqueCmd, ascii_codec.VelCmd, ascii_codec.PosCmd,
+                   ascii_codec.PosLimCmd, ascii_codec.TrajCmd)
+"""Lines the single-master check counts (one per axis and period from one master)."""
 _AXIS_PROP_RE = re.compile(r"axis(\d+)\.(.+)")
 
 
@@ -258,6 +265,7 @@ class SerialTarget(TargetFrontEnd):
                          core.t_s)
             if self.lockstep:
                 self._count_sync(cmd.seq)
+                self._sync_seen(cmd.seq)
                 self._step()
             else:
                 self.ignored_syncs += 1
@@ -274,6 +282,9 @@ class SerialTarget(TargetFrontEnd):
             idx = core.axis_index(cmd.axis)
             if idx is None:
                 self._reply(ascii_codec.REPLY_INVALID_MOTOR, cs)
+            elif isinstance(cmd, _SETPOINT_LINES) and not self._setpoint_allowed(
+                    idx, cmd, time.time()):
+                return
             else:
                 core.command(idx, self._guard(type(cmd).__name__, _setpoint_fn(cmd)))
         elif isinstance(cmd, ascii_codec.ReadProperty):
@@ -283,6 +294,7 @@ class SerialTarget(TargetFrontEnd):
             if err is not None:
                 self._reply(err, cs)
         elif isinstance(cmd, ascii_codec.ClearErrors):
+            self._master_cleared()
             for i in range(2):
                 core.command(i, self._guard("sc", lambda ax, now: ax.clear_errors(now)))
         elif isinstance(cmd, ascii_codec.EraseConfig):
@@ -408,6 +420,8 @@ class SerialTarget(TargetFrontEnd):
             "rejected_commands": self.rejected_commands, "tx_dropped": self.tx_dropped,
             "ignored_syncs": self.ignored_syncs,
             "skipped_periods": self.deadlines.skipped if self.deadlines else 0,
+            "second_master_trips": self.second_master_trips,
+            "second_master_refused": self.second_master_refused,
         }
 
     def close(self) -> None:

@@ -123,16 +123,20 @@ class AxisError:
     Not an ODrive error; front-ends and hosts should treat it as a generic drive fault."""
     WATCHDOG_TIMER_EXPIRED = _codec.WATCHDOG_TIMER_EXPIRED
     ESTOP_REQUESTED = _codec.ESTOP_REQUESTED
+    SYSTEM_LEVEL = 0x0000_0002
+    """0.6 SYSTEM_LEVEL: what the SIL latches when it sees a second master."""
 
 
 ERROR_BITS: dict[str, dict[str, int]] = {
     "0.6": {"watchdog": _codec.WATCHDOG_TIMER_EXPIRED, "estop": _codec.ESTOP_REQUESTED,
-            "missing_estimate": 0x8},
+            "missing_estimate": 0x8, "second_master": AxisError.SYSTEM_LEVEL},
     "0.5": {"watchdog": _codec.AXIS_ERROR_WATCHDOG_TIMER_EXPIRED_V05,
-            "estop": _codec.AXIS_ERROR_ESTOP_REQUESTED_V05, "missing_estimate": 0x100},
+            "estop": _codec.AXIS_ERROR_ESTOP_REQUESTED_V05, "missing_estimate": 0x100,
+            "second_master": 0x1},
 }
 """Per firmware line: the axis error bit of each condition (0.5: ``axis.error``;
-``missing_estimate`` is 0.5's ENCODER_FAILED)."""
+``missing_estimate`` is 0.5's ENCODER_FAILED; ``second_master``, our SIL extension, is
+0.6's SYSTEM_LEVEL and 0.5's INVALID_STATE)."""
 
 LINEAR_COUNT_CPR = 8192
 """Encoder counts per turn assumed by 0.5's Set_Linear_Count / Get_Encoder_Count."""

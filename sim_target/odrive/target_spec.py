@@ -79,6 +79,10 @@ class TargetSpec:
     serial_number: int = field(default=0x3A5F_0000_1000, metadata=rng(1, (1 << 48) - 2))
     #: ASCII: drop lines without a checksum (the firmware never requires one).
     require_checksums: bool = False
+    #: Refuse a second master (our extension, not ODrive's): a command pattern no single
+    #: master sends (``sim_target/frontends/master_guard.py``) disarms both drives with a
+    #: latched error until Clear_Errors / ``sc`` (docs/odrive.md, "One master").
+    single_master: bool = True
 
 
 def load_target_spec(name_or_path: str) -> TargetSpec:

@@ -124,6 +124,55 @@ def test_ctl_without_a_daemon_says_what_to_do(short_dir: Path) -> None:
     assert len(lines) == 1 and "no daemon at" in lines[0] and "rbfbot run" in lines[0]
 
 
+def test_a_closed_pipe_ends_the_command_quietly(tmp_path: Path) -> None:
+    """`rbfbot ... | head`: the reader goes away; the command stops with no traceback
+    (141 = 128 + SIGPIPE from our own prints; rich's console exits 1 on its own)."""
+    scen = _short(tmp_path, 0.2)
+    proc = subprocess.Popen([sys.executable, "-m", "firmware_py.cli.main", "scenario",
+                             str(scen), "--out", str(tmp_path / "o")],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, cwd=tmp_path)
+    assert proc.stdout is not None and proc.stderr is not None
+    proc.stdout.close()  # nobody reads what it prints
+    err = proc.stderr.read().decode()
+    assert proc.wait(60) in (1, 141), err
+    assert "Traceback" not in err and "BrokenPipeError" not in err, err
+
+
+def test_ctl_into_a_closed_pipe_exits_141_quietly(short_dir: Path) -> None:
+    """`rbfbot ctl status | head -c 100`: our own print meets a closed pipe (a stand-in
+    daemon socket answers with a large status)."""
+    import socket
+    import threading
+
+    path = short_dir / "c.sock"
+    srv = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
+    srv.bind(str(path))
+    srv.listen(1)
+
+    def answer() -> None:
+        conn, _ = srv.accept()
+        with conn:
+            conn.recv(4096)
+            conn.sendall((json.dumps({"ok": True, "status": {"pad": "x" * 400_000}})
+                          + "\n").encode())
+
+    th = threading.Thread(target=answer, daemon=True)
+    th.start()
+    try:
+        proc = subprocess.Popen([sys.executable, "-m", "firmware_py.cli.main", "ctl",
+                                 "--socket", str(path), "status"], stdout=subprocess.PIPE,
+                                stderr=subprocess.PIPE)
+        assert proc.stdout is not None and proc.stderr is not None
+        proc.stdout.read(100)
+        proc.stdout.close()
+        err = proc.stderr.read().decode()
+        assert proc.wait(60) == 141, err
+        assert err == "", err
+    finally:
+        th.join(10.0)
+        srv.close()
+
+
 def test_readme_lists_every_option() -> None:
     from firmware_py.cli.options_doc import markdown
 

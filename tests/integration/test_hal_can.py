@@ -827,6 +827,25 @@ def test_error_bits_latch_until_clear_errors(rig: Rig) -> None:
     assert st.latched_error == 0
 
 
+def test_a_stale_error_heartbeat_in_flight_during_arming_does_not_stay_latched(
+        rig: Rig) -> None:
+    """Re-arming after a drive error: a heartbeat the drive sent before it processed the
+    Clear_Errors (still on the wire) must not re-latch the cleared error once a newer
+    status confirms CLOSED_LOOP (the race that re-faulted a re-arm under load)."""
+    drives = rig.drives()
+    fake = rig.fake()
+    drives.connect(2.0)
+    drives.clear_errors()
+    probe = rig.virtual()
+    arb, data = codec.encode(1, codec.Heartbeat(0x400, int(codec.AxisState.IDLE), 0, True))
+    probe.send(can.Message(arbitration_id=arb, data=data, is_extended_id=False))
+    drives.arm(2.0)
+    fake.barrier()
+    st = drives.state.status[1]
+    assert st.axis_state == codec.AxisState.CLOSED_LOOP_CONTROL
+    assert st.latched_error == 0 and st.axis_error == 0
+
+
 # --------------------------------------------------------------------------- receive times
 
 

@@ -443,3 +443,35 @@ def test_pos_limits_formatting_needs_vel_before_torque() -> None:
     with pytest.raises(a.LineError):
         a.format_pos_limits(0, 1.0, None, 0.5)
     assert a.format_pos(1, 1.0, None, 0.5) == "p 1 1 0 0.5"
+
+
+# --------------------------------------------------------------------------- regressions
+# Found by tests/unit/test_codec_properties.py.
+
+
+@pytest.mark.parametrize("call", [
+    lambda: a.parse_int_reply("9" * 5000),        # was ValueError (int() digit limit)
+    lambda: a.parse_command("y " + "9" * 5000),    # the same through _parse_uint
+])
+def test_huge_integers_are_line_errors(call: object) -> None:
+    with pytest.raises(a.LineError) as ei:
+        call()  # type: ignore[operator]
+    assert type(ei.value) is a.LineError and ei.value.reason == "range"
+
+
+@pytest.mark.parametrize("text", ["c \uff11 0.5", "c 1 \u0661.5", "y \u0661\u0662",
+                                  "v 0 \u0663"])
+def test_digits_of_other_scripts_are_refused(text: str) -> None:
+    # int() and float() take them; no drive sends them (was TorqueCmd(1, 0.5) ...).
+    with pytest.raises(a.LineError) as ei:
+        a.parse_command(text)
+    assert ei.value.reason == "number"
+    with pytest.raises(a.LineError):
+        a.parse_int_reply("\uff11")
+
+
+@pytest.mark.parametrize("value", ["1e999", "nan", "inf", "-Infinity", 10**400])
+def test_format_write_refuses_what_the_parser_refuses(value: object) -> None:
+    # was "w axis0.x 1e999", a line parse_command answers with non_finite
+    with pytest.raises(a.LineError):
+        a.format_write("axis0.x", value)  # type: ignore[arg-type]

@@ -434,3 +434,17 @@ def test_same_id_different_meaning_per_line() -> None:
         "0x00004800 (WATCHDOG_TIMER_EXPIRED, ESTOP_REQUESTED)"
     assert c.describe_axis_error(0x0300_0000 | 0x8000_0000, "0.6") == (
         "0x83000000 (WATCHDOG_TIMER_EXPIRED, ESTOP_REQUESTED, other 0x80000000)")
+
+
+# Found by tests/unit/test_codec_properties.py: Opaque with a non-int cmd or non-bytes
+# data raised TypeError / ValueError (from the error message's format) instead of
+# FrameError; an int as data gave that many zero bytes.
+@pytest.mark.parametrize("msg", [
+    c.Opaque(None, b""), c.Opaque(4.0, b""),  # type: ignore[arg-type]
+    c.Opaque(c.Cmd.RX_SDO, None), c.Opaque(c.Cmd.RX_SDO, 5),  # type: ignore[arg-type]
+    c.Opaque(c.Cmd.RX_SDO, "abc"), c.Opaque(c.Cmd.RX_SDO, b"\0" * 9),  # type: ignore[arg-type]
+])
+def test_encode_opaque_with_bad_fields_is_a_frame_error(msg: c.Opaque) -> None:
+    with pytest.raises(c.FrameError) as ei:
+        c.encode(0, msg, c.FW_06)
+    assert ei.value.reason in {"type", "range"}
