@@ -269,6 +269,10 @@ def run_sweep(spec: SweepSpec, out_dir: Path, *, scheduler: str | None = None,
     bars = dataclasses.asdict(spec.bars)
     fields = ["run", "law", *[p.name for p in spec.params], "rms_err_after_settle_m",
               "max_err_m", "peak_torque_nm", "final_weight_norm", "pass", "fail"]
+    # Dask's own INFO lines (workers, nannies, the scheduler closing) are not the user's
+    # business unless they asked for debug logs.
+    if not logging.getLogger().isEnabledFor(logging.DEBUG):
+        logging.getLogger("distributed").setLevel(logging.WARNING)
     cluster = None if scheduler else LocalCluster(n_workers=workers, threads_per_worker=1,
                                                   processes=True, dashboard_address=None,
                                                   silence_logs=logging.WARNING)
