@@ -111,6 +111,8 @@ class RbfTorqueController:
         self.k = np.array(cfg.gain_k, dtype=float)
         #: Row i of W as [W_i1, W_i2], one list per unit, updated in place.
         self._rows = [[float(cfg.initial_weight)] * self.N_OUT for _ in range(n)]
+        #: |W|_F^2, kept with the rows (summed row by row in the update's own pass).
+        self._n2 = self._norm2()
         self.phi = np.zeros(n)
         self.update_count = 0
         self._sign = 1.0 if cfg.paper_sign else -1.0
@@ -143,6 +145,7 @@ class RbfTorqueController:
         w0 = float(self.cfg.initial_weight)
         for row in self._rows:
             row[0] = row[1] = w0
+        self._n2 = self._norm2()
         self.rho_v = self.rho_w = 1.0
         self.update_count = 0
 
@@ -158,6 +161,7 @@ class RbfTorqueController:
             raise ValueError(f"weights shape {w.shape} does not fit {shape}")
         for row, src in zip(self._rows, np.asarray(w, dtype=float).tolist()):
             row[0], row[1] = src
+        self._n2 = self._norm2()
         self.update_count = update_count
 
     def features(self, v: float, w: float) -> np.ndarray:
@@ -196,6 +200,7 @@ class RbfTorqueController:
         elif self._decay_rate > 0.0:  # sigma-modification: W' = -F (phi e^T + sigma W)
             g = self._sign * self._rate * dt_s  # -F dt (+F dt with the printed sign)
             keep = 1.0 - self._decay_rate * dt_s
+            n2 = 0.0
             for (cv, cw), row in zip(self._units, self._rows):
                 zv = (v - cv) * iv
                 zw = (w - cw) * iw
@@ -203,10 +208,13 @@ class RbfTorqueController:
                 w0, w1 = row
                 f0 += p * w0
                 f1 += p * w1
-                row[0] = w0 * keep + p * ev * g
-                row[1] = w1 * keep + p * ew * g
+                w0 = row[0] = w0 * keep + p * ev * g
+                w1 = row[1] = w1 * keep + p * ew * g
+                n2 += w0 * w0 + w1 * w1
+            self._n2 = n2
         else:
             g = self._sign * self._rate * dt_s
+            n2 = 0.0
             for (cv, cw), row in zip(self._units, self._rows):
                 zv = (v - cv) * iv
                 zw = (w - cw) * iw
@@ -214,10 +222,12 @@ class RbfTorqueController:
                 w0, w1 = row
                 f0 += p * w0
                 f1 += p * w1
-                row[0] = w0 + p * ev * g
-                row[1] = w1 + p * ew * g
+                w0 = row[0] = w0 + p * ev * g
+                w1 = row[1] = w1 + p * ew * g
+                n2 += w0 * w0 + w1 * w1
+            self._n2 = n2
         if adapt:
-            if self._bound > 0.0:
+            if self._bound > 0.0 and math.sqrt(self._n2) > self._bound:
                 self._project()
             self.update_count += 1
         # y = X_d' - f^, a = diag(rho_hat) y + K e, then U = Bu^-1 a
@@ -243,11 +253,16 @@ class RbfTorqueController:
             for row in self._rows:
                 row[0] *= k
                 row[1] *= k
+            self._n2 = self._norm2()
 
     @property
     def weight_norm(self) -> float:
-        """|W|_F, the Frobenius norm of the weights (plain floats, no allocation)."""
+        """|W|_F, the Frobenius norm of the weights (kept by every change of W)."""
+        return math.sqrt(self._n2)
+
+    def _norm2(self) -> float:
+        """|W|_F^2 from the rows, summed row by row (as the update's pass does)."""
         n2 = 0.0
         for w0, w1 in self._rows:
             n2 += w0 * w0 + w1 * w1
-        return math.sqrt(n2)
+        return n2
