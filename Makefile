@@ -28,6 +28,7 @@ bench: $(STAMP)
 	$(BIN)/python -m firmware_py.experiments.bench_daemon
 	$(BIN)/python -m firmware_py.experiments.bench_loop
 	$(BIN)/python -m firmware_py.experiments.bench_bus
+	$(BIN)/python -m firmware_py.experiments.bench_icount
 
 faults: $(STAMP)
 	$(BIN)/python -m firmware_py.experiments.fault_campaign
