@@ -208,9 +208,15 @@ def exp_push_hour(**rbf: Any) -> dict[str, Any]:
     return push_hour_figures(run_scenario(res, torque="rbf"))
 
 
+def _worker_rows() -> dict[str, Any]:
+    """The rows run in the worker process (summaries only: no time series cross over):
+    the hour of pushes (~50 s) and the offset starts, beside the rest in the parent."""
+    return {"push_hour": exp_push_hour(), "offset_start": exp_offset_start()[0]}
+
+
 def _push_hour_worker(conn: Any, parent_pid: int) -> None:
-    """The hour of pushes in a worker process: dies with the parent, ignores Ctrl-C (the
-    parent handles it and stops the worker), sends ("ok", figures) or ("error", text)."""
+    """:func:`_worker_rows` in a worker process: dies with the parent, ignores Ctrl-C (the
+    parent handles it and stops the worker), sends ("ok", rows) or ("error", text)."""
     import signal
 
     from firmware_py.core.processes import tie_to_parent
@@ -218,7 +224,7 @@ def _push_hour_worker(conn: Any, parent_pid: int) -> None:
     tie_to_parent(parent_pid)
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     try:
-        conn.send(("ok", exp_push_hour()))
+        conn.send(("ok", _worker_rows()))
     except Exception as exc:  # reported by the parent, which fails the run with it
         conn.send(("error", f"{type(exc).__name__}: {exc}"))
     finally:
@@ -226,7 +232,7 @@ def _push_hour_worker(conn: Any, parent_pid: int) -> None:
 
 
 class _Background:
-    """:func:`exp_push_hour` in a spawned worker process while the parent runs the rest."""
+    """:func:`_worker_rows` in a spawned worker process while the parent runs the rest."""
 
     def __init__(self) -> None:
         ctx = multiprocessing.get_context("spawn")
@@ -239,11 +245,11 @@ class _Background:
     def result(self) -> dict[str, Any]:
         while not self._recv.poll(0.2):
             if not self._proc.is_alive():
-                raise RuntimeError(f"the push_hour worker died (exit code "
+                raise RuntimeError(f"the worker of rows 8 and 9 died (exit code "
                                    f"{self._proc.exitcode}) before sending its result")
         kind, value = self._recv.recv()
         if kind != "ok":
-            raise RuntimeError(f"push_hour failed in its worker: {value}")
+            raise RuntimeError(f"rows 8 and 9 failed in their worker: {value}")
         return value
 
     def stop(self) -> None:
@@ -378,20 +384,19 @@ def run_paper(out_dir: Path, plot: bool = True, console: Console | None = None) 
     out_dir.mkdir(parents=True, exist_ok=True)
     summary: dict[str, Any] = {}
     runs: dict[str, Any] = {}
-    hour = _Background()  # row 8, the longest, on the other core
+    hour = _Background()  # rows 8 (the longest) and 9, on the other core
     try:
         for name, fn in (("setpoint", exp_setpoint), ("lemniscate", exp_lemniscate),
                          ("disturbance", exp_disturbance), ("payload", exp_payload),
                          ("reboot", exp_reboot), ("warm_payload", exp_warm_payload),
-                         ("payload_gain", exp_payload_gain),
-                         ("offset_start", exp_offset_start)):
+                         ("payload_gain", exp_payload_gain)):
             with console.status(f"running {name} ..."):
                 summary[name], runs[name] = fn()
             console.log(f"{name} done")
-        with console.status("running push_hour (one hour of pushes, in a worker) ..."):
-            summary["push_hour"] = hour.result()
+        with console.status("running push_hour and offset_start (in a worker) ..."):
+            summary.update(hour.result())
         trace = summary["push_hour"].pop("trace")  # for the figure, not summary.json
-        console.log("push_hour done")
+        console.log("push_hour and offset_start done")
     finally:
         hour.stop()
     (out_dir / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
