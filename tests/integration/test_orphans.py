@@ -104,37 +104,29 @@ def _paper(tmp_path: Path, log: object) -> subprocess.Popen:
                             stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, cwd=tmp_path)
 
 
-def test_rbfbot_paper_sigkill_takes_its_worker(tmp_path: Path) -> None:
-    """The hour of pushes runs in a spawned worker: it dies with a SIGKILLed paper run."""
+def test_rbfbot_paper_sigkill_takes_its_worker(tmp_path: Path,
+                                               children: list[subprocess.Popen]) -> None:
+    """Rows 8 and 9 run in a spawned worker: it dies with a SIGKILLed paper run."""
     with open(tmp_path / "paper.log", "wb") as log:
-        proc = _paper(tmp_path, log)
-        try:
-            kill_and_check(proc, 1)
-        finally:
-            if proc.poll() is None:
-                proc.kill()
-                proc.wait()
+        children.append(proc := _paper(tmp_path, log))
+        kill_and_check(proc, 1)
 
 
-def test_rbfbot_paper_ctrl_c_exits_130_with_one_line(tmp_path: Path) -> None:
+def test_rbfbot_paper_ctrl_c_exits_130_with_one_line(tmp_path: Path,
+                                                    children: list[subprocess.Popen]) -> None:
     with open(tmp_path / "paper.log", "wb") as log:
-        proc = _paper(tmp_path, log)
-        try:
-            deadline = time.monotonic() + 30.0
-            while not descendants(proc.pid) and time.monotonic() < deadline:
-                time.sleep(0.1)
-            kids = descendants(proc.pid)
-            assert kids, "the worker never started"
-            time.sleep(1.0)  # well inside the run
-            proc.send_signal(signal.SIGINT)
-            assert proc.wait(30.0) == 130
-            deadline = time.monotonic() + 10.0
-            while any(alive(k) for k in kids) and time.monotonic() < deadline:
-                time.sleep(0.05)
-            assert not [k for k in kids if alive(k)]
-        finally:
-            if proc.poll() is None:
-                proc.kill()
-                proc.wait()
+        children.append(proc := _paper(tmp_path, log))
+        deadline = time.monotonic() + 30.0
+        while not descendants(proc.pid) and time.monotonic() < deadline:
+            time.sleep(0.1)
+        kids = descendants(proc.pid)
+        assert kids, "the worker never started"
+        time.sleep(1.0)  # well inside the run
+        proc.send_signal(signal.SIGINT)
+        assert proc.wait(30.0) == 130
+        deadline = time.monotonic() + 10.0
+        while any(alive(k) for k in kids) and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert not [k for k in kids if alive(k)]
     text = (tmp_path / "paper.log").read_text()
     assert "paper: interrupted" in text and "Traceback" not in text, text

@@ -22,6 +22,7 @@ import math
 
 import numpy as np
 import pytest
+from rk4_held import rk4_held
 
 from firmware_py.control.rbf_torque import RbfConfig, RbfTorqueController
 from firmware_py.core.robot import RobotParams
@@ -81,14 +82,7 @@ class Run:
             if k == n:
                 break
             u = np.array(ctrl.update(float(x[0]), float(x[1]), vd, wd, dvd, dwd, dt))
-            k1 = f(x[0], x[1], u)  # RK4, the torque held over the control period
-            y = x + 0.5 * dt * k1
-            k2 = f(y[0], y[1], u)
-            y = x + 0.5 * dt * k2
-            k3 = f(y[0], y[1], u)
-            y = x + dt * k3
-            k4 = f(y[0], y[1], u)
-            x = x + dt / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+            x = rk4_held(f, x, u, dt)  # the torque held over the control period
         self.dt = dt
 
 
