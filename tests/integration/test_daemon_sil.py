@@ -126,11 +126,14 @@ def test_realtime_tracks(short_dir: Path, rate_hz: float) -> None:
     k_stop = states.index("SAFE_STOP")
     assert set(states[:k_stop]) == {"RUNNING"}
     period = rows[1:k_stop, COL["period_s"]]
-    # absolute deadlines: the measured period averages the nominal one, up to the cycles
-    # skipped after overruns: at most 10 % (`make bench`: about 1 % on a quiet machine; this
-    # test also passes with a CPU hog on one of the two cores)
-    assert float(np.mean(period)) == pytest.approx(dt, rel=0.10)
-    assert k_stop >= 0.90 * rows[k_stop - 1, COL["t_s"]] / dt
+    k = rows[:k_stop, COL["k"]]
+    # Absolute deadlines (exact invariants; how many cycles an overrun skips depends on the
+    # machine's load, so that is the bench's figure, not a bar here): each cycle runs at a
+    # later deadline of the grid, and the measured periods of the cycles that ran add up to
+    # the time between their deadlines plus the wake-up lateness (phase kept: no drift).
+    assert np.all(np.diff(k) >= 1) and np.all(k == np.round(k))
+    t_grid = (k[-1] - k[0]) * dt
+    assert float(np.sum(period)) == pytest.approx(t_grid, abs=0.1)
     print(f"\n{rate_hz:g} Hz real time: period mean {1e3 * np.mean(period):.3f} ms, std "
           f"{1e3 * np.std(period):.3f} ms, max {1e3 * np.max(period):.2f} ms")
     t = rows[:, COL["t_s"]]
