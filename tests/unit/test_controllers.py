@@ -416,6 +416,9 @@ def test_rbf_float_step_equals_the_numpy_reference(cfg: RbfConfig) -> None:
         t_lean = lean.update(v, w, vd, wd, dvd, dwd, DT, adapt)
         t_ref = ref.update(v, w, vd, wd, dvd, dwd, DT, adapt)
         assert t_lean == pytest.approx(t_ref, rel=1e-12, abs=1e-12)
+        # |W|_F is kept with the rows, not recomputed: it must follow every step
+        assert lean.weight_norm == pytest.approx(float(np.linalg.norm(ref.weights)),
+                                                 rel=1e-12, abs=1e-15)
     np.testing.assert_allclose(lean.weights, ref.weights, rtol=1e-12, atol=1e-12)
     assert lean.weight_norm == pytest.approx(float(np.linalg.norm(ref.weights)), rel=1e-12)
     np.testing.assert_allclose(lean.features(0.1, -0.4), ref.features(0.1, -0.4), rtol=1e-15)
@@ -437,7 +440,9 @@ def test_rbf_weights_array_is_a_read_only_view_of_the_state() -> None:
     new = np.arange(12.0).reshape(6, 2)
     ctrl.load_weights(new, 7)
     assert np.array_equal(ctrl.weights, new) and ctrl.update_count == 7
+    assert ctrl.weight_norm == pytest.approx(float(np.linalg.norm(new)), rel=1e-15)
     with pytest.raises(ValueError, match="does not fit"):
         ctrl.load_weights(np.zeros((5, 2)))
     ctrl.reset_weights()
     assert np.all(ctrl.weights == 0.25) and ctrl.update_count == 0
+    assert ctrl.weight_norm == pytest.approx(float(np.linalg.norm(ctrl.weights)), rel=1e-15)
