@@ -8,6 +8,10 @@
 6. Warm start on the path with a payload.
 7. Learnt input gain (beyond the paper): payload +60 % and +100 % (mass and yaw inertia) at
    60 s, the estimate rho_hat against the true ratio, and +100 % with the nominal Bu.
+8. One hour of pushes (robust adaptation; the ``push_hour`` scenario).
+9. Starts 0.5 m behind and 0.3 m beside the path, heading 60 deg off either way.
+
+Rows 8 and 9 run in a spawned worker process beside the others (:class:`_Background`).
 """
 
 from __future__ import annotations
