@@ -49,7 +49,7 @@ def wrap_angle(a: np.ndarray) -> np.ndarray:
 
 
 class _FilteredDerivative:
-    """:class:`~firmware_py.control.filters.FilteredDerivative` for N signals updated
+    """:class:`~firmware_py.control.filters.FilteredDerivativePair`'s equation for N signals updated
     together: d_k = (tau d_{k-1} + (u_k - u_{k-1})) / (tau + dt), the first sample 0."""
 
     def __init__(self, tau_s: np.ndarray) -> None:

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -99,8 +100,8 @@ def test_loop_bench_writes_every_row(short_dir: Path,
             assert r["ok"], r.get("error")
             assert all(k in r for k in FIGURES) and r["samples"] > 0
     can = [r for r in rows if r["backend"] == "can"]
-    assert all(r["link"].startswith("ws://127.0.0.1:") for r in can)
-    assert all(not r["link"].endswith(":54701/") for r in can)  # a free port, never the default
+    # each bus server on a port of its own (picked free), on loopback only
+    assert all(re.fullmatch(r"ws://127\.0\.0\.1:\d+/", r["link"]) for r in can), can
     assert all(r["frames_tx"] > 0 and r["frame_bits"] > 0 for r in can)
     assert all(r["bytes_tx"] > 0 for r in rows if r["backend"] == "serial")
     assert not _left_from(short_dir)

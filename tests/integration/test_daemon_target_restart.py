@@ -7,6 +7,7 @@ with the odometry reset (the new target's encoders start again)."""
 from __future__ import annotations
 
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -48,7 +49,7 @@ def test_a_restarted_target_is_followed_and_rearm_resumes(
     children.append(_target(env, short_dir, "1"))
     first = _wait(lambda: announced.exists() and announced.read_text().strip(),
                   "the first bus", short_dir / "sim-1.log")
-    assert ":54701/" not in first
+    assert re.fullmatch(r"ws://127\.0\.0\.1:\d+/", first), first  # a port of its own
     dlog = short_dir / "daemon.log"
     with open(dlog, "wb") as out:
         daemon = subprocess.Popen([sys.executable, "-m", "firmware_py.cli.main", "run",

@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from firmware_py.control.computed_torque import ComputedTorqueController, CtConfig
-from firmware_py.control.filters import FilteredDerivative
+from firmware_py.control.filters import FilteredDerivativePair
 from firmware_py.control.kanayama import Kanayama, KanayamaGains
 from firmware_py.control.odometry import Odometry
 from firmware_py.control.pd_torque import PdConfig, PdTorqueController
@@ -155,8 +155,10 @@ def test_kanayama_corrects_towards_the_reference() -> None:
 
 def test_filtered_derivative_of_a_ramp_converges_to_the_slope() -> None:
     tau, slope = 0.02, 0.7
-    f = FilteredDerivative(tau)
-    out = [f.update(slope * k * DT + 3.0, DT) for k in range(501)]
+    f = FilteredDerivativePair(tau)
+    both = [f.update(slope * k * DT + 3.0, -2.0 * slope * k * DT, DT) for k in range(501)]
+    out = [a for a, _ in both]
+    assert all(b == pytest.approx(-2.0 * a, rel=1e-12, abs=1e-15) for a, b in both)
     assert out[0] == 0.0  # the first sample gives 0
     # error decays by tau/(tau + dt) per step: after one time constant (20 steps)
     # (20/21)^20 = 0.377 of the slope is left (continuous: e^-1 = 0.368)
@@ -168,16 +170,16 @@ def test_filtered_derivative_of_a_ramp_converges_to_the_slope() -> None:
 
 
 def test_filtered_derivative_without_filter_is_the_backward_difference() -> None:
-    f = FilteredDerivative(0.0)
-    f.update(1.0, DT)
-    assert f.update(1.5, DT) == pytest.approx(500.0, rel=1e-12)
+    f = FilteredDerivativePair(0.0)
+    f.update(1.0, 2.0, DT)
+    assert f.update(1.5, 1.0, DT) == pytest.approx((500.0, -1000.0), rel=1e-12)
     f.reset()
-    assert f.value == 0.0
-    assert f.update(10.0, DT) == 0.0  # primed again, no spike from the reset
+    assert f.values == (0.0, 0.0)
+    assert f.update(10.0, -10.0, DT) == (0.0, 0.0)  # primed again, no spike from the reset
     # dt <= 0 (a repeated time stamp) does not divide by zero
-    g = FilteredDerivative(0.0)
-    g.update(0.0, DT)
-    assert math.isfinite(g.update(1.0, 0.0))
+    g = FilteredDerivativePair(0.0)
+    g.update(0.0, 0.0, DT)
+    assert all(math.isfinite(x) for x in g.update(1.0, 1.0, 0.0))
 
 
 # --- torque guard -----------------------------------------------------------------------------
