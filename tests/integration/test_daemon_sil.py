@@ -289,8 +289,12 @@ def test_second_signal_exits_at_once_after_zero_torque(short_dir: Path) -> None:
             snap = run.snapshot()
             driving = abs(snap["torque"]["r_nm"]) + abs(snap["torque"]["l_nm"]) > 1e-4
             assert driving, run.log()
+            # Both signals pending at once (a stopped process cannot finish the first stop
+            # before the second arrives, whatever the machine's load), then it resumes.
+            os.kill(run.proc.pid, signal.SIGSTOP)
             os.kill(run.proc.pid, signal.SIGINT)
             os.kill(run.proc.pid, signal.SIGTERM)
+            os.kill(run.proc.pid, signal.SIGCONT)
             assert run.proc.wait(10.0) == 1, run.log()
             time.sleep(0.3)
             logger.send_signal(signal.SIGINT)
