@@ -19,7 +19,12 @@ State vector: (x, y, theta, v, w, phi_R, phi_L); m, m, rad, m/s, rad/s, rad, rad
 from __future__ import annotations
 
 import math
+from typing import Any
 
+import numpy as np
+
+from firmware_py.core import jit
+from firmware_py.core.jit import compiled
 from firmware_py.core.robot import RobotParams
 
 State = tuple[float, float, float, float, float, float, float]
@@ -32,7 +37,7 @@ class Dynamics:
     """
 
     __slots__ = ("params", "offset_terms", "_r", "_big_r", "_inv_m", "_inv_j", "_fv", "_fw",
-                 "_md", "_d")
+                 "_md", "_d", "_rk4_coef")
 
     def __init__(self, params: RobotParams, offset_terms: bool = True) -> None:
         self.params = params
@@ -51,6 +56,10 @@ class Dynamics:
         self._fw = 2.0 * k1 * big_r * big_r / (r * r)
         self._md = params.mass_kg * params.com_offset_m if offset_terms else 0.0
         self._d = params.com_offset_m
+        coef = (r, big_r, self._fv, self._fw, self._md, self._inv_m, self._inv_j)
+        # the compiled kernel takes an array; the Python one plain floats (an array's
+        # items would be numpy scalars, slower and allocated)
+        self._rk4_coef = np.array(coef, dtype=np.float64) if jit.ENABLED else coef
 
     def coefficients(self) -> tuple[float, float, float, float, float, float, float, float]:
         """(r m, R m, 1/M' 1/kg, 1/J' 1/(kg m^2), 2 K1/r^2, 2 K1 R^2/r^2, M d kg m, d m): the
@@ -92,61 +101,75 @@ class Dynamics:
 
     def rk4_steps(self, s: State, h: float, n: int, tau_r: float, tau_l: float,
                   f_long: float = 0.0, f_lat: float = 0.0) -> State:
-        """``n`` classical RK4 steps of ``h`` s each, inputs held constant (the plant step).
-
-        The lean form of :meth:`derivative` integrated with RK4, in plain floats: the
-        inputs' terms (tR + tL)/r and R (tR - tL)/r are formed once, and the stages carry
-        only (theta, v, w), on which the derivative depends; x, y, phi_R, phi_L are summed
-        from the stage slopes. Every operation is the one :meth:`derivative` and the
-        textbook stage sums do, in the same order, so the result is identical to them
-        (``tests/unit/test_hot_path_dynamics.py`` compares with a reference RK4).
-        No per-step allocation but the floats and the returned tuple.
-        """
+        """``n`` classical RK4 steps of ``h`` s each, inputs held constant (the plant step):
+        :func:`rk4_body_steps` with this robot's coefficients (compiled with the ``fast``
+        extra, :mod:`firmware_py.core.jit`)."""
         x, y, th, v, w, pr, pl = s
-        r, big_r, fv, fw, md, d = self._r, self._big_r, self._fv, self._fw, self._md, self._d
-        inv_m, inv_j = self._inv_m, self._inv_j
-        u_v = (tau_r + tau_l) / r  # eq. (10): the torque terms, constant over the step
-        u_w = big_r * (tau_r - tau_l) / r
-        dfl = d * f_lat
-        hh = 0.5 * h
-        c6 = h / 6.0
-        cos, sin = math.cos, math.sin
-        for _ in range(n):
-            # k1 at (th, v, w)
-            a_x, a_y = v * cos(th), v * sin(th)
-            a_v = (u_v - fv * v + md * w * w + f_long) * inv_m
-            a_w = (u_w - fw * w - md * v * w + dfl) * inv_j
-            a_r, a_l = (v + big_r * w) / r, (v - big_r * w) / r
-            # k2 at s + h/2 k1
-            t2, v2, w2 = th + hh * w, v + hh * a_v, w + hh * a_w
-            b_x, b_y = v2 * cos(t2), v2 * sin(t2)
-            b_v = (u_v - fv * v2 + md * w2 * w2 + f_long) * inv_m
-            b_w = (u_w - fw * w2 - md * v2 * w2 + dfl) * inv_j
-            b_r, b_l = (v2 + big_r * w2) / r, (v2 - big_r * w2) / r
-            # k3 at s + h/2 k2
-            t3, v3, w3 = th + hh * w2, v + hh * b_v, w + hh * b_w
-            c_x, c_y = v3 * cos(t3), v3 * sin(t3)
-            c_v = (u_v - fv * v3 + md * w3 * w3 + f_long) * inv_m
-            c_w = (u_w - fw * w3 - md * v3 * w3 + dfl) * inv_j
-            c_r, c_l = (v3 + big_r * w3) / r, (v3 - big_r * w3) / r
-            # k4 at s + h k3
-            t4, v4, w4 = th + h * w3, v + h * c_v, w + h * c_w
-            d_x, d_y = v4 * cos(t4), v4 * sin(t4)
-            d_v = (u_v - fv * v4 + md * w4 * w4 + f_long) * inv_m
-            d_w = (u_w - fw * w4 - md * v4 * w4 + dfl) * inv_j
-            d_r, d_l = (v4 + big_r * w4) / r, (v4 - big_r * w4) / r
-            x = x + c6 * (a_x + 2.0 * b_x + 2.0 * c_x + d_x)
-            y = y + c6 * (a_y + 2.0 * b_y + 2.0 * c_y + d_y)
-            th = th + c6 * (w + 2.0 * w2 + 2.0 * w3 + w4)
-            v = v + c6 * (a_v + 2.0 * b_v + 2.0 * c_v + d_v)
-            w = w + c6 * (a_w + 2.0 * b_w + 2.0 * c_w + d_w)
-            pr = pr + c6 * (a_r + 2.0 * b_r + 2.0 * c_r + d_r)
-            pl = pl + c6 * (a_l + 2.0 * b_l + 2.0 * c_l + d_l)
-        return x, y, th, v, w, pr, pl
+        r = self._r
+        return rk4_body_steps(x, y, th, v, w, pr, pl, h, n, (tau_r + tau_l) / r,
+                              self._big_r * (tau_r - tau_l) / r, f_long, self._d * f_lat,
+                              self._rk4_coef)
 
     def kinetic_energy(self, v: float, w: float) -> float:
         """T = M' v^2/2 + J' w^2/2 in J (platform plus wheel spin)."""
         return 0.5 * v * v / self._inv_m + 0.5 * w * w / self._inv_j
+
+
+@compiled("UniTuple(float64, 7)(" + ", ".join(["float64"] * 8 + ["int64"] + ["float64"] * 4)
+          + ", float64[::1])")
+def rk4_body_steps(x: float, y: float, th: float, v: float, w: float, pr: float,
+                   pl: float, h: float, n: int, u_v: float, u_w: float, f_long: float,
+                   dfl: float, coef: Any) -> State:
+    """``n`` classical RK4 steps of ``h`` s of the equations of motion above, inputs held.
+
+    Compiled when numba is installed (:mod:`firmware_py.core.jit`; the Python function
+    is ``python_of(rk4_body_steps)``). In plain floats, valid Python and numba alike: the
+    inputs' terms u_v = (tR + tL)/r and u_w = R (tR - tL)/r (eq. 10) and d F_lat come in
+    formed, and the stages carry only (theta, v, w), on which the derivative depends;
+    x, y, phi_R, phi_L are summed from the stage slopes. Every operation is the one
+    :meth:`Dynamics.derivative` and the textbook stage sums do, in the same order, so the
+    result is identical to them (``tests/unit/test_dynamics.py`` compares with a
+    reference RK4). ``coef`` is (r m, R m, 2 K1/r^2, 2 K1 R^2/r^2, M d kg m, 1/M' 1/kg,
+    1/J' 1/(kg m^2)): a float64 array for the compiled kernel (one array costs a call
+    about what two floats do, and 20 arguments or more make every call build an argument
+    tuple that waits for the garbage collector), a tuple of floats for the Python one.
+    """
+    r, big_r, fv, fw, md, inv_m, inv_j = (coef[0], coef[1], coef[2], coef[3], coef[4],
+                                          coef[5], coef[6])
+    hh = 0.5 * h
+    c6 = h / 6.0
+    for _ in range(n):
+        # k1 at (th, v, w)
+        a_x, a_y = v * math.cos(th), v * math.sin(th)
+        a_v = (u_v - fv * v + md * w * w + f_long) * inv_m
+        a_w = (u_w - fw * w - md * v * w + dfl) * inv_j
+        a_r, a_l = (v + big_r * w) / r, (v - big_r * w) / r
+        # k2 at s + h/2 k1
+        t2, v2, w2 = th + hh * w, v + hh * a_v, w + hh * a_w
+        b_x, b_y = v2 * math.cos(t2), v2 * math.sin(t2)
+        b_v = (u_v - fv * v2 + md * w2 * w2 + f_long) * inv_m
+        b_w = (u_w - fw * w2 - md * v2 * w2 + dfl) * inv_j
+        b_r, b_l = (v2 + big_r * w2) / r, (v2 - big_r * w2) / r
+        # k3 at s + h/2 k2
+        t3, v3, w3 = th + hh * w2, v + hh * b_v, w + hh * b_w
+        c_x, c_y = v3 * math.cos(t3), v3 * math.sin(t3)
+        c_v = (u_v - fv * v3 + md * w3 * w3 + f_long) * inv_m
+        c_w = (u_w - fw * w3 - md * v3 * w3 + dfl) * inv_j
+        c_r, c_l = (v3 + big_r * w3) / r, (v3 - big_r * w3) / r
+        # k4 at s + h k3
+        t4, v4, w4 = th + h * w3, v + h * c_v, w + h * c_w
+        d_x, d_y = v4 * math.cos(t4), v4 * math.sin(t4)
+        d_v = (u_v - fv * v4 + md * w4 * w4 + f_long) * inv_m
+        d_w = (u_w - fw * w4 - md * v4 * w4 + dfl) * inv_j
+        d_r, d_l = (v4 + big_r * w4) / r, (v4 - big_r * w4) / r
+        x = x + c6 * (a_x + 2.0 * b_x + 2.0 * c_x + d_x)
+        y = y + c6 * (a_y + 2.0 * b_y + 2.0 * c_y + d_y)
+        th = th + c6 * (w + 2.0 * w2 + 2.0 * w3 + w4)
+        v = v + c6 * (a_v + 2.0 * b_v + 2.0 * c_v + d_v)
+        w = w + c6 * (a_w + 2.0 * b_w + 2.0 * c_w + d_w)
+        pr = pr + c6 * (a_r + 2.0 * b_r + 2.0 * c_r + d_r)
+        pl = pl + c6 * (a_l + 2.0 * b_l + 2.0 * c_l + d_l)
+    return x, y, th, v, w, pr, pl
 
 
 def wheel_accel_mass_matrix(params: RobotParams, wr: float, wl: float, tau_r: float,

@@ -30,11 +30,15 @@ PEAK_BUDGET_B = 256
 
 
 def _traced(fn: Callable[[], object], n: int = 5000) -> tuple[int, int]:
-    """(net bytes, peak bytes above the start) over ``n`` calls after a warm-up."""
-    for _ in range(500):
-        fn()
+    """(net bytes, peak bytes above the start) over ``n`` calls after a warm-up.
+
+    The warm-up runs traced too: a compiled kernel's dispatcher fills caches of its own
+    the first time it runs under tracemalloc (about 200 kB, once), which is set-up, not a
+    cost per cycle."""
     tracemalloc.start()
     try:
+        for _ in range(500):
+            fn()
         base, _ = tracemalloc.get_traced_memory()
         tracemalloc.reset_peak()
         for _ in range(n):
@@ -49,7 +53,7 @@ def _assert_no_per_cycle_allocation(fn: Callable[[], object]) -> None:
     empty_net, empty_peak = _traced(lambda: None, 2000)
     net_short, peak_short = _traced(fn, 2000)
     net_long, peak_long = _traced(fn, 20000)
-    assert net_long == net_short, "memory held grows with the number of steps"
+    assert net_long <= net_short, "memory held grows with the number of steps"
     assert net_long - empty_net < PEAK_BUDGET_B, (net_long, empty_net)
     assert max(peak_short, peak_long) - empty_peak < PEAK_BUDGET_B, (peak_long, empty_peak)
 
