@@ -13,6 +13,12 @@ torque pulses, payload changes) and encoder seed, so robot i gives the numbers o
 ``run_scenario(scenarios[i])`` (``tests/unit/test_batch_runner.py``: to 1e-9). The laws
 are :mod:`firmware_py.control.batch`, the plant :mod:`sim_target.physics.batch_plant`.
 Throughput is reported in robot-seconds of simulated time per wall-clock second.
+
+Two engines run a batch: ``numpy`` (the above, every law) and ``jit``, the compiled kernel
+of :mod:`firmware_py.experiments.batch_jit` (numba, the ``fast`` extra: one fused loop per
+robot, the robots on every core; Kanayama with RBF or PD). ``engine="auto"`` (the
+default) takes the kernel when numba imports and the kernel implements the scenarios, and
+numpy otherwise; :attr:`BatchResult.engine` says which ran and, after a fall-back, why.
 """
 
 from __future__ import annotations
@@ -20,6 +26,8 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
+import logging
+import sys
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -31,6 +39,7 @@ import numpy as np
 from firmware_py.control.batch import BatchControl
 from firmware_py.core.robot import RobotParams
 from firmware_py.core.scenario_base import StartSpec
+from firmware_py.experiments import batch_jit
 from firmware_py.experiments.metrics import summarise
 from firmware_py.experiments.runner import COLUMNS
 from firmware_py.experiments.scenario import SimScenario, load_sim_scenario
@@ -39,7 +48,12 @@ from sim_target.physics.encoder import EncoderSpec
 from sim_target.physics.events import EventSpec
 from sim_target.physics.plant import PlantOptions
 
-__all__ = ["BatchResult", "add_batch_subparser", "run_batch", "variant"]
+__all__ = ["ENGINES", "BatchResult", "add_batch_subparser", "run_batch", "variant"]
+
+log = logging.getLogger(__name__)
+
+#: What ``run_batch(engine=...)`` accepts.
+ENGINES = ("auto", "numpy", "jit")
 
 
 def variant(res: SimScenario, *, true_robot: RobotParams | None = None,
@@ -74,6 +88,12 @@ class BatchResult:
     control: BatchControl
     plant: BatchPlant
     wall_s: float
+    #: The engine that ran: "numpy" or "jit".
+    engine: str = "numpy"
+    #: Why ``engine="auto"`` fell back to numpy (None: it did not).
+    fallback_reason: str | None = None
+    #: The kernel's first call (compiling, or loading the cache), s; 0 for numpy.
+    compile_s: float = 0.0
 
     @property
     def n(self) -> int:
@@ -104,7 +124,8 @@ def _check_shape(scs: Sequence[SimScenario]) -> None:
 
 
 def run_batch(scenarios: Sequence[SimScenario], record: bool = False,
-              torque: str | None = None, kinematic: str | None = None) -> BatchResult:
+              torque: str | None = None, kinematic: str | None = None,
+              engine: str = "auto") -> BatchResult:
     """Run N scenarios together, in lockstep, in-process.
 
     ``record`` keeps the full-rate time series of every robot ((steps, N, 20) floats:
@@ -113,23 +134,95 @@ def run_batch(scenarios: Sequence[SimScenario], record: bool = False,
     streamed figures only: RMS position error after ``settle_s`` (m), maximum position
     error (m), peak |torque| (Nm), final |W|_F.
 
+    ``engine``: "numpy", "jit" (the compiled kernel, :mod:`~firmware_py.experiments.
+    batch_jit`) or "auto" (the kernel if numba imports and it implements the scenarios,
+    else numpy, logging why). ``wall_s`` counts the steps only: not the set-up, nor the
+    kernel's compilation (``compile_s``).
+
     Raises:
-        ValueError: the scenarios differ in shape, or use a law without a batch form.
+        ValueError: the scenarios differ in shape, use a law without a batch form, or an
+            unknown engine.
+        batch_jit.NumbaMissing: ``engine="jit"`` without numba (an ImportError).
+        batch_jit.KernelUnsupported: ``engine="jit"`` and the kernel does not implement
+            the scenarios (a ValueError).
     """
+    if engine not in ENGINES:
+        raise ValueError(f"engine {engine!r}: one of {', '.join(ENGINES)}")
+    if engine == "jit" and not batch_jit.AVAILABLE:
+        raise batch_jit.NumbaMissing()
     scs = [s.with_laws(torque, kinematic) for s in scenarios]
     if not scs:
         raise ValueError("run_batch needs at least one scenario")
     _check_shape(scs)
     first = scs[0]
-    dt = first.period_s
-    n_steps = int(round(first.scenario.duration_s / dt))
-    n = len(scs)
     offsets = {s.plant.config.plant.offset_terms for s in scs}
     ctl = BatchControl([s.controller for s in scs], [s.nominal for s in scs],
                        [s.scenario.reference for s in scs],
                        [s.scenario.start.pose_rad for s in scs],
                        truths=[s.true_robot for s in scs], offset_terms=offsets.pop())
-    plant = BatchPlant([s.plant.make_plant() for s in scs])
+    plants = [s.plant.make_plant() for s in scs]
+    plant = BatchPlant(plants)
+    reason = None
+    if engine == "auto":
+        reason = _kernel_refusal(scs)
+        if reason is not None:
+            log.info("batch of %d: numpy engine: %s", len(scs), reason)
+    if engine == "jit" or (engine == "auto" and reason is None):
+        run = batch_jit.run_kernel(scs, plants, record=record)
+        _take_kernel_state(run, ctl, plant)
+        summaries = _summaries(scs, run.rec, run.sq_sum, _steps_after(first), run.err_max,
+                               run.tau_max, run.weight_norm)
+        return BatchResult(scs, run.rec, summaries, ctl, plant, run.wall_s, engine="jit",
+                           compile_s=run.compile_s)
+    rec, sq_sum, n_after, err_max, tau_max, wall = _run_numpy(scs, ctl, plant, record)
+    summaries = _summaries(scs, rec, sq_sum, n_after, err_max, tau_max, ctl.weight_norm)
+    return BatchResult(scs, rec, summaries, ctl, plant, wall, engine="numpy",
+                       fallback_reason=reason)
+
+
+def _kernel_refusal(scs: Sequence[SimScenario]) -> str | None:
+    """Why the kernel cannot run ``scs`` (None: it can)."""
+    if not batch_jit.AVAILABLE:
+        return f"numba is not installed ({batch_jit.INSTALL})"
+    try:
+        batch_jit.check_supported(scs)
+    except batch_jit.KernelUnsupported as exc:
+        return f"the jit kernel does not implement {exc}"
+    return None
+
+
+def _steps_after(first: SimScenario) -> int:
+    """Steps at t = k dt >= settle_s (the streamed RMS averages over them)."""
+    dt = first.period_s
+    settle = first.scenario.metrics.settle_s
+    return sum(1 for k in range(int(round(first.scenario.duration_s / dt))) if k * dt >= settle)
+
+
+def _take_kernel_state(run: batch_jit.KernelRun, ctl: BatchControl, plant: BatchPlant
+                       ) -> None:
+    """The kernel's final state into the batch objects of the result (their public
+    state: odometry, weights, the plant's state, clock and parameters)."""
+    ctl.x, ctl.y, ctl.theta, ctl.v, ctl.w = (row.copy() for row in run.odometry)
+    if ctl.torque_law == "rbf":
+        for i in range(ctl.n):
+            ctl.load_weights(i, run.weights[i], int(run.update_count[i]))
+    plant.state = run.plant_state
+    plant.t_s = run.plant_t_s
+    plant.params = list(run.true_params)
+    plant.payload_changes = int(run.payloads_applied.sum())
+    plant.applied_torque_nm = (run.applied_torque_nm[0], run.applied_torque_nm[1])
+
+
+def _run_numpy(scs: Sequence[SimScenario], ctl: BatchControl, plant: BatchPlant,
+               record: bool) -> tuple[np.ndarray | None, np.ndarray, int, np.ndarray,
+                                      np.ndarray, float]:
+    """The numpy engine: every period once for all robots. Returns the record (or None),
+    the sum of squared position errors after settling, the steps summed, the maximum
+    squared error, the peak |torque| and the wall time of the steps."""
+    first = scs[0]
+    dt = first.period_s
+    n_steps = int(round(first.scenario.duration_s / dt))
+    n = len(scs)
     rec = np.full((n_steps, n, len(COLUMNS)), np.nan) if record else None
     settle = first.scenario.metrics.settle_s
     sq_sum = np.zeros(n)
@@ -161,8 +254,13 @@ def run_batch(scenarios: Sequence[SimScenario], record: bool = False,
                                      o.e_theta, ctl.weight_norm, px, py, pth)):
                 row[:, j] = col
         plant.step(o.tau_r, o.tau_l, dt)
-    wall = time.perf_counter() - t0
-    norms = ctl.weight_norm
+    return rec, sq_sum, n_after, err_max, tau_max, time.perf_counter() - t0
+
+
+def _summaries(scs: Sequence[SimScenario], rec: np.ndarray | None, sq_sum: np.ndarray,
+               n_after: int, err_max: np.ndarray, tau_max: np.ndarray, norms: np.ndarray
+               ) -> list[dict[str, Any]]:
+    """Per robot: the runner's summary of the record, or the streamed figures."""
     summaries: list[dict[str, Any]] = []
     for i, s in enumerate(scs):
         if rec is not None:
@@ -177,7 +275,7 @@ def run_batch(scenarios: Sequence[SimScenario], record: bool = False,
         summ.update(scenario=s.scenario.name, torque_law=s.controller.torque,
                     kinematic_law=s.controller.kinematic, final_weight_norm=float(norms[i]))
         summaries.append(summ)
-    return BatchResult(scs, rec, summaries, ctl, plant, wall)
+    return summaries
 
 
 def spread(res: SimScenario, n: int, seed: int = 0) -> list[SimScenario]:
@@ -200,13 +298,18 @@ def spread(res: SimScenario, n: int, seed: int = 0) -> list[SimScenario]:
 def add_batch_subparser(sub: Any) -> None:
     """``rbfbot batch SCENARIO -n N``: N robots spread around one scenario (see
     :func:`spread`), in one batch; prints throughput and the spread of the figures."""
-    p = sub.add_parser("batch", help="run N robots of one scenario at once (numpy batch)")
+    p = sub.add_parser("batch", help="run N robots of one scenario at once (numpy or the "
+                       "compiled kernel)")
     p.add_argument("scenario", help="scenario name or path")
     p.add_argument("-n", "--robots", type=int, default=100, help="number of robots")
     p.add_argument("--seed", type=int, default=0, help="seed of the parameter spread")
     p.add_argument("--duration", type=float, default=0.0,
                    help="override the scenario's duration_s (s)")
     p.add_argument("--json", type=Path, default=None, help="write the summaries here")
+    p.add_argument("--engine", choices=ENGINES, default="auto",
+                   help="jit = the compiled kernel (numba, the fast extra: pip install -e "
+                        "'.[fast]'), numpy = arrays over the robots, auto = jit when numba "
+                        "is installed and the kernel implements the scenario (default)")
     p.set_defaults(func=run_batch_command)
 
 
@@ -218,10 +321,15 @@ def run_batch_command(args: argparse.Namespace) -> int:
             res, scenario=dataclasses.replace(res.scenario, duration_s=args.duration),
             plant=dataclasses.replace(res.plant, config=dataclasses.replace(
                 res.plant.config, duration_s=args.duration)))
-    out = run_batch(spread(res, args.robots, args.seed))
+    try:
+        out = run_batch(spread(res, args.robots, args.seed), engine=args.engine)
+    except (batch_jit.NumbaMissing, batch_jit.KernelUnsupported) as exc:
+        print(f"rbfbot batch: {exc}", file=sys.stderr)
+        return 2
     rms = np.array([s["rms_pos_err_after_settle_m"] for s in out.summaries])
+    how = out.engine if out.fallback_reason is None else f"numpy: {out.fallback_reason}"
     print(f"{out.n} robots x {res.scenario.duration_s:g} s in {out.wall_s:.2f} s wall: "
-          f"{out.robot_seconds_per_s:.3g} robot-s/s")
+          f"{out.robot_seconds_per_s:.3g} robot-s/s ({how})")
     if np.isnan(rms).all():
         print(f"the run is shorter than settle_s ({res.scenario.metrics.settle_s:g} s): no "
               f"RMS position error after settling")

@@ -11,7 +11,11 @@ What differs is only the sampling (1 kHz zero-order hold against continuous) and
 sensors, so the trajectories must agree within ``TOLERANCE_M`` in position.
 
 Every row is measured in the same process beside a baseline: a bare Python loop of the
-same length (one empty call per period), so the ratios compare across machines.
+same length (one empty call per period), so the ratios compare across machines. The batch
+rows run each batch size on both engines of the batch runner: ``numpy`` and ``jit`` (the
+compiled kernel, :mod:`firmware_py.experiments.batch_jit`; a note instead when numba is
+not installed), after the kernel's first call (its compilation, or the load of numba's
+cache, is reported as ``jit_compile_s``).
 Prints a table and writes ``out/bench/sim.json``. Needs the ``bench`` extra (scipy,
 python-control) for the peer rows; without them those rows say so.
 
@@ -37,6 +41,7 @@ from firmware_py.control.kanayama import Kanayama
 from firmware_py.control.references import Reference, RefSample
 from firmware_py.core.dynamics import Dynamics
 from firmware_py.core.jsonable import jsonable
+from firmware_py.experiments import batch_jit
 from firmware_py.experiments.batch import run_batch, spread
 from firmware_py.experiments.runner import run_scenario
 from firmware_py.experiments.scenario import SimScenario, load_sim_scenario
@@ -203,27 +208,39 @@ def run_bench(duration_s: float | None = None, batch_sizes: tuple[int, ...] = (1
         rows += _peer_rows(res, sim_s, base_s, t_ref, xy_ref)
     # ours, batch of one (recording every column) against the single run's first part
     bres = shortened(res, min(batch_duration_s, sim_s))
-    one = run_batch([bres], record=True)
-    k = one.data.shape[0]
-    bdiff = float(np.max(np.abs(one.data[:, 0, :] - single.data[:k])))
     b_sim = bres.scenario.duration_s
-    rows.append({"what": f"rbfbot batch runner, N = 1, first {b_sim:g} s, recorded",
-                 "wall_s": one.wall_s, "x_real_time": b_sim / one.wall_s,
-                 "x_bare_loop": one.wall_s / _bare_loop_s(k), "max_path_diff_m": bdiff,
-                 "within_tolerance": bdiff <= 1e-9, "rms_pos_err_after_settle_m": None})
-    # batch throughput
+    k = int(round(b_sim / dt))
+    engines = ("numpy", "jit") if batch_jit.AVAILABLE else ("numpy",)
+    compile_s: dict[str, float] = {}
+    if batch_jit.AVAILABLE:  # the first calls: compile, or load numba's cache
+        compile_s = {"serial": batch_jit.compile_kernel(parallel=False),
+                     "parallel": batch_jit.compile_kernel(parallel=True)}
+    for engine in engines:
+        one = run_batch([bres], record=True, engine=engine)
+        bdiff = float(np.max(np.abs(one.data[:, 0, :] - single.data[:k])))
+        rows.append({"what": f"rbfbot batch runner ({engine}), N = 1, first {b_sim:g} s, "
+                             f"recorded",
+                     "wall_s": one.wall_s, "x_real_time": b_sim / one.wall_s,
+                     "x_bare_loop": one.wall_s / _bare_loop_s(k), "max_path_diff_m": bdiff,
+                     "within_tolerance": bdiff <= 1e-9, "rms_pos_err_after_settle_m": None})
+    if not batch_jit.AVAILABLE:
+        rows.append({"what": "rbfbot batch runner (jit)",
+                     "missing": f"numba: {batch_jit.INSTALL}"})
+    # batch throughput, both engines, each size beside its own baseline
     batch_rows = []
     for n in batch_sizes:
-        b = run_batch(spread(bres, n))
-        batch_rows.append({"robots": n, "sim_s_each": bres.scenario.duration_s,
-                           "wall_s": b.wall_s, "robot_s_per_s": b.robot_seconds_per_s,
-                           "x_bare_loop": b.wall_s / _bare_loop_s(
-                               int(round(bres.scenario.duration_s / dt)))})
+        robots = spread(bres, n)
+        for engine in engines:
+            b = run_batch(robots, engine=engine)
+            batch_rows.append({"robots": n, "engine": b.engine, "sim_s_each": b_sim,
+                               "wall_s": b.wall_s, "robot_s_per_s": b.robot_seconds_per_s,
+                               "x_bare_loop": b.wall_s / _bare_loop_s(k)})
     return {"scenario": sc.name, "duration_s": sim_s, "control_rate_hz": sc.control_rate_hz,
             "bare_loop_s": base_s, "tolerance_m": TOLERANCE_M, "rtol": RTOL, "atol": ATOL,
             "machine": {"python": platform.python_version(), "system": platform.platform(),
                         "processor": platform.processor() or platform.machine()},
-            "rows": rows, "batch": batch_rows}
+            "rows": rows, "batch": batch_rows, "jit_compile_s": compile_s,
+            "jit_threads": batch_jit.numba.get_num_threads() if batch_jit.AVAILABLE else 0}
 
 
 def _peer_rows(res: SimScenario, sim_s: float, base_s: float, t_ref: np.ndarray,
@@ -294,10 +311,14 @@ def print_table(doc: dict[str, Any]) -> None:
               f"{r['x_bare_loop']:7.1f} {r['max_path_diff_m'] * 1e3:8.3f}mm {rms_s}{ok}")
     print(f"path diff: largest distance from our single run's true path (tolerance "
           f"{doc['tolerance_m'] * 1e3:g} mm; the batch row: largest difference in any column)")
-    print(f"{'batch robots':>12s} {'sim s each':>10s} {'wall s':>8s} {'robot-s/s':>10s} "
-          f"{'x bare':>7s}")
+    if doc["jit_compile_s"]:
+        print("jit kernel, first call (compile or cache load): " + ", ".join(
+            f"{k} {v:.2f} s" for k, v in doc["jit_compile_s"].items())
+            + f"; {doc['jit_threads']} threads")
+    print(f"{'batch robots':>12s} {'engine':>6s} {'sim s each':>10s} {'wall s':>8s} "
+          f"{'robot-s/s':>10s} {'x bare':>7s}")
     for b in doc["batch"]:
-        print(f"{b['robots']:12d} {b['sim_s_each']:10g} {b['wall_s']:8.3f} "
+        print(f"{b['robots']:12d} {b['engine']:>6s} {b['sim_s_each']:10g} {b['wall_s']:8.3f} "
               f"{b['robot_s_per_s']:10.4g} {b['x_bare_loop']:7.1f}")
 
 

@@ -180,7 +180,7 @@ def run_chunk(scenario: str, runs: list[dict[str, Any]], bars: dict[str, float]
     from firmware_py.experiments.batch import run_batch
 
     base = load_sim_scenario(scenario)
-    result = run_batch([make_variant(base, r) for r in runs])
+    result = run_batch([make_variant(base, r) for r in runs], engine="auto")
     rows = []
     for r, s in zip(runs, result.summaries):
         rms, peak = s["rms_pos_err_after_settle_m"], s["peak_torque_nm"]

@@ -10,7 +10,7 @@ from pathlib import Path
 
 import pytest
 
-from firmware_py.experiments import bench_sim
+from firmware_py.experiments import batch_jit, bench_sim
 
 _MISSING = [m for m in ("scipy", "control") if importlib.util.find_spec(m) is None]
 
@@ -22,15 +22,19 @@ def test_sim_bench_runs_every_row_and_writes_json(tmp_path: Path,
                                                   capsys: pytest.CaptureFixture[str]) -> None:
     assert bench_sim.main(["--quick", "--out", str(tmp_path)]) == 0
     out = capsys.readouterr().out
+    engines = ["numpy", "jit"] if batch_jit.AVAILABLE else ["numpy"]
     for row in ("rbfbot runner, single", "scipy solve_ivp RK45", "scipy solve_ivp LSODA",
-                "python-control nlsys", "rbfbot batch runner, N = 1"):
+                "python-control nlsys", *(f"rbfbot batch runner ({e}), N = 1"
+                                          for e in engines)):
         assert row in out
     doc = json.loads((tmp_path / "sim.json").read_text())
-    rows = {r["what"]: r for r in doc["rows"]}
-    assert len(rows) == 5 and not any("missing" in r for r in rows.values())
+    rows = {r["what"]: r for r in doc["rows"] if "missing" not in r}
+    assert len(rows) == 4 + len(engines)
     assert all(r["within_tolerance"] for r in rows.values()), rows
-    assert [b["robots"] for b in doc["batch"]] == [1, 2]
-    assert all(b["robot_s_per_s"] > 0.0 for b in doc["batch"])
+    assert [(b["robots"], b["engine"]) for b in doc["batch"]] == [
+        (n, e) for n in (1, 2) for e in engines]
+    assert all(b["robot_s_per_s"] > 0.0 and b["x_bare_loop"] > 0.0 for b in doc["batch"])
+    assert bool(doc["jit_compile_s"]) == batch_jit.AVAILABLE
 
 
 def test_ode_peer_starts_where_the_runner_starts() -> None:

@@ -1,0 +1,949 @@
+"""The batch runner's compiled kernel: one fused loop per robot, compiled with numba.
+
+A **second implementation** of the closed loop, for speed only. The single modules stay
+the definition; this mirrors them operation by operation, in the same order, so robot i
+of a kernel batch gives the numbers of ``run_scenario(scenarios[i])`` to 1e-9 in every
+column (``tests/unit/test_batch_jit.py``). One control period of one robot, stage by
+stage, each stage one function below and the module it mirrors:
+
+    read encoders (quantise, filter, noise)     :mod:`sim_target.physics.encoder`
+    odometry, eq. (2) at the midpoint heading   :mod:`firmware_py.control.odometry`
+    reference sample at t                       :mod:`firmware_py.control.references`
+    Kanayama's law (the kinematic law, eq. 4-6  :mod:`firmware_py.control.kanayama`
+      replaced by Kanayama's tracking law)
+    wheel-speed / acceleration limits, X_d'     :mod:`firmware_py.control.stack`,
+                                                :mod:`firmware_py.control.filters`
+    RBF law, eq. (12), (22), sigma leak,        :mod:`firmware_py.control.rbf_torque`
+      projection | stable or literal PD         :mod:`firmware_py.control.pd_torque`
+    finite guard and saturation                 :mod:`firmware_py.control.torque_guard`
+    plant step: delay line, torque limits,      :mod:`sim_target.physics.plant`,
+      pulses, payloads, RK4 of eq. (7)-(10)     :mod:`firmware_py.core.dynamics`
+      with the offset terms
+
+and the streamed figures of :func:`~firmware_py.experiments.batch.run_batch` (RMS
+position error after settling, maximum error, peak torque) or the full record.
+
+Where it departs from the single modules' arithmetic (each by a few ulp; the measured
+difference from the single runs is below 1e-14):
+
+- **Small rotations instead of cos and sin.** The RK4 stages' headings differ from the
+  step's start heading theta by d = h/2 w, h/2 w_2, h w_3, and the next step's by
+  h/6 (w + 2 w_2 + 2 w_3 + w_4); their cos and sin are (cos theta, sin theta) rotated by
+  d, with cos d and sin d from their Taylor series (:func:`_rotate`). The odometry's
+  midpoint and new heading are rotated the same way by dtheta/2 and dtheta, and Kanayama's
+  cos(e_theta), sin(e_theta) come from the cos and sin of theta_r and theta. Fresh cos
+  and sin of both headings every :data:`REANCHOR` periods keep the rounding from
+  accumulating. So a robot-period evaluates about 2/64 cos/sin pairs instead of
+  3 + 4 ``substeps``, and 6 exp (the RBF units).
+- The wheel angles' RK4 slopes are summed before the division by r (as
+  :mod:`sim_target.physics.batch_plant` does); e_theta itself (the wrapped angle) is
+  formed only for the record.
+
+Layout for speed: each robot runs a whole block of periods with its state in locals
+(robot-major); the robots are split over the threads (``parallel``). The stage functions
+that take arrays are inlined by numba (``inline='always'``): a call of a compiled function
+with array arguments costs an atomic reference-count increment and decrement per array,
+which measured about a fifth of the time when every period made such calls.
+
+Not implemented (:class:`KernelUnsupported`; ``run_batch(engine="auto")`` then falls
+back to numpy): the positioning PD, computed torque, the RBF law's learnt input gain
+(``gain_adapt``), and any setting the kernel does not know (a new field of a law's
+settings that is not at its default).
+
+numba is optional (the ``fast`` extra: ``pip install -e '.[fast]'``). Without it this
+module still imports (:data:`AVAILABLE` is False) and :func:`run_kernel` raises
+:class:`NumbaMissing`. The compiled code is cached next to this file (``__pycache__``,
+``cache=True``), so only the first run after an install or an edit compiles.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from firmware_py.control.kanayama import KanayamaGains
+from firmware_py.control.pd_torque import PdConfig
+from firmware_py.control.rbf_torque import RbfConfig
+from firmware_py.control.stack import LimitsConfig
+from firmware_py.core.dynamics import Dynamics
+from firmware_py.experiments.scenario import SimScenario
+from sim_target.physics.encoder import EncoderSpec
+from sim_target.physics.plant import Plant, PlantOptions
+
+try:  # the optional extra
+    import numba
+except ImportError:  # pragma: no cover - exercised where numba is missing
+    numba = None
+
+__all__ = ["AVAILABLE", "INSTALL", "KernelRun", "KernelUnsupported", "NumbaMissing",
+           "check_supported", "compile_kernel", "run_kernel"]
+
+#: numba imports: the kernel can run.
+AVAILABLE = numba is not None
+#: How to get numba.
+INSTALL = "pip install -e '.[fast]'"
+
+TWO_PI = 2.0 * math.pi
+#: |d| below which cos d and sin d come from their Taylor series (see :func:`_rotate`).
+ROTATE_TAYLOR_MAX = 1.0 / 64.0
+#: Steps per kernel call: the encoder noise and the shared reference of a block are
+#: formed between calls (the noise from each encoder's own generator, as the plant draws it).
+BLOCK = 1024
+#: Periods between fresh cos and sin of the headings (rotated by each increment between).
+REANCHOR = 64
+#: Robots per thread below which the serial kernel runs (chosen, not tuned: a few robots
+#: do not pay for waking the threads each block).
+MIN_ROBOTS_PER_THREAD = 8
+
+# Torque laws and reference kinds as the kernel's integer codes.
+LAW_RBF, LAW_PD_STABLE, LAW_PD_LITERAL = 0, 1, 2
+REF_KINDS = {"setpoint": 0, "lemniscate": 1, "lemniscate_bernoulli": 2, "sinusoid": 3,
+             "circle": 4}
+
+# --- columns of the per-robot parameter array (N, P_COLS), constant over a run ----------
+(P_R, P_TRACK, P_BIG_R, P_KX, P_KY, P_KTH, P_WHEEL_LIM, P_ACCEL, P_TAU_XD, P_TAU_LIM,
+ P_IV, P_IW, P_K0, P_K1, P_B00, P_B01, P_B10, P_B11, P_GAIN, P_KEEP, P_BOUND,
+ P_KV, P_KVD, P_KW, P_KWD, P_TAU_PD,
+ P_CX, P_CY, P_AMP, P_OMEGA, P_SPEED,
+ P_PLANT_LIM, P_SIGN_R, P_SIGN_L, P_CPR, P_ENC_TAU, P_NOISY) = range(37)
+P_COLS = 37
+# --- columns of the per-robot state array (N, S_COLS), carried from call to call --------
+(S_X, S_Y, S_TH, S_V, S_W, S_PR, S_PL,                   # plant: pose, speeds, wheels
+ S_OX, S_OY, S_OTH, S_OV, S_OW, S_COS, S_SIN,            # odometry, cos/sin of theta
+ S_PREV_R, S_PREV_L, S_VF_R, S_VF_L,                     # encoders: last turns, filters
+ S_VD_PREV, S_XD_PA, S_XD_PB, S_XD_DA, S_XD_DB,          # limits, the X_d' filter
+ S_PD_PA, S_PD_PB, S_PD_DA, S_PD_DB,                     # the PD's error filter
+ S_N2, S_T_PLANT,                                        # |W|_F^2, the plant's clock
+ S_SQ_SUM, S_ERR_MAX, S_TAU_MAX,                         # the streamed figures
+ S_APPLIED_R, S_APPLIED_L,                               # the motors' last torques
+ S_PCOS, S_PSIN) = range(36)                             # cos, sin of the plant's theta
+S_COLS = 36
+# --- columns of the per-robot integer array (N, I_COLS) --------------------------------
+(I_DELAY, I_SLOT, I_PULSE_0, I_PULSE_1, I_COEF_0, I_PAY_0, I_PAY_1, I_PAYLOADS,
+ I_UPDATES) = range(9)
+I_COLS = 9
+# --- columns of the shared reference table (steps, F_COLS) -----------------------------
+F_X, F_Y, F_VR, F_TURN, F_HEADING, F_COS_H, F_SIN_H = range(7)
+F_COLS = 7
+#: Record columns (:data:`firmware_py.experiments.runner.COLUMNS`): 20.
+N_COLUMNS = 20
+
+
+class KernelUnsupported(ValueError):
+    """The scenarios use something the kernel does not implement (numpy can run them)."""
+
+
+class NumbaMissing(ImportError):
+    """The kernel was asked for, but numba is not installed."""
+
+    def __init__(self) -> None:
+        super().__init__(f"engine 'jit' needs numba, which is not installed: {INSTALL}")
+
+
+# ------------------------------------------------------------------------------------------
+# What the kernel supports
+# ------------------------------------------------------------------------------------------
+_KNOWN = {
+    # settings the kernel implements, per settings class; any other field must be at its
+    # default (so a new option of a law falls back to numpy instead of being ignored)
+    RbfConfig: {"gain_k", "centres", "widths", "learning_rate", "initial_weight", "sigma",
+                "weight_bound", "paper_sign", "gain_adapt", "gain_rate_v", "gain_rate_w",
+                "gain_min", "gain_max", "gain_gate_v_m_s", "gain_gate_w_rad_s"},
+    PdConfig: {"form", "kv", "kvd", "kw", "kwd", "deriv_tau_s"},
+    KanayamaGains: {"kx", "ky", "kth"},
+    LimitsConfig: {"torque_nm", "wheel_speed_rad_s", "accel_m_s2"},
+    PlantOptions: {"offset_terms", "substeps", "delay_steps"},
+    EncoderSpec: {"counts_per_rev", "vel_noise_turns_s", "vel_filter_tau_s", "seed"},
+}
+#: Top-level fields of a controller file the kernel reads or may ignore (other laws'
+#: sections are ignored: only the chosen laws act).
+_CONTROLLER_KNOWN = {"kinematic", "torque", "xd_dot_tau_s", "kanayama", "positioning_pd",
+                     "rbf", "pd", "ct", "limits"}
+
+
+def _check_known(obj: Any, what: str) -> None:
+    """Every field of ``obj`` the kernel does not implement is at its default (for the RBF
+    law: but the learnt input gain's settings, ``gain_*``, which act only with
+    ``gain_adapt``, refused anyway)."""
+    known = _KNOWN[type(obj)]
+    for f in dataclasses.fields(obj):
+        if f.name in known or (isinstance(obj, RbfConfig) and f.name.startswith("gain_")
+                               and f.name != "gain_k"):
+            continue
+        if f.default is not dataclasses.MISSING:
+            default = f.default
+        elif f.default_factory is not dataclasses.MISSING:
+            default = f.default_factory()
+        else:
+            default = dataclasses.MISSING
+        if getattr(obj, f.name) != default:
+            raise KernelUnsupported(f"{what}.{f.name} is not implemented by the kernel")
+
+
+def check_supported(scs: Sequence[SimScenario]) -> None:
+    """Raise :class:`KernelUnsupported` unless the kernel implements every robot's laws,
+    settings, reference kind and plant options (the robots' shared shape is checked by
+    the batch runner)."""
+    for i, s in enumerate(scs):
+        c = s.controller
+        where = f"robot {i}"
+        if c.kinematic != "kanayama":
+            raise KernelUnsupported(f"{where}: kinematic law {c.kinematic!r} (the kernel "
+                                    f"has kanayama)")
+        if c.torque not in ("rbf", "pd"):
+            raise KernelUnsupported(f"{where}: torque law {c.torque!r} (the kernel has rbf "
+                                    f"and pd)")
+        for f in dataclasses.fields(c):
+            if f.name not in _CONTROLLER_KNOWN:
+                raise KernelUnsupported(f"{where}: controller setting {f.name!r}")
+        _check_known(c.kanayama, f"{where}: kanayama")
+        _check_known(c.limits, f"{where}: limits")
+        if c.torque == "rbf":
+            _check_known(c.rbf, f"{where}: rbf")
+            if c.rbf.gain_adapt:
+                raise KernelUnsupported(f"{where}: rbf.gain_adapt (the learnt input gain)")
+        else:
+            _check_known(c.pd, f"{where}: pd")
+        if s.scenario.reference.kind not in REF_KINDS:
+            raise KernelUnsupported(f"{where}: reference kind {s.scenario.reference.kind!r}")
+        _check_known(s.plant.config.plant, f"{where}: plant")
+        _check_known(s.plant.config.encoder, f"{where}: encoder")
+
+
+# ------------------------------------------------------------------------------------------
+# The compiled stages
+# ------------------------------------------------------------------------------------------
+def _jit(**kw: Any) -> Callable[[Callable[..., Any]], Callable[..., Any]]:
+    """numba.njit with ``kw`` (no fastmath: the single modules' rounding is kept); the
+    plain function where numba is missing (never called then: see run_kernel)."""
+    def wrap(f: Callable[..., Any]) -> Callable[..., Any]:
+        if numba is None:
+            return f
+        return numba.njit(cache=True, **kw)(f)
+    return wrap
+
+
+_prange = numba.prange if numba is not None else range
+
+
+@_jit()
+def _rotate(c: float, s: float, d: float) -> tuple[float, float]:
+    """(cos(a + d), sin(a + d)) from (c, s) = (cos a, sin a): the rotation by d rad.
+
+    For |d| < ROTATE_TAYLOR_MAX = 1/64, cos d = 1 - d^2/2 + d^4/24 - d^6/720 + d^8/8!
+    and sin d = d - d^3/6 + d^5/120 - d^7/7! + d^9/9!: the first omitted terms, d^10/10!
+    < 1e-24 and d^11/11! < 1e-27 relative to d, are far below an ulp. Otherwise libm's.
+    """
+    if -ROTATE_TAYLOR_MAX < d < ROTATE_TAYLOR_MAX:
+        d2 = d * d
+        cd = 1.0 - d2 * (0.5 - d2 * (1.0 / 24.0 - d2 * (1.0 / 720.0 - d2 / 40320.0)))
+        sd = d * (1.0 - d2 * (1.0 / 6.0 - d2 * (1.0 / 120.0 - d2 * (
+            1.0 / 5040.0 - d2 / 362880.0))))
+    else:
+        cd, sd = math.cos(d), math.sin(d)
+    return c * cd - s * sd, s * cd + c * sd
+
+
+@_jit()
+def _encoder(phi: float, omega: float, sign: float, cpr: float, tau: float, dt: float,
+             vel_f: float, first: bool) -> tuple[float, float]:
+    """One wheel's (position turns, filtered velocity turns/s) as Encoder.sample: turns =
+    floor(sign phi/2pi cpr)/cpr (cpr > 0), vel_f += (vel - vel_f) min(1, dt/tau) (tau > 0;
+    the first sample sets it); the noise is added by the caller."""
+    turns = sign * phi / TWO_PI
+    if cpr > 0.0:
+        turns = math.floor(turns * cpr) / cpr
+    vel = sign * omega / TWO_PI
+    if first or tau <= 0.0:
+        vel_f = vel
+    else:
+        vel_f += (vel - vel_f) * min(1.0, dt / tau)
+    return turns, vel_f
+
+
+@_jit()
+def _odometry(pos_r: float, pos_l: float, vel_r: float, vel_l: float, prev_r: float,
+              prev_l: float, x: float, y: float, th: float, c: float, s: float, r: float,
+              track: float, primed: bool
+              ) -> tuple[float, float, float, float, float, float, float]:
+    """Odometry.update: ds = r (dphi_R + dphi_L)/2, dtheta = r (dphi_R - dphi_L)/D (eq. 2),
+    integrated at the midpoint heading theta + dtheta/2 (rotated from (c, s) = cos, sin of
+    theta); v, w from the wheel speeds. Wheel input in turns, turns/s. Returns (x m, y m,
+    theta rad, cos theta, sin theta, v m/s, w rad/s), cos and sin rotated by dtheta."""
+    if primed:
+        d_r = (pos_r - prev_r) * TWO_PI
+        d_l = (pos_l - prev_l) * TWO_PI
+        ds = 0.5 * r * (d_r + d_l)
+        dth = r * (d_r - d_l) / track
+        cm, sm = _rotate(c, s, 0.5 * dth)
+        x += ds * cm
+        y += ds * sm
+        th += dth
+        c, s = _rotate(c, s, dth)
+    v = 0.5 * r * (vel_r * TWO_PI + vel_l * TWO_PI)
+    w = r * (vel_r * TWO_PI - vel_l * TWO_PI) / track
+    return x, y, th, c, s, v, w
+
+
+@_jit()
+def _reference(kind: int, cx: float, cy: float, a: float, w: float, speed: float,
+               t: float) -> tuple[float, float, float, float, float, float]:
+    """Reference.sample at t s: (x, y m, x', y' m/s, x'', y'' m/s^2) of each kind."""
+    if kind == 0:  # setpoint
+        return cx, cy, 0.0, 0.0, 0.0, 0.0
+    if kind == 1:  # Gerono lemniscate
+        sn, cs = math.sin(w * t), math.cos(w * t)
+        s2, c2 = math.sin(2 * w * t), math.cos(2 * w * t)
+        return (cx + a * sn, cy + 0.5 * a * s2, a * w * cs, a * w * c2, -a * w * w * sn,
+                -2.0 * a * w * w * s2)
+    if kind == 2:  # Bernoulli lemniscate, D = 1 + sin^2(W t)
+        sn, cs = math.sin(w * t), math.cos(w * t)
+        s2 = sn * sn
+        d = 1.0 + s2
+        return (cx + a * cs / d, cy + a * sn * cs / d,
+                a * w * (-sn * (3.0 - s2)) / (d * d), a * w * (1.0 - 3.0 * s2) / (d * d),
+                a * w * w * cs * (-3.0 + 12.0 * s2 - s2 * s2) / (d * d * d),
+                a * w * w * sn * cs * (6.0 * s2 - 10.0) / (d * d * d))
+    if kind == 3:  # sinusoid
+        sn, cs = math.sin(w * t), math.cos(w * t)
+        return cx + speed * t, cy + a * sn, speed, a * w * cs, 0.0, -a * w * w * sn
+    sn, cs = math.sin(w * t), math.cos(w * t)  # circle
+    return (cx + a * sn, cy + a * (1.0 - cs), a * w * cs, a * w * sn, -a * w * w * sn,
+            a * w * w * cs)
+
+
+@_jit()
+def _feedforward(dx: float, dy: float, ddx: float, ddy: float
+                 ) -> tuple[float, float, float, float, float]:
+    """(v_r m/s, w_r rad/s, theta_r rad, cos theta_r, sin theta_r) of a reference sample:
+    v_r = |(x', y')|, theta_r = atan2(y', x') (0 standing), w_r = (x' y'' - y' x'')/v_r^2."""
+    vr = math.hypot(dx, dy)
+    heading = math.atan2(dy, dx) if vr > 1e-9 else 0.0
+    v2 = dx * dx + dy * dy
+    turn = (dx * ddy - dy * ddx) / v2 if v2 > 1e-12 else 0.0
+    return vr, turn, heading, math.cos(heading), math.sin(heading)
+
+
+@_jit()
+def _reference_table(kind: int, cx: float, cy: float, a: float, w: float, speed: float,
+                     k0: int, n_k: int, dt: float, out: np.ndarray) -> None:
+    """The shared reference of steps k0 .. k0 + n_k - 1 (t = k dt) into ``out`` (F_ cols)."""
+    for j in range(n_k):
+        x, y, dx, dy, ddx, ddy = _reference(kind, cx, cy, a, w, speed, (k0 + j) * dt)
+        vr, turn, heading, ch, sh = _feedforward(dx, dy, ddx, ddy)
+        out[j, F_X], out[j, F_Y], out[j, F_VR], out[j, F_TURN] = x, y, vr, turn
+        out[j, F_HEADING], out[j, F_COS_H], out[j, F_SIN_H] = heading, ch, sh
+
+
+@_jit()
+def _wrap(a: float) -> float:
+    """wrap_angle: a into [-pi, pi) (Python's floored modulo)."""
+    w = (a + math.pi) % (2.0 * math.pi) - math.pi
+    return -math.pi if w >= math.pi else w
+
+
+@_jit()
+def _kanayama(x: float, y: float, c: float, s: float, rx: float, ry: float, vr: float,
+              turn: float, ch: float, sh: float, kx: float, ky: float, kth: float
+              ) -> tuple[float, float, float]:
+    """Kanayama's law with feedforward: e_x = c dx + s dy, e_y = -s dx + c dy (robot frame,
+    m), v_d = v_r cos e_th + kx e_x, w_d = w_r + v_r (ky e_y + kth sin e_th); cos e_th and
+    sin e_th of e_th = theta_r - theta from (ch, sh) and (c, s). Returns (v_d, w_d, e_x)."""
+    dx, dy = rx - x, ry - y
+    ex, ey = c * dx + s * dy, -s * dx + c * dy
+    ce = ch * c + sh * s
+    se = sh * c - ch * s
+    return vr * ce + kx * ex, turn + vr * (ky * ey + kth * se), ex
+
+
+@_jit()
+def _limit(vd: float, wd: float, vd_prev: float, r: float, big_r: float, wheel_max: float,
+           accel: float, dt: float) -> tuple[float, float]:
+    """ControlStack._limit: (v_d, w_d) scaled together so neither wheel exceeds wheel_max
+    rad/s, then v_d rate-limited to accel m/s^2 (0 = off)."""
+    rw = big_r * wd
+    a, b = abs(vd + rw), abs(vd - rw)
+    wmax = (a if a > b else b) / r
+    if wmax > wheel_max:
+        k = wheel_max / wmax
+        vd, wd = vd * k, wd * k
+    if accel > 0.0 and dt > 0.0:
+        dv = accel * dt
+        vd = min(max(vd, vd_prev - dv), vd_prev + dv)
+    return vd, wd
+
+
+@_jit()
+def _derivative(a: float, b: float, pa: float, pb: float, da: float, db: float,
+                tau: float, dt: float, primed: bool) -> tuple[float, float]:
+    """FilteredDerivativePair.update: d_k = (tau d_{k-1} + (u_k - u_{k-1}))/(tau + dt), the
+    first sample giving the previous value (0). Returns the new (da, db)."""
+    if not primed or dt <= 0.0:
+        return da, db
+    den = tau + dt
+    return (tau * da + (a - pa)) / den, (tau * db + (b - pb)) / den
+
+
+@_jit(inline='always')
+def _rbf(v: float, w: float, vd: float, wd: float, dvd: float, dwd: float, dt: float,
+         centres: np.ndarray, weights: np.ndarray, i: int, iv: float, iw: float, k0: float,
+         k1: float, b00: float, b01: float, b10: float, b11: float, gain: float,
+         keep: float, bound: float, n2: float, adapt: bool
+         ) -> tuple[float, float, float]:
+    """RbfTorqueController.update with gain_adapt off, W of robot i (``weights[i]``, its
+    centres ``centres[i]``) updated in place.
+
+    phi_i = exp(-((v - c_i1)^2/s_1^2 + (w - c_i2)^2/s_2^2)/2), f^ = W^T phi (old W),
+    U = Bu^-1 (X_d' - f^ + K e) (eq. 12); when adapting, W <- keep W + (-F dt) phi e^T
+    (eq. 22 with the sigma leak, keep = 1 - F sigma dt; gain = -F dt, +F dt with the
+    printed sign), then W projected onto |W|_F <= bound (bound > 0). Returns (tau_R Nm,
+    tau_L Nm, |W|_F^2)."""
+    ev, ew = vd - v, wd - w
+    f0 = f1 = 0.0
+    m2 = 0.0
+    for u in range(centres.shape[1]):
+        zv = (v - centres[i, u, 0]) * iv
+        zw = (w - centres[i, u, 1]) * iw
+        p = math.exp((zv * zv + zw * zw) * -0.5)
+        w0, w1 = weights[i, u, 0], weights[i, u, 1]
+        f0 += p * w0
+        f1 += p * w1
+        if adapt:
+            if keep != 1.0:
+                w0 = w0 * keep + p * ev * gain
+                w1 = w1 * keep + p * ew * gain
+            else:
+                w0 = w0 + p * ev * gain
+                w1 = w1 + p * ew * gain
+            weights[i, u, 0], weights[i, u, 1] = w0, w1
+            m2 += w0 * w0 + w1 * w1
+    if adapt:
+        n2 = m2
+        if bound > 0.0 and math.sqrt(n2) > bound:  # projection (RbfTorqueController._project)
+            k = bound / math.sqrt(n2)
+            n2 = 0.0
+            for u in range(centres.shape[1]):
+                w0 = weights[i, u, 0] = weights[i, u, 0] * k
+                w1 = weights[i, u, 1] = weights[i, u, 1] * k
+                n2 += w0 * w0 + w1 * w1
+    a0 = (dvd - f0) + k0 * ev
+    a1 = (dwd - f1) + k1 * ew
+    return b00 * a0 + b01 * a1, b10 * a0 + b11 * a1, n2
+
+
+@_jit()
+def _pd(ev: float, ew: float, dev: float, dew: float, kv: float, kvd: float, kw: float,
+        kwd: float, literal: bool) -> tuple[float, float]:
+    """PdTorqueController.update: tv = kv e_v + kvd e_v', tw = kw e_w + kwd e_w'; literal
+    (tau_R, tau_L) = (tv, tw), stable ((tv + tw)/2, (tv - tw)/2), Nm."""
+    tv = kv * ev + kvd * dev
+    tw = kw * ew + kwd * dew
+    if literal:
+        return tv, tw
+    return 0.5 * (tv + tw), 0.5 * (tv - tw)
+
+
+@_jit()
+def _clip(x: float, lim: float) -> float:
+    """x clipped to [-lim, lim], as guard_torques and Plant.step write it."""
+    return lim if x > lim else -lim if x < -lim else x
+
+
+@_jit()
+def _guard(tr: float, tl: float, lim: float) -> tuple[float, float]:
+    """guard_torques: a non-finite torque zeroes both, then each clipped to +-lim Nm."""
+    if not (math.isfinite(tr) and math.isfinite(tl)):
+        return 0.0, 0.0
+    return _clip(tr, lim), _clip(tl, lim)
+
+
+@_jit()
+def _rk4(x: float, y: float, th: float, c1: float, s1: float, v: float, w: float, pr: float,
+         pl: float, h: float, n: int, tau_r: float, tau_l: float, f_long: float,
+         f_lat: float, r: float, big_r: float, inv_m: float, inv_j: float, fv: float,
+         fw: float, md: float, d: float
+         ) -> tuple[float, float, float, float, float, float, float, float, float]:
+    """Dynamics.rk4_steps: ``n`` classical RK4 steps of h s of eq. (7)-(10) with the
+    offset terms,
+
+        v' = ((tR + tL)/r - (2 K1/r^2) v + M d w^2 + F_long) / M'
+        w' = (R (tR - tL)/r - (2 K1 R^2/r^2) w - M d v w + d F_lat) / J'
+        x' = v cos theta, y' = v sin theta, theta' = w, phi_R,L' = (v +- R w)/r,
+
+    inputs held. (c1, s1) = (cos theta, sin theta) come in and go out with the state:
+    every stage's and the next step's cos and sin are rotations of them by the heading
+    increment (:func:`_rotate`). The wheel angles' slopes are summed before the division
+    by r: phi_R += h/6 (S_v + R S_w)/r with S = k1 + 2 k2 + 2 k3 + k4 (as BatchPlant).
+    Returns (x, y, theta, cos theta, sin theta, v, w, phi_R, phi_L)."""
+    u_v = (tau_r + tau_l) / r
+    u_w = big_r * (tau_r - tau_l) / r
+    dfl = d * f_lat
+    hh = 0.5 * h
+    c6 = h / 6.0
+    for _ in range(n):
+        a_v = (u_v - fv * v + md * w * w + f_long) * inv_m
+        a_w = (u_w - fw * w - md * v * w + dfl) * inv_j
+        v2, w2 = v + hh * a_v, w + hh * a_w
+        c2, s2 = _rotate(c1, s1, hh * w)
+        b_v = (u_v - fv * v2 + md * w2 * w2 + f_long) * inv_m
+        b_w = (u_w - fw * w2 - md * v2 * w2 + dfl) * inv_j
+        v3, w3 = v + hh * b_v, w + hh * b_w
+        c3, s3 = _rotate(c1, s1, hh * w2)
+        c_v = (u_v - fv * v3 + md * w3 * w3 + f_long) * inv_m
+        c_w = (u_w - fw * w3 - md * v3 * w3 + dfl) * inv_j
+        v4, w4 = v + h * c_v, w + h * c_w
+        c4, s4 = _rotate(c1, s1, h * w3)
+        d_v = (u_v - fv * v4 + md * w4 * w4 + f_long) * inv_m
+        d_w = (u_w - fw * w4 - md * v4 * w4 + dfl) * inv_j
+        x = x + c6 * (v * c1 + 2.0 * (v2 * c2) + 2.0 * (v3 * c3) + v4 * c4)
+        y = y + c6 * (v * s1 + 2.0 * (v2 * s2) + 2.0 * (v3 * s3) + v4 * s4)
+        sum_v = v + 2.0 * v2 + 2.0 * v3 + v4
+        sum_w = w + 2.0 * w2 + 2.0 * w3 + w4
+        dth = c6 * sum_w
+        th = th + dth
+        c1, s1 = _rotate(c1, s1, dth)
+        rw = big_r * sum_w
+        pr = pr + c6 * (sum_v + rw) / r
+        pl = pl + c6 * (sum_v - rw) / r
+        v = v + c6 * (a_v + 2.0 * b_v + 2.0 * c_v + d_v)
+        w = w + c6 * (a_w + 2.0 * b_w + 2.0 * c_w + d_w)
+    return x, y, th, c1, s1, v, w, pr, pl
+
+
+@_jit(inline='always')
+def _pulses(t: float, i0: int, i1: int, pulses: np.ndarray
+            ) -> tuple[float, float, float, float]:
+    """Plant._disturbance: the sums (extra tau_R Nm, extra tau_L Nm, F_long N, F_lat N) of
+    the pulses rows i0 .. i1 - 1 (t0, t1, F_long, F_lat, tau_R, tau_L) acting at t."""
+    tr = tl = fl = ft = 0.0
+    for q in range(i0, i1):
+        if pulses[q, 0] <= t < pulses[q, 1]:  # EventSpec.active
+            fl += pulses[q, 2]
+            ft += pulses[q, 3]
+            tr += pulses[q, 4]
+            tl += pulses[q, 5]
+    return tr, tl, fl, ft
+
+
+@_jit(inline='always')
+def _delay(tau_r: float, tau_l: float, ring: np.ndarray, i: int, slot: int, d: int
+           ) -> tuple[float, float, int]:
+    """The delay line of Plant.step: the torques commanded ``d`` steps ago (0 before the
+    first), the new ones kept in robot i's ring. Returns (tau_R, tau_L, next slot)."""
+    if d == 0:
+        return tau_r, tau_l, slot
+    old_r, old_l = ring[i, slot, 0], ring[i, slot, 1]
+    ring[i, slot, 0], ring[i, slot, 1] = tau_r, tau_l
+    return old_r, old_l, slot + 1 if slot + 1 < d else 0
+
+
+@_jit(inline='always')
+def _record(rec: np.ndarray, j: int, i: int, row: tuple[float, ...]) -> None:
+    """Row j of robot i of the record: the runner's 20 columns (runner.COLUMNS)."""
+    for c in range(N_COLUMNS):
+        rec[j, i, c] = row[c]
+
+
+@_jit()
+def _robot(i: int, k0: int, n_k: int, dt: float, settle: float, law: int, ref_kind: int,
+           shared_ref: bool, record: bool, substeps: int, prm: np.ndarray,
+           ist: np.ndarray, st: np.ndarray, centres: np.ndarray, weights: np.ndarray,
+           ring: np.ndarray, pulses: np.ndarray, coefs: np.ndarray, pay_at: np.ndarray,
+           noise: np.ndarray, ref: np.ndarray, rec: np.ndarray) -> None:
+    """Steps k0 .. k0 + n_k - 1 of robot i (rows 0 .. n_k - 1 of the block's ``noise``,
+    ``ref``, ``rec``): the state loaded from its rows into locals, the periods run, the
+    state stored back. One period is the pipeline of the module doc, stage by stage."""
+    p, s, q = prm[i], st[i], ist[i]  # robot i's constants, state, integer state
+    r_n, track, big_r_n = p[P_R], p[P_TRACK], p[P_BIG_R]
+    kx, ky, kth = p[P_KX], p[P_KY], p[P_KTH]
+    wheel_max, accel, tau_xd, tau_lim = p[P_WHEEL_LIM], p[P_ACCEL], p[P_TAU_XD], p[P_TAU_LIM]
+    sign_r, sign_l, cpr, enc_tau = p[P_SIGN_R], p[P_SIGN_L], p[P_CPR], p[P_ENC_TAU]
+    noisy = p[P_NOISY] != 0.0
+    plant_lim = p[P_PLANT_LIM]
+    # the state, in locals for the loop
+    x, y, th, v, w, pr, pl = s[S_X], s[S_Y], s[S_TH], s[S_V], s[S_W], s[S_PR], s[S_PL]
+    pc, ps = s[S_PCOS], s[S_PSIN]
+    ox, oy, oth, c_th, s_th = s[S_OX], s[S_OY], s[S_OTH], s[S_COS], s[S_SIN]
+    ov, ow = s[S_OV], s[S_OW]
+    prev_r, prev_l, vf_r, vf_l = s[S_PREV_R], s[S_PREV_L], s[S_VF_R], s[S_VF_L]
+    vd_prev = s[S_VD_PREV]
+    xd_pa, xd_pb, xd_da, xd_db = s[S_XD_PA], s[S_XD_PB], s[S_XD_DA], s[S_XD_DB]
+    pd_pa, pd_pb, pd_da, pd_db = s[S_PD_PA], s[S_PD_PB], s[S_PD_DA], s[S_PD_DB]
+    n2, t_p = s[S_N2], s[S_T_PLANT]
+    sq_sum, err_max, tau_max = s[S_SQ_SUM], s[S_ERR_MAX], s[S_TAU_MAX]
+    app_r, app_l = s[S_APPLIED_R], s[S_APPLIED_L]
+    slot, delay = q[I_SLOT], q[I_DELAY]
+    payloads, updates = q[I_PAYLOADS], q[I_UPDATES]
+    c = q[I_COEF_0] + payloads
+    r_t, big_r_t = coefs[c, 0], coefs[c, 1]
+    inv_m, inv_j, fv, fw = coefs[c, 2], coefs[c, 3], coefs[c, 4], coefs[c, 5]
+    md, d_com = coefs[c, 6], coefs[c, 7]
+    next_pay = q[I_PAY_0] + payloads
+    pay_end = q[I_PAY_1]
+    t_next_pay = pay_at[next_pay] if next_pay < pay_end else math.inf
+    h = dt / substeps
+    for j in range(n_k):
+        k = k0 + j
+        t = k * dt
+        # read encoders: true wheel angles and speeds -> turns, filtered turns/s + noise
+        om_r, om_l = (v + big_r_t * w) / r_t, (v - big_r_t * w) / r_t
+        pos_r, vf_r = _encoder(pr, om_r, sign_r, cpr, enc_tau, dt, vf_r, k == 0)
+        pos_l, vf_l = _encoder(pl, om_l, sign_l, cpr, enc_tau, dt, vf_l, k == 0)
+        vel_r, vel_l = vf_r, vf_l
+        if noisy:
+            vel_r += noise[j, i, 0]
+            vel_l += noise[j, i, 1]
+        # odometry, then the reference at t
+        ox, oy, oth, c_th, s_th, ov, ow = _odometry(pos_r, pos_l, vel_r, vel_l, prev_r,
+                                                    prev_l, ox, oy, oth, c_th, s_th, r_n,
+                                                    track, k > 0)
+        prev_r, prev_l = pos_r, pos_l
+        if shared_ref:
+            rx, ry, vr, turn = ref[j, F_X], ref[j, F_Y], ref[j, F_VR], ref[j, F_TURN]
+            heading, ch, sh = ref[j, F_HEADING], ref[j, F_COS_H], ref[j, F_SIN_H]
+        else:
+            rx, ry, rdx, rdy, rddx, rddy = _reference(ref_kind, p[P_CX], p[P_CY], p[P_AMP],
+                                                      p[P_OMEGA], p[P_SPEED], t)
+            vr, turn, heading, ch, sh = _feedforward(rdx, rdy, rddx, rddy)
+        # kinematic law, limits, X_d'
+        if k % REANCHOR == 0:  # fresh cos, sin of the odometry's heading now and then
+            c_th, s_th = math.cos(oth), math.sin(oth)
+        vd, wd, e_1 = _kanayama(ox, oy, c_th, s_th, rx, ry, vr, turn, ch, sh, kx, ky, kth)
+        vd, wd = _limit(vd, wd, vd_prev, r_n, big_r_n, wheel_max, accel, dt)
+        vd_prev = vd
+        xd_da, xd_db = _derivative(vd, wd, xd_pa, xd_pb, xd_da, xd_db, tau_xd, dt, k > 0)
+        xd_pa, xd_pb = vd, wd
+        # torque law, guard
+        if law == LAW_RBF:
+            tr, tl, n2 = _rbf(ov, ow, vd, wd, xd_da, xd_db, dt, centres, weights, i,
+                              p[P_IV], p[P_IW], p[P_K0], p[P_K1], p[P_B00], p[P_B01],
+                              p[P_B10], p[P_B11], p[P_GAIN], p[P_KEEP], p[P_BOUND], n2,
+                              math.isfinite(ov + ow))
+            if math.isfinite(ov + ow):
+                updates += 1
+        else:
+            ev, ew = vd - ov, wd - ow
+            pd_da, pd_db = _derivative(ev, ew, pd_pa, pd_pb, pd_da, pd_db, p[P_TAU_PD], dt,
+                                       k > 0)
+            pd_pa, pd_pb = ev, ew
+            tr, tl = _pd(ev, ew, pd_da, pd_db, p[P_KV], p[P_KVD], p[P_KW], p[P_KWD],
+                         law == LAW_PD_LITERAL)
+        tr, tl = _guard(tr, tl, tau_lim)
+        # the streamed figures (as run_batch: squared position error, |torque|)
+        ex, ey = rx - ox, ry - oy
+        e2 = ex * ex + ey * ey
+        if not math.isnan(err_max) and (math.isnan(e2) or e2 > err_max):
+            err_max = e2
+        if t >= settle:
+            sq_sum += e2
+        a_tr, a_tl = abs(tr), abs(tl)
+        peak = a_tr if a_tr > a_tl else a_tl
+        if peak > tau_max:
+            tau_max = peak
+        if record:
+            _record(rec, j, i, (t, ox, oy, oth, rx, ry, ex, ey, ov, ow, vd, wd, tr, tl, e_1,
+                                _wrap(heading - oth), math.sqrt(n2), x, y, th))
+        # plant step: payloads due, delay line, motor limits, pulses, RK4
+        while t_next_pay <= t_p + 1e-12:
+            payloads += 1
+            next_pay += 1
+            c = q[I_COEF_0] + payloads
+            inv_m, inv_j, fv, fw = coefs[c, 2], coefs[c, 3], coefs[c, 4], coefs[c, 5]
+            md, d_com = coefs[c, 6], coefs[c, 7]
+            t_next_pay = pay_at[next_pay] if next_pay < pay_end else math.inf
+        tr, tl, slot = _delay(tr, tl, ring, i, slot, delay)
+        tr, tl = _clip(tr, plant_lim), _clip(tl, plant_lim)
+        app_r, app_l = tr, tl
+        fl = ft = 0.0
+        if q[I_PULSE_1] > q[I_PULSE_0]:
+            xr, xl, fl, ft = _pulses(t_p, q[I_PULSE_0], q[I_PULSE_1], pulses)
+            tr, tl = tr + xr, tl + xl
+        if k % REANCHOR == 0:  # fresh cos, sin of the plant's heading now and then
+            pc, ps = math.cos(th), math.sin(th)
+        x, y, th, pc, ps, v, w, pr, pl = _rk4(x, y, th, pc, ps, v, w, pr, pl, h, substeps, tr,
+                                              tl, fl, ft, r_t, big_r_t, inv_m, inv_j, fv, fw,
+                                              md, d_com)
+        t_p += dt
+    s[S_X], s[S_Y], s[S_TH], s[S_V], s[S_W], s[S_PR], s[S_PL] = x, y, th, v, w, pr, pl
+    s[S_PCOS], s[S_PSIN] = pc, ps
+    s[S_OX], s[S_OY], s[S_OTH], s[S_COS], s[S_SIN] = ox, oy, oth, c_th, s_th
+    s[S_OV], s[S_OW] = ov, ow
+    s[S_PREV_R], s[S_PREV_L], s[S_VF_R], s[S_VF_L] = prev_r, prev_l, vf_r, vf_l
+    s[S_VD_PREV] = vd_prev
+    s[S_XD_PA], s[S_XD_PB], s[S_XD_DA], s[S_XD_DB] = xd_pa, xd_pb, xd_da, xd_db
+    s[S_PD_PA], s[S_PD_PB], s[S_PD_DA], s[S_PD_DB] = pd_pa, pd_pb, pd_da, pd_db
+    s[S_N2], s[S_T_PLANT] = n2, t_p
+    s[S_SQ_SUM], s[S_ERR_MAX], s[S_TAU_MAX] = sq_sum, err_max, tau_max
+    s[S_APPLIED_R], s[S_APPLIED_L] = app_r, app_l
+    q[I_SLOT], q[I_PAYLOADS], q[I_UPDATES] = slot, payloads, updates
+
+
+@_jit(parallel=True)
+def _advance_parallel(groups: int, k0: int, n_k: int, dt: float, settle: float, law: int,
+                      ref_kind: int, shared_ref: bool, record: bool, substeps: int,
+                      prm: np.ndarray, ist: np.ndarray, st: np.ndarray, centres: np.ndarray,
+                      weights: np.ndarray, ring: np.ndarray, pulses: np.ndarray,
+                      coefs: np.ndarray, pay_at: np.ndarray, noise: np.ndarray,
+                      ref: np.ndarray, rec: np.ndarray) -> None:
+    """Every robot through steps k0 .. k0 + n_k - 1, the robots cut into ``groups`` (one
+    per thread: the robots are independent)."""
+    n = prm.shape[0]
+    for g in _prange(groups):
+        for i in range(g * n // groups, (g + 1) * n // groups):
+            _robot(i, k0, n_k, dt, settle, law, ref_kind, shared_ref, record, substeps, prm,
+                   ist, st, centres, weights, ring, pulses, coefs, pay_at, noise, ref, rec)
+
+
+@_jit()
+def _advance_serial(groups: int, k0: int, n_k: int, dt: float, settle: float, law: int,
+                    ref_kind: int, shared_ref: bool, record: bool, substeps: int,
+                    prm: np.ndarray, ist: np.ndarray, st: np.ndarray, centres: np.ndarray,
+                    weights: np.ndarray, ring: np.ndarray, pulses: np.ndarray,
+                    coefs: np.ndarray, pay_at: np.ndarray, noise: np.ndarray,
+                    ref: np.ndarray, rec: np.ndarray) -> None:
+    """:func:`_advance_parallel` on one thread (``groups`` unused): for few robots, or a
+    process per core. A function of its own: numba's cache tells functions apart by name
+    and signature, not by their options."""
+    for i in range(prm.shape[0]):
+        _robot(i, k0, n_k, dt, settle, law, ref_kind, shared_ref, record, substeps, prm,
+               ist, st, centres, weights, ring, pulses, coefs, pay_at, noise, ref, rec)
+
+
+# ------------------------------------------------------------------------------------------
+# The driver: pack the scenarios, call the kernel block by block
+# ------------------------------------------------------------------------------------------
+@dataclass
+class KernelRun:
+    """What :func:`run_kernel` gives back; arrays over the N robots."""
+
+    #: (steps, N, 20) record (the runner's columns), or None.
+    rec: np.ndarray | None
+    #: Sum of squared position errors (m^2) at t >= settle_s, max squared error (m^2),
+    #: peak |torque| (Nm).
+    sq_sum: np.ndarray
+    err_max: np.ndarray
+    tau_max: np.ndarray
+    #: (N, n_units, 2) final W; |W|_F as the law keeps it; adaptation steps.
+    weights: np.ndarray
+    weight_norm: np.ndarray
+    update_count: np.ndarray
+    #: (7, N) plant state (x, y, theta, v, w, phi_R, phi_L); plant time, s; payload
+    #: changes applied per robot and each robot's true parameters after them; the last
+    #: torques the motors applied (2, N), Nm.
+    plant_state: np.ndarray
+    plant_t_s: float
+    payloads_applied: np.ndarray
+    true_params: list[Any]
+    applied_torque_nm: np.ndarray
+    #: (5, N) odometry: x, y, theta, v, w.
+    odometry: np.ndarray
+    #: Wall time of the steps (s), of the first call (compile or cache load, s), threads.
+    wall_s: float
+    compile_s: float
+    threads: int
+
+
+def _law_code(c: Any) -> int:
+    if c.torque == "rbf":
+        return LAW_RBF
+    return LAW_PD_LITERAL if c.pd.form == "literal" else LAW_PD_STABLE
+
+
+def _pack_robot(i: int, s: SimScenario, plant: Plant, dt: float, prm: np.ndarray,
+                st: np.ndarray) -> None:
+    """Robot i's constants into ``prm[i]`` and its start into ``st[i]``, each number
+    formed as the single modules form it (so the kernel starts from the same floats)."""
+    c, nom, ref = s.controller, s.nominal, s.scenario.reference
+    p = prm[i]
+    p[P_R], p[P_TRACK], p[P_BIG_R] = nom.wheel_radius_m, nom.track_width_m, nom.half_track_m
+    p[P_KX], p[P_KY], p[P_KTH] = c.kanayama.kx, c.kanayama.ky, c.kanayama.kth
+    p[P_WHEEL_LIM], p[P_ACCEL] = c.limits.wheel_speed_rad_s, c.limits.accel_m_s2
+    p[P_TAU_XD], p[P_TAU_LIM] = c.xd_dot_tau_s, c.limits.torque_nm or nom.torque_limit_nm
+    if c.torque == "rbf":
+        rbf = c.rbf
+        inv_w = 1.0 / np.array(rbf.widths, dtype=float)
+        bi = np.linalg.inv(np.array(nom.bu, dtype=float))
+        p[P_IV], p[P_IW] = float(inv_w[0]), float(inv_w[1])
+        p[P_K0], p[P_K1] = float(rbf.gain_k[0]), float(rbf.gain_k[1])
+        p[P_B00], p[P_B01], p[P_B10], p[P_B11] = (float(b) for b in bi.ravel())
+        sign = 1.0 if rbf.paper_sign else -1.0
+        p[P_GAIN] = sign * float(rbf.learning_rate) * dt  # -F dt
+        decay = float(rbf.learning_rate * rbf.sigma)
+        p[P_KEEP] = 1.0 - decay * dt if decay > 0.0 else 1.0
+        p[P_BOUND] = float(rbf.weight_bound)
+    else:
+        pd = c.pd
+        p[P_KV], p[P_KVD], p[P_KW], p[P_KWD] = pd.kv, pd.kvd, pd.kw, pd.kwd
+        p[P_TAU_PD] = pd.deriv_tau_s
+    p[P_CX], p[P_CY] = ref.centre
+    p[P_AMP], p[P_OMEGA], p[P_SPEED] = ref.amplitude_m, 2.0 * math.pi / ref.period_s, \
+        ref.speed_m_s
+    enc = plant.encoders
+    spec = enc[0].spec
+    p[P_PLANT_LIM] = plant.params.torque_limit_nm
+    p[P_SIGN_R], p[P_SIGN_L] = enc[0].sign, enc[1].sign
+    p[P_CPR], p[P_ENC_TAU] = spec.counts_per_rev, spec.vel_filter_tau_s
+    p[P_NOISY] = 1.0 if spec.vel_noise_turns_s > 0.0 else 0.0
+    q = st[i]
+    q[S_X:S_PL + 1] = plant.state
+    q[S_OX], q[S_OY], q[S_OTH] = s.scenario.start.pose_rad
+    q[S_COS], q[S_SIN] = math.cos(q[S_OTH]), math.sin(q[S_OTH])
+    q[S_PCOS], q[S_PSIN] = math.cos(q[S_TH]), math.sin(q[S_TH])
+
+
+def _plant_tables(plants: Sequence[Plant], ist: np.ndarray
+                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, list[list[Any]]]:
+    """Pulses, dynamics coefficients (before and after each payload change), payload
+    times and delay rings of every robot, their index ranges into ``ist``; and each
+    robot's true parameters after each change."""
+    pulses: list[tuple[float, ...]] = []
+    coefs: list[tuple[float, ...]] = []
+    pay_at: list[float] = []
+    params: list[list[Any]] = []
+    for i, pl in enumerate(plants):
+        q = ist[i]
+        q[I_DELAY] = pl.options.delay_steps
+        q[I_PULSE_0] = len(pulses)
+        pulses += pl._pulses  # (t0, t1, F_long, F_lat, tau_R, tau_L), the plant's order
+        q[I_PULSE_1] = len(pulses)
+        q[I_COEF_0] = len(coefs)
+        q[I_PAY_0] = len(pay_at)
+        par = [pl.params]
+        coefs.append(pl.dynamics.coefficients())
+        for e in pl._payloads:  # sorted by time, as the plant applies them
+            par.append(par[-1].with_payload(e.mass_kg, e.inertia_kgm2))
+            coefs.append(Dynamics(par[-1], pl.options.offset_terms).coefficients())
+            pay_at.append(e.at_s)
+        q[I_PAY_1] = len(pay_at)
+        params.append(par)
+    d_max = max(1, int(ist[:, I_DELAY].max()))
+    ring = np.zeros((len(plants), d_max, 2))
+    return (np.array(pulses, dtype=float).reshape(-1, 6), np.array(coefs, dtype=float),
+            np.array(pay_at + [math.inf], dtype=float), ring, params)
+
+
+def _kernel(n: int, parallel: bool | None) -> tuple[Callable[..., None], int]:
+    """The parallel kernel and its threads when there are robots enough for every
+    thread (or ``parallel``), else the serial one."""
+    threads = min(n, numba.get_num_threads())
+    if parallel is None:
+        parallel = threads > 1 and n >= MIN_ROBOTS_PER_THREAD * threads
+    return (_advance_parallel, max(1, threads)) if parallel else (_advance_serial, 1)
+
+
+def compile_kernel(parallel: bool = True) -> float:
+    """Compile (or load from the cache) one kernel; returns the seconds it took."""
+    if numba is None:
+        raise NumbaMissing()
+    f = _advance_parallel if parallel else _advance_serial
+    t0 = time.perf_counter()
+    _call_empty(f)
+    return time.perf_counter() - t0
+
+
+def _call_empty(f: Callable[..., None]) -> None:
+    """A call with no robot and no step: compiles for the kernel's one signature."""
+    z2 = np.zeros((0, 1))
+    z3 = np.zeros((1, 1, 2))
+    f(1, 0, 0, 1e-3, 0.0, 0, 0, False, False, 1, np.zeros((0, P_COLS)),
+      np.zeros((0, I_COLS), dtype=np.int64), np.zeros((0, S_COLS)), z3, z3, z3,
+      np.zeros((0, 6)), np.zeros((1, 8)), np.zeros(1), z3, z2, np.zeros((1, 1, N_COLUMNS)))
+
+
+def run_kernel(scs: Sequence[SimScenario], plants: Sequence[Plant], record: bool = False,
+               parallel: bool | None = None) -> KernelRun:
+    """Run the robots ``scs`` (one shape, checked by the batch runner) on the kernel.
+
+    ``plants`` are their fresh single plants (their events and encoder noise generators
+    are used; the generators advance as the single runs' do). ``parallel``: None picks
+    by the number of robots (:data:`MIN_ROBOTS_PER_THREAD`).
+
+    Raises:
+        NumbaMissing: numba is not installed.
+        KernelUnsupported: see :func:`check_supported`.
+    """
+    if numba is None:
+        raise NumbaMissing()
+    check_supported(scs)
+    n = len(scs)
+    first = scs[0]
+    dt = float(first.period_s)
+    n_steps = int(round(first.scenario.duration_s / dt))
+    settle = float(first.scenario.metrics.settle_s)
+    subs = {p.options.substeps for p in plants}
+    if len(subs) != 1:
+        raise ValueError("batch plants must share substeps")
+    substeps = subs.pop()
+    laws = {_law_code(s.controller) for s in scs}
+    if len(laws) != 1:
+        raise ValueError("batch robots must share the torque law and its form")
+    law = laws.pop()
+    kinds = {s.scenario.reference.kind for s in scs}
+    if len(kinds) != 1:
+        raise ValueError(f"batch references must be of one kind, got {sorted(kinds)}")
+    kind = REF_KINDS[kinds.pop()]
+    refs = [s.scenario.reference for s in scs]
+    shared = all(r == refs[0] for r in refs)
+    prm = np.zeros((n, P_COLS))
+    st = np.zeros((n, S_COLS))
+    ist = np.zeros((n, I_COLS), dtype=np.int64)
+    for i, (s, pl) in enumerate(zip(scs, plants)):
+        _pack_robot(i, s, pl, dt, prm, st)
+    pulses, coefs, pay_at, ring, params = _plant_tables(plants, ist)
+    if law == LAW_RBF:
+        units = {s.controller.rbf.n_units for s in scs}
+        if len(units) != 1:
+            raise ValueError(f"batch RBF networks must have one size, got {sorted(units)}")
+        centres = np.array([s.controller.rbf.centres for s in scs], dtype=float)
+        weights = np.array([[[float(s.controller.rbf.initial_weight)] * 2] * centres.shape[1]
+                            for s in scs], dtype=float)
+        for i in range(n):  # |W|_F^2 summed row by row, as the law keeps it
+            n2 = 0.0
+            for w0, w1 in weights[i].tolist():
+                n2 += w0 * w0 + w1 * w1
+            st[i, S_N2] = n2
+    else:
+        centres = weights = np.zeros((n, 0, 2))
+    noisy = [i for i, pl in enumerate(plants) if pl.encoders[0].spec.vel_noise_turns_s > 0.0]
+    gens = [(plants[i].encoders[0]._rng, plants[i].encoders[1]._rng,
+             plants[i].encoders[0].spec.vel_noise_turns_s) for i in noisy]
+    block = min(BLOCK, max(1, n_steps))
+    noise = np.zeros((block, n, 2)) if noisy else np.zeros((1, 1, 2))
+    ref = np.zeros((block, F_COLS)) if shared else np.zeros((0, F_COLS))
+    rec = np.full((n_steps, n, N_COLUMNS), np.nan) if record else None
+    rec_dummy = np.zeros((1, 1, N_COLUMNS))
+    f, threads = _kernel(n, parallel)
+    t0 = time.perf_counter()
+    _call_empty(f)
+    compile_s = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    c = refs[0]
+    for k0 in range(0, n_steps, block):
+        n_k = min(block, n_steps - k0)
+        for i, (g_r, g_l, sd) in zip(noisy, gens):  # each encoder's own stream, in order
+            noise[:n_k, i, 0] = [g_r.gauss(0.0, sd) for _ in range(n_k)]
+            noise[:n_k, i, 1] = [g_l.gauss(0.0, sd) for _ in range(n_k)]
+        if shared:
+            _reference_table(kind, float(c.centre[0]), float(c.centre[1]),
+                             float(c.amplitude_m), 2.0 * math.pi / c.period_s,
+                             float(c.speed_m_s), k0, n_k, dt, ref)
+        f(threads, k0, n_k, dt, settle, law, kind, shared, record, int(substeps), prm, ist, st,
+          centres, weights, ring, pulses, coefs, pay_at, noise, ref,
+          rec[k0:k0 + n_k] if rec is not None else rec_dummy)
+    wall = time.perf_counter() - t0
+    return KernelRun(
+        rec=rec, sq_sum=st[:, S_SQ_SUM].copy(), err_max=st[:, S_ERR_MAX].copy(),
+        tau_max=st[:, S_TAU_MAX].copy(), weights=weights,
+        weight_norm=np.sqrt(st[:, S_N2]), update_count=ist[:, I_UPDATES].copy(),
+        plant_state=st[:, S_X:S_PL + 1].T.copy(), plant_t_s=float(st[0, S_T_PLANT]),
+        payloads_applied=ist[:, I_PAYLOADS].copy(),
+        true_params=[par[int(j)] for par, j in zip(params, ist[:, I_PAYLOADS])],
+        applied_torque_nm=st[:, [S_APPLIED_R, S_APPLIED_L]].T.copy(),
+        odometry=st[:, [S_OX, S_OY, S_OTH, S_OV, S_OW]].T.copy(), wall_s=wall,
+        compile_s=compile_s, threads=threads)

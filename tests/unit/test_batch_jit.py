@@ -1,0 +1,221 @@
+"""The batch runner's compiled kernel (firmware_py.experiments.batch_jit) against single runs.
+
+Robot i of a jit batch must give the numbers of ``run_scenario`` on robot i's scenario:
+every column of the full-rate record within 1e-9, over robots that differ in mass and
+inertia, start, encoder (resolution, filter, noise seed), events (push, wheel torque
+pulse, payload), transport delay, limits and RBF settings; with the RBF and PD laws and a
+shared and per-robot reference. What the kernel does not implement falls back to numpy
+under ``engine="auto"`` and says so. Runs are short (the first test compiles the kernel,
+or loads it from numba's cache).
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from firmware_py.control.references import ReferenceSpec
+from firmware_py.core.scenario_base import StartSpec
+from firmware_py.experiments import batch_jit
+from firmware_py.experiments.batch import add_batch_subparser, run_batch, spread, variant
+from firmware_py.experiments.bench_sim import shortened
+from firmware_py.experiments.runner import COLUMNS, run_scenario
+from firmware_py.experiments.scenario import SimScenario, load_sim_scenario
+from sim_target.physics.encoder import EncoderSpec
+from sim_target.physics.events import EventSpec
+from sim_target.physics.plant import PlantOptions
+
+TOL = 1e-9
+
+needs_numba = pytest.mark.skipif(
+    not batch_jit.AVAILABLE, reason=f"numba is not installed ({batch_jit.INSTALL})")
+
+
+def _settle_at(res: SimScenario, settle_s: float) -> SimScenario:
+    m = dataclasses.replace(res.scenario.metrics, settle_s=settle_s, vel_settle_s=settle_s)
+    return dataclasses.replace(res, scenario=dataclasses.replace(res.scenario, metrics=m))
+
+
+def _assert_same(batch_data: np.ndarray, single_data: np.ndarray, i: int) -> None:
+    diff = np.abs(batch_data - single_data)
+    assert not np.isnan(diff).any()
+    worst = np.unravel_index(np.argmax(diff), diff.shape)
+    assert diff.max() <= TOL, (i, COLUMNS[worst[1]], int(worst[0]), float(diff.max()))
+
+
+def _varied(res: SimScenario) -> list[SimScenario]:
+    """Four robots of one shape that differ in everything a robot may have of its own."""
+    tr, c = res.plant.true_robot, res.controller
+    opts = res.plant.config.plant
+    return [
+        res,
+        variant(res, true_robot=dataclasses.replace(tr, mass_kg=6.5, yaw_inertia_kgm2=0.07,
+                                                    com_offset_m=0.05),
+                events=(EventSpec(at_s=0.6, kind="force", magnitude_n=12.0,
+                                  direction_deg=60.0, duration_s=0.05),
+                        EventSpec(at_s=1.2, kind="payload", mass_kg=2.0, inertia_kgm2=0.02)),
+                plant_options=dataclasses.replace(opts, delay_steps=2)),
+        variant(res, encoder=EncoderSpec(vel_noise_turns_s=0.01, vel_filter_tau_s=0.003,
+                                         seed=7),
+                start=StartSpec(pose=(0.8, 2.9, 10.0), velocity=(0.0, 0.0)),
+                controller=dataclasses.replace(
+                    c, rbf=dataclasses.replace(c.rbf, learning_rate=120.0, sigma=0.01,
+                                               weight_bound=0.05),
+                    kanayama=dataclasses.replace(c.kanayama, ky=5.0),
+                    limits=dataclasses.replace(c.limits, accel_m_s2=1.0))),
+        variant(res, events=(EventSpec(at_s=0.3, kind="wheel_torque", right_nm=0.5,
+                                       duration_s=0.2),),
+                encoder=EncoderSpec(counts_per_rev=2048, vel_noise_turns_s=0.005, seed=3),
+                nominal=dataclasses.replace(res.nominal, mass_kg=4.5),
+                true_robot=dataclasses.replace(tr, mass_kg=4.2, yaw_inertia_kgm2=0.04),
+                plant_options=dataclasses.replace(opts, delay_steps=1)),
+    ]
+
+
+@needs_numba
+@pytest.mark.timeout(240)
+def test_jit_equals_single_runs_rbf() -> None:
+    """2 s (two kernel blocks) of the lemniscate, RBF, every column and the summaries."""
+    res = _settle_at(shortened(load_sim_scenario("lemniscate_short"), 2.0), 1.0)
+    robots = _varied(res)
+    batch = run_batch(robots, record=True, engine="jit")
+    assert batch.engine == "jit" and batch.fallback_reason is None
+    assert batch.data is not None and batch.data.shape == (2000, 4, len(COLUMNS))
+    for i, sc in enumerate(robots):
+        single = run_scenario(sc)
+        _assert_same(batch.data[:, i, :], single.data, i)
+        for key in ("rms_pos_err_after_settle_m", "max_pos_err_m", "peak_torque_nm",
+                    "rms_vel_err_m_s", "final_weight_norm"):
+            assert batch.summaries[i][key] == pytest.approx(single.summary[key], rel=1e-9,
+                                                            abs=1e-12), key
+        assert single.stack.rbf is not None
+        np.testing.assert_allclose(batch.control.weights[i], single.stack.rbf.weights,
+                                   rtol=0, atol=TOL)
+        assert batch.control.update_count[i] == single.stack.rbf.update_count
+    # the robots really differ, the projection acted on robot 2, robot 1's payload counted
+    finals = batch.data[-1, :, COLUMNS.index("x_true_m")]
+    assert len({round(float(x), 6) for x in finals}) == 4
+    assert batch.col("weight_norm")[:, 2].max() == pytest.approx(0.05, rel=1e-9)
+    assert batch.plant.payload_changes == 1
+    assert batch.plant.params[1].mass_kg == pytest.approx(8.5)
+
+
+@needs_numba
+@pytest.mark.timeout(120)
+def test_jit_equals_single_runs_pd_on_a_sinusoid() -> None:
+    """The stable PD on the sinusoid with pushes, noise and a delay."""
+    base = load_sim_scenario("sinusoid_push").with_laws("pd")
+    res = variant(shortened(base, 1.5), events=(
+        EventSpec(at_s=0.5, kind="force", magnitude_n=10.0, direction_deg=45.0,
+                  duration_s=0.05),))
+    robots = [res, variant(res, true_robot=dataclasses.replace(res.true_robot, mass_kg=5.5),
+                           encoder=EncoderSpec(vel_noise_turns_s=0.02, seed=11),
+                           plant_options=PlantOptions(delay_steps=3))]
+    batch = run_batch(robots, record=True, engine="jit")
+    assert batch.data is not None and batch.engine == "jit"
+    for i, sc in enumerate(robots):
+        _assert_same(batch.data[:, i, :], run_scenario(sc).data, i)
+
+
+@needs_numba
+@pytest.mark.timeout(120)
+def test_jit_equals_single_runs_with_a_reference_per_robot() -> None:
+    """Circles of different radius and centre (the reference sampled per robot), the
+    literal PD form included, and a Bernoulli lemniscate (one shared reference)."""
+    base = _settle_at(shortened(load_sim_scenario("circle"), 1.0), 0.5)
+    robots = [dataclasses.replace(base, scenario=dataclasses.replace(
+        base.scenario, reference=ReferenceSpec(kind="circle", centre=(0.1 * k, 0.0),
+                                               amplitude_m=1.0 + 0.5 * k, period_s=40.0)))
+        for k in range(3)]
+    for law in ("rbf", "pd"):
+        batch = run_batch(robots, record=True, torque=law, engine="jit")
+        assert batch.data is not None and batch.engine == "jit"
+        for i, sc in enumerate(robots):
+            _assert_same(batch.data[:, i, :], run_scenario(sc, torque=law).data, i)
+    c = base.controller
+    literal = dataclasses.replace(c, torque="pd", pd=dataclasses.replace(c.pd, form="literal"))
+    bern = ReferenceSpec(kind="lemniscate_bernoulli", centre=(0.0, 0.0), amplitude_m=1.0,
+                         period_s=60.0)
+    one = variant(dataclasses.replace(base, scenario=dataclasses.replace(
+        base.scenario, reference=bern)), controller=literal)
+    batch = run_batch([one], record=True, engine="jit")
+    assert batch.data is not None
+    _assert_same(batch.data[:, 0, :], run_scenario(one).data, 0)
+
+
+@needs_numba
+@pytest.mark.timeout(120)
+def test_jit_and_numpy_engines_agree_and_parallel_equals_serial() -> None:
+    """Streamed figures of both engines; the threaded kernel's numbers equal the serial's."""
+    res = _settle_at(shortened(load_sim_scenario("lemniscate_short"), 0.6), 0.3)
+    robots = spread(res, 20, seed=3)
+    jit, num = run_batch(robots, engine="jit"), run_batch(robots, engine="numpy")
+    assert (jit.engine, num.engine) == ("jit", "numpy") and jit.data is None
+    for a, b in zip(jit.summaries, num.summaries):
+        for key in ("rms_pos_err_after_settle_m", "max_pos_err_m", "peak_torque_nm",
+                    "final_weight_norm"):
+            assert a[key] == pytest.approx(b[key], rel=1e-9), key
+    np.testing.assert_allclose(jit.plant.state, num.plant.state, rtol=0, atol=TOL)
+    np.testing.assert_allclose(jit.control.weights, num.control.weights, rtol=0, atol=TOL)
+    runs = [batch_jit.run_kernel(robots, [s.plant.make_plant() for s in robots],
+                                 parallel=par) for par in (False, True)]
+    assert runs[1].threads >= 1
+    np.testing.assert_array_equal(runs[0].plant_state, runs[1].plant_state)
+    np.testing.assert_array_equal(runs[0].sq_sum, runs[1].sq_sum)
+
+
+@needs_numba
+@pytest.mark.timeout(60)
+def test_auto_falls_back_to_numpy_and_says_why() -> None:
+    res = shortened(load_sim_scenario("lemniscate_short"), 0.05)
+    c = res.controller
+    adaptive_gain = variant(res, controller=dataclasses.replace(
+        c, rbf=dataclasses.replace(c.rbf, gain_adapt=True)))
+    cases = (([res.with_laws("ct")], "torque law 'ct'"),
+             ([res.with_laws(kinematic="positioning_pd")], "kinematic law 'positioning_pd'"),
+             ([res, adaptive_gain], "gain_adapt"))
+    for robots, why in cases:
+        out = run_batch(robots)
+        assert out.engine == "numpy", why
+        assert out.fallback_reason is not None and why in out.fallback_reason
+        with pytest.raises(batch_jit.KernelUnsupported, match=why):
+            run_batch(robots, engine="jit")
+    assert run_batch([res]).engine == "jit"  # supported: auto takes the kernel
+
+
+def test_jit_without_numba_fails_at_once(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Without numba: engine="jit" fails before any work, naming the install command;
+    "auto" runs numpy and says why."""
+    monkeypatch.setattr(batch_jit, "AVAILABLE", False)
+    res = shortened(load_sim_scenario("lemniscate_short"), 0.02)
+    with pytest.raises(batch_jit.NumbaMissing, match=r"pip install -e '\.\[fast\]'"):
+        run_batch([res], engine="jit")
+    out = run_batch([res])
+    assert out.engine == "numpy" and "numba is not installed" in (out.fallback_reason or "")
+    with pytest.raises(ValueError, match="engine"):
+        run_batch([res], engine="fortran")
+
+
+@pytest.mark.timeout(60)
+def test_batch_command_engine_option(tmp_path: Path, capsys: pytest.CaptureFixture[str],
+                                     monkeypatch: pytest.MonkeyPatch) -> None:
+    """``rbfbot batch --engine``: the engine that ran is printed; jit without numba is a
+    usage error (status 2) with the install command."""
+    p = argparse.ArgumentParser(prog="rbfbot")
+    add_batch_subparser(p.add_subparsers(dest="command"))
+    argv = ["batch", "lemniscate_short", "-n", "2", "--duration", "0.05"]
+    args = p.parse_args([*argv, "--engine", "numpy"])
+    assert args.func(args) == 0
+    assert "(numpy)" in capsys.readouterr().out
+    if batch_jit.AVAILABLE:
+        args = p.parse_args([*argv, "--engine", "jit", "--json", str(tmp_path / "b.json")])
+        assert args.func(args) == 0
+        assert "(jit)" in capsys.readouterr().out
+    monkeypatch.setattr(batch_jit, "AVAILABLE", False)
+    args = p.parse_args([*argv, "--engine", "jit"])
+    assert args.func(args) == 2
+    assert "pip install -e '.[fast]'" in capsys.readouterr().err
