@@ -39,6 +39,15 @@ rbf:                         # eq. (12)-(22)
   gain_max: 3.0
   gain_gate_v_m_s: 0.01      # rho adapts only while |e_v| < this (0 = always)
   gain_gate_w_rad_s: 0.03    # ... and |e_w| < this (0 = always)
+  # How rho is learnt: identifier = least squares on the filtered plant (docs/paper.md),
+  # gradient = rho' = gamma e y above (gain_rate_*, gain_gate_*).
+  gain_law: identifier       # identifier | gradient
+  gain_id_tau_s: 0.5         # filter F = 1/(tau s + 1) of both sides of the plant (s)
+  gain_id_forget_s: 5.0      # forgetting time constant of the least squares (s)
+  gain_id_excitation_v_m_s2: 0.004   # rho_v taken only with this RMS excitation (m/s^2)
+  gain_id_excitation_w_rad_s2: 0.004 # ... rho_w (rad/s^2)
+  gain_id_gate_v_m_s: 0.05   # identifier data only while |e_v| < this (0 = always)
+  gain_id_gate_w_rad_s: 0.2  # ... and |e_w| < this (0 = always)
 pd:                          # dynamic PD baseline, Section VI.B
   form: stable               # stable | literal (literal is unstable, see docs/paper.md)
   kv: 0.8

@@ -26,6 +26,7 @@ from typing import Any
 
 import numpy as np
 
+from firmware_py.control.gain_identifier import BatchGainIdentifier
 from firmware_py.control.references import Reference, ReferenceSpec, RefSample
 from firmware_py.core.dynamics import Dynamics
 from firmware_py.core.robot import RobotParams
@@ -222,6 +223,22 @@ class BatchControl:
         self._rho_hi = _col([cfg.gain_max for cfg in cfgs])
         self._gate_v = _col([cfg.gain_gate_v_m_s or math.inf for cfg in cfgs])
         self._gate_w = _col([cfg.gain_gate_w_rad_s or math.inf for cfg in cfgs])
+        # robots whose rho_hat comes from the least-squares identifier (gain_law)
+        ident = self._gain_on & np.array([cfg.gain_law == "identifier" for cfg in cfgs])
+        self._ident: BatchGainIdentifier | None = None
+        if ident.any():
+            bu = np.array([p.bu for p in nominals], dtype=float)
+            self._ident = BatchGainIdentifier(
+                ident, _col([cfg.gain_id_tau_s for cfg in cfgs]),
+                _col([cfg.gain_id_forget_s for cfg in cfgs]),
+                _col([cfg.gain_id_excitation_v_m_s2 for cfg in cfgs]),
+                _col([cfg.gain_id_excitation_w_rad_s2 for cfg in cfgs]), self._rho_lo,
+                self._rho_hi, bu[:, 0, 0].copy(), bu[:, 1, 0].copy(),
+                _col([p.torque_limit_nm for p in nominals]))
+            self._id_gate_v = _col([cfg.gain_id_gate_v_m_s or math.inf for cfg in cfgs])
+            self._id_gate_w = _col([cfg.gain_id_gate_w_rad_s or math.inf for cfg in cfgs])
+            self._gain_on = self._gain_on & ~ident  # the gradient law's robots
+            self._any_gain = bool(self._gain_on.any())
 
     def _init_pd(self, controllers: Sequence[Any]) -> None:
         cfgs = [c.pd for c in controllers]
@@ -445,11 +462,19 @@ class BatchControl:
         f1 = np.einsum("ij,ij->i", phi, w1)
         y0 = dvd - f0  # y = X_d' - f^, a = diag(rho_hat) y + K e
         y1 = dwd - f1
+        learn = np.isfinite(v + w) if adapt else np.zeros(self.n, dtype=bool)
+        ident = self._ident
+        if ident is not None:  # least squares on the filtered plant, inside the gate
+            ident.step(v, w, dt_s, learn & (np.abs(ev) < self._id_gate_v)
+                       & (np.abs(ew) < self._id_gate_w))
+            self.rho_v = np.where(ident.active, ident.rho_v, self.rho_v)
+            self.rho_w = np.where(ident.active, ident.rho_w, self.rho_w)
         a0 = self.rho_v * y0 + self._k0 * ev
         a1 = self.rho_w * y1 + self._k1 * ew
         tr = self._b00 * a0 + self._b01 * a1
         tl = self._b10 * a0 + self._b11 * a1
-        learn = np.isfinite(v + w) if adapt else np.zeros(self.n, dtype=bool)
+        if ident is not None:
+            ident.applied(tr, tl)  # acts over the next period
         if self._any_gain and learn.any():  # rho_hat' = Gamma e y in the gate, projected
             gate = (learn & self._gain_on & (np.abs(ev) < self._gate_v)
                     & (np.abs(ew) < self._gate_w))

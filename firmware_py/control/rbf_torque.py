@@ -12,20 +12,28 @@ The printed sign (+F phi e^T) makes V of eq. (16) grow (PAPER_NOTES.md); it stay
 selectable as ``paper_sign`` for the Lyapunov test. Options beyond the paper:
 sigma-modification W' = -F (phi e^T + sigma W), and projection of W onto |W|_F <= bound.
 
-Beyond the paper, the input gain can be learnt too (``gain_adapt``, off by default: it
-breaks the one-hour push bar, docs/paper.md). Bu has the
-structure [[b_v, b_v], [b_w, -b_w]], so a robot whose mass or yaw inertia differs from the
-nominal one has Bu_true = Bu diag(1/rho_v, 1/rho_w), with rho the effective mass and yaw
-inertia over the nominal ones. With the estimate rho_hat (1 = the nominal robot) the law is
+Beyond the paper, the input gain can be learnt too (``gain_adapt``, off by default).
+Bu has the structure [[b_v, b_v], [b_w, -b_w]], so a robot whose mass or yaw inertia
+differs from the nominal one has Bu_true = diag(1/rho_v, 1/rho_w) Bu, with rho the
+effective mass and yaw inertia over the nominal ones. With the estimate rho_hat (1 = the
+nominal robot) the law is
 
     y = X_d' - W^T phi(X)
     U = Bu^-1 (diag(rho_hat) y + K e)                       eq. (12) with the gain learnt
-    rho_hat_j' = gamma_j e_j y_j, projected onto [gain_min, gain_max]
 
-(docs/paper.md, "Learning the input gain", gives V and why it decreases); rho_hat adapts
-only while |e_v| < gain_gate_v_m_s and |e_w| < gain_gate_w_rad_s (a start transient or a
-push is not evidence about the mass). With ``gain_adapt: false`` rho_hat stays 1 and
-U = Bu^-1 (-W^T phi + X_d' + K e) is eq. (12) exactly.
+and rho_hat comes from (``gain_law``):
+
+- ``identifier`` (the default): least squares on the filtered plant, rho_j X_j' =
+  (Bu U)_j + f_j(X) with a small model of f, identified from the applied torque and the
+  measured X (:mod:`~firmware_py.control.gain_identifier`); its data are evidence only
+  while |e_v| < gain_id_gate_v_m_s and |e_w| < gain_id_gate_w_rad_s;
+- ``gradient``: rho_hat_j' = gamma_j e_j y_j, projected onto [gain_min, gain_max], only
+  while |e_v| < gain_gate_v_m_s and |e_w| < gain_gate_w_rad_s (it keeps e -> 0 but
+  does not identify rho on the lemniscate).
+
+docs/paper.md, "Learning the input gain", gives both arguments and the measurements.
+With ``gain_adapt: false`` rho_hat stays 1 and U = Bu^-1 (-W^T phi + X_d' + K e) is
+eq. (12) exactly.
 
 The step runs in plain floats on preallocated buffers (see :class:`RbfTorqueController`).
 """
@@ -37,7 +45,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from firmware_py.core.config import ConfigError, rng
+from firmware_py.control.gain_identifier import GainIdentifier
+from firmware_py.core.config import ConfigError, choice, rng
 from firmware_py.core.robot import RobotParams
 
 
@@ -60,17 +69,34 @@ class RbfConfig:
     #: Learn the input gain (beyond the paper): rho_hat, the effective mass and yaw inertia
     #: over the nominal robot's; false = Bu of the nominal robot, as in the paper.
     gain_adapt: bool = False
-    #: gamma_v of rho_v' = gamma_v e_v y_v, s^2/m^2.
+    #: Gradient law (``gain_law: gradient``): gamma_v of rho_v' = gamma_v e_v y_v, s^2/m^2.
     gain_rate_v: float = field(default=2000.0, metadata=rng(0.0, 1e9))
     #: gamma_w of rho_w' = gamma_w e_w y_w, s^2/rad^2.
     gain_rate_w: float = field(default=200.0, metadata=rng(0.0, 1e9))
     #: Projection of rho_hat onto [gain_min, gain_max] (ratios to the nominal robot).
     gain_min: float = field(default=0.5, metadata=rng(0.0, 1.0, lo_open=True))
     gain_max: float = field(default=3.0, metadata=rng(1.0, 100.0))
-    #: rho_hat adapts only while |e_v| < this, m/s (0 = always).
+    #: Gradient law: rho_hat adapts only while |e_v| < this, m/s (0 = always).
     gain_gate_v_m_s: float = field(default=0.01, metadata=rng(0.0, 10.0))
-    #: rho_hat adapts only while |e_w| < this, rad/s (0 = always).
+    #: Gradient law: rho_hat adapts only while |e_w| < this, rad/s (0 = always).
     gain_gate_w_rad_s: float = field(default=0.03, metadata=rng(0.0, 100.0))
+    #: How rho_hat is learnt: ``identifier`` (least squares on the filtered plant,
+    #: :mod:`~firmware_py.control.gain_identifier`) or ``gradient`` (rho' = gamma e y).
+    gain_law: str = field(default="identifier", metadata=choice("identifier", "gradient"))
+    #: Identifier: time constant tau of the filter F = 1/(tau s + 1), s.
+    gain_id_tau_s: float = field(default=0.5, metadata=rng(0.0, 100.0, lo_open=True))
+    #: Identifier: forgetting time constant T of the least squares, s.
+    gain_id_forget_s: float = field(default=5.0, metadata=rng(0.0, 1e6, lo_open=True))
+    #: Identifier: rho_v is taken only while the data of a forgetting window carry this
+    #: RMS of F[u_v] not explained by friction, offset and constant, m/s^2.
+    gain_id_excitation_v_m_s2: float = field(default=0.004, metadata=rng(0.0, 100.0))
+    #: Identifier: the same for rho_w, rad/s^2.
+    gain_id_excitation_w_rad_s2: float = field(default=0.004, metadata=rng(0.0, 1000.0))
+    #: Identifier: its data are evidence only while |e_v| < this, m/s (0 = always):
+    #: outside, its filters restart (a push is not in the model).
+    gain_id_gate_v_m_s: float = field(default=0.05, metadata=rng(0.0, 10.0))
+    #: Identifier: the same for |e_w|, rad/s (0 = always).
+    gain_id_gate_w_rad_s: float = field(default=0.2, metadata=rng(0.0, 100.0))
 
     def validate(self, source: str, prefix: str) -> None:
         if not self.centres:
@@ -133,6 +159,16 @@ class RbfTorqueController:
         self._rho_lo, self._rho_hi = float(cfg.gain_min), float(cfg.gain_max)
         self._gate_v = float(cfg.gain_gate_v_m_s) or math.inf
         self._gate_w = float(cfg.gain_gate_w_rad_s) or math.inf
+        #: The least-squares identifier of rho (``gain_law: identifier``), else None.
+        self.identifier: GainIdentifier | None = None
+        if self._gain_on and cfg.gain_law == "identifier":
+            self.identifier = GainIdentifier(
+                cfg.gain_id_tau_s, cfg.gain_id_forget_s,
+                (cfg.gain_id_excitation_v_m_s2, cfg.gain_id_excitation_w_rad_s2),
+                (cfg.gain_min, cfg.gain_max), (float(bu[0, 0]), float(bu[1, 0])),
+                nominal.torque_limit_nm)
+        self._id_gate_v = float(cfg.gain_id_gate_v_m_s) or math.inf
+        self._id_gate_w = float(cfg.gain_id_gate_w_rad_s) or math.inf
 
     @property
     def weights(self) -> np.ndarray:
@@ -147,6 +183,8 @@ class RbfTorqueController:
             row[0] = row[1] = w0
         self._n2 = self._norm2()
         self.rho_v = self.rho_w = 1.0
+        if self.identifier is not None:
+            self.identifier.reset()
         self.update_count = 0
 
     @property
@@ -180,9 +218,11 @@ class RbfTorqueController:
         and X_d' (m/s^2, rad/s^2): U = Bu^-1 (diag(rho_hat) (X_d' - W^T phi(X)) + K e),
         eq. (12) with e = X_d - X and the learnt input gain rho_hat (beyond the paper; 1
         with ``gain_adapt: false``); then, when ``adapt``, W <- W - F dt phi e^T, eq. (22)
-        (the options: sigma-modification, projection, the printed sign), and
+        (the options: sigma-modification, projection, the printed sign). rho_hat: with
+        ``gain_law: identifier`` the identifier takes this X first (inside its gate) and
+        the torque returned, for the next period; with ``gradient``
         rho_hat_j <- clip(rho_hat_j + gamma_j dt e_j y_j) with y = X_d' - W^T phi, inside
-        the gate.
+        the gate, after the torque.
 
         One pass over the units computes phi_i, adds its share to f^ = W^T phi with the
         weights before the update, and updates row i (eq. 22 at row i reads only row i).
@@ -233,6 +273,17 @@ class RbfTorqueController:
         # y = X_d' - f^, a = diag(rho_hat) y + K e, then U = Bu^-1 a
         y0 = dvd - f0
         y1 = dwd - f1
+        ident = self.identifier
+        if ident is not None:  # least squares on the filtered plant, inside the gate
+            ident.step(v, w, dt_s,
+                       adapt and abs(ev) < self._id_gate_v and abs(ew) < self._id_gate_w)
+            self.rho_v, self.rho_w = ident.rho_v, ident.rho_w
+            a0 = ident.rho_v * y0 + self._k0 * ev
+            a1 = ident.rho_w * y1 + self._k1 * ew
+            b00, b01, b10, b11 = self._bi
+            tr, tl = b00 * a0 + b01 * a1, b10 * a0 + b11 * a1
+            ident.applied(tr, tl)  # acts over the next period
+            return tr, tl
         rv, rw = self.rho_v, self.rho_w
         a0 = rv * y0 + self._k0 * ev
         a1 = rw * y1 + self._k1 * ew

@@ -106,8 +106,9 @@ def _gain_row(r: RunResult) -> dict[str, Any]:
 def exp_payload_gain(plus100_nominal: RunResult | None = None
                      ) -> tuple[dict[str, Any], dict[str, RunResult]]:
     """Payload +60 % and +100 % of mass and yaw inertia at 60 s with the input gain learnt
-    (``rbf.gain_adapt: true``, otherwise the default gains), and +100 % with the default
-    law (the nominal Bu)."""
+    (``rbf.gain_adapt: true``, the identifier of ``gain_law``, otherwise the default
+    gains), and +100 % with the default law (the nominal Bu); and the nominal robot on the
+    same lemniscate with the gain learnt (its estimate should stay 1)."""
     from dataclasses import replace
 
     def learnt(res: Any) -> Any:
@@ -118,7 +119,12 @@ def exp_payload_gain(plus100_nominal: RunResult | None = None
     res = load_sim_scenario("payload100")
     runs["plus100"] = run_scenario(learnt(res), torque="rbf")
     runs["plus100_nominal_bu"] = plus100_nominal or run_scenario(res, torque="rbf")
-    return {k: _gain_row(v) for k, v in runs.items()}, runs
+    out = {k: _gain_row(v) for k, v in runs.items()}
+    runs["nominal"] = r = run_scenario(learnt(load_sim_scenario("lemniscate")), torque="rbf")
+    out["nominal"] = {"rms_pos_err_after_settle_m": r.summary["rms_pos_err_after_settle_m"],
+                      "peak_torque_nm": r.summary["peak_torque_nm"],
+                      "gain_estimate": r.summary.get("gain_estimate")}
+    return out, runs
 
 
 def exp_reboot(folder: Path | None = None) -> tuple[dict[str, Any], dict[str, RunResult]]:
@@ -362,6 +368,12 @@ def results_table(s: dict[str, Any]) -> Table:
                       f"{_fmt(v['rms_after_m'], ' mm', 1e3, 2)} "
                       f"({v['ratio_after_before']:.2f}){est}",
                       "< 1.3 x; rho within 10 %" if k != "plus100_nominal_bu" else "")
+        nom = pg.get("nominal")
+        if nom and nom["gain_estimate"]:
+            g = nom["gain_estimate"]
+            t.add_row("", "RBF, nominal robot", "RMS after settling; estimate at 120 s",
+                      f"{_fmt(nom['rms_pos_err_after_settle_m'], ' mm', 1e3, 2)}; rho v "
+                      f"{g['rho_v']:.3f}, w {g['rho_w']:.3f} (true 1)", "rho within 10 %")
     ph = s.get("push_hour")
     if ph:
         t.add_row("8 one hour of pushes", "Kanayama + RBF, 250 Hz",
