@@ -201,11 +201,14 @@ def _steps_after(first: SimScenario) -> int:
 def _take_kernel_state(run: batch_jit.KernelRun, ctl: BatchControl, plant: BatchPlant
                        ) -> None:
     """The kernel's final state into the batch objects of the result (their public
-    state: odometry, weights, the plant's state, clock and parameters)."""
+    state: odometry, weights, the learnt input gain, the plant's state, clock and
+    parameters)."""
     ctl.x, ctl.y, ctl.theta, ctl.v, ctl.w = (row.copy() for row in run.odometry)
     if ctl.torque_law == "rbf":
         for i in range(ctl.n):
             ctl.load_weights(i, run.weights[i], int(run.update_count[i]))
+        ctl.rho_v = run.gain_estimate[:, 0].copy()  # rho_hat: ctl.gain_estimate
+        ctl.rho_w = run.gain_estimate[:, 1].copy()
     plant.state = run.plant_state
     plant.t_s = run.plant_t_s
     plant.params = list(run.true_params)

@@ -14,7 +14,9 @@ stage, each stage one function below and the module it mirrors:
     wheel-speed / acceleration limits, X_d'     :mod:`firmware_py.control.stack`,
                                                 :mod:`firmware_py.control.filters`
     RBF law, eq. (12), (22), sigma leak,        :mod:`firmware_py.control.rbf_torque`
-      projection | stable or literal PD         :mod:`firmware_py.control.pd_torque`
+      projection, the learnt input gain         :mod:`firmware_py.control.gain_identifier`
+      rho_hat (identifier or gradient law)
+      | stable or literal PD                    :mod:`firmware_py.control.pd_torque`
     finite guard and saturation                 :mod:`firmware_py.control.torque_guard`
     plant step: delay line, torque limits,      :mod:`sim_target.physics.plant`,
       pulses, payloads, RK4 of eq. (7)-(10)     :mod:`firmware_py.core.dynamics`
@@ -34,7 +36,7 @@ difference from the single runs is below 1e-14):
   cos(e_theta), sin(e_theta) come from the cos and sin of theta_r and theta. Fresh cos
   and sin of both headings every :data:`REANCHOR` periods keep the rounding from
   accumulating. So a robot-period evaluates about 2/64 cos/sin pairs instead of
-  3 + 4 ``substeps``, and 6 exp (the RBF units).
+  3 + 4 ``substeps``, and 6 exp (the RBF units); the identifier adds 2 tanh.
 - The wheel angles' RK4 slopes are summed before the division by r (as
   :mod:`sim_target.physics.batch_plant` does); e_theta itself (the wrapped angle) is
   formed only for the record.
@@ -43,12 +45,18 @@ Layout for speed: each robot runs a whole block of periods with its state in loc
 (robot-major); the robots are split over the threads (``parallel``). The stage functions
 that take arrays are inlined by numba (``inline='always'``): a call of a compiled function
 with array arguments costs an atomic reference-count increment and decrement per array,
-which measured about a fifth of the time when every period made such calls.
+which measured about a fifth of the time when every period made such calls. The learnt
+input gain's identifier (``gain_law: identifier``, :class:`~firmware_py.control.
+gain_identifier.GainIdentifier`) keeps its state in one row of floats per robot (the
+``G_`` columns: filters, block sums, the pending block, R and theta_hat of both channels,
+the Cholesky work space) and does the single form's operations in its order; its
+constants (a = dt/(tau + dt), the gate's information excitation^2 T) are formed as the
+single form forms them. The gradient law (``gain_law: gradient``) is two lines in the
+period.
 
 Not implemented (:class:`KernelUnsupported`; ``run_batch(engine="auto")`` then falls
-back to numpy): the positioning PD, computed torque, the RBF law's learnt input gain
-(``gain_adapt``), and any setting the kernel does not know (a new field of a law's
-settings that is not at its default).
+back to numpy): the positioning PD, computed torque, and any setting the kernel does not
+know (a new field of a law's settings that is not at its default).
 
 numba is optional (the ``fast`` extra: ``pip install -e '.[fast]'``). Without it this
 module still imports (:data:`AVAILABLE` is False) and :func:`run_kernel` raises
@@ -67,6 +75,12 @@ from typing import Any
 
 import numpy as np
 
+from firmware_py.control.gain_identifier import (
+    COULOMB_V_M_S,
+    COULOMB_W_RAD_S,
+    RIDGE,
+    SOLVE_PERIOD_S,
+)
 from firmware_py.control.kanayama import KanayamaGains
 from firmware_py.control.pd_torque import PdConfig
 from firmware_py.control.rbf_torque import RbfConfig
@@ -111,8 +125,13 @@ REF_KINDS = {"setpoint": 0, "lemniscate": 1, "lemniscate_bernoulli": 2, "sinusoi
  P_IV, P_IW, P_K0, P_K1, P_B00, P_B01, P_B10, P_B11, P_GAIN, P_KEEP, P_BOUND,
  P_KV, P_KVD, P_KW, P_KWD, P_TAU_PD,
  P_CX, P_CY, P_AMP, P_OMEGA, P_SPEED,
- P_PLANT_LIM, P_SIGN_R, P_SIGN_L, P_CPR, P_ENC_TAU, P_NOISY) = range(37)
-P_COLS = 37
+ P_PLANT_LIM, P_SIGN_R, P_SIGN_L, P_CPR, P_ENC_TAU, P_NOISY,
+ # the learnt input gain rho_hat: the law (RHO_OFF, RHO_IDENT, RHO_GRADIENT), the
+ # gradient law's rates, projection and gate, the identifier's settings and gate
+ P_RHO_LAW, P_RHO_GV, P_RHO_GW, P_RHO_LO, P_RHO_HI, P_RHO_GATE_V, P_RHO_GATE_W,
+ P_ID_TAU, P_ID_FORGET, P_ID_MIN_V, P_ID_MIN_W, P_ID_BV, P_ID_BW, P_ID_LIM,
+ P_ID_GATE_V, P_ID_GATE_W) = range(53)
+P_COLS = 53
 # --- columns of the per-robot state array (N, S_COLS), carried from call to call --------
 (S_X, S_Y, S_TH, S_V, S_W, S_PR, S_PL,                   # plant: pose, speeds, wheels
  S_OX, S_OY, S_OTH, S_OV, S_OW, S_COS, S_SIN,            # odometry, cos/sin of theta
@@ -131,6 +150,22 @@ I_COLS = 9
 # --- columns of the shared reference table (steps, F_COLS) -----------------------------
 F_X, F_Y, F_VR, F_TURN, F_HEADING, F_COS_H, F_SIN_H = range(7)
 F_COLS = 7
+# --- columns of the per-robot identifier state (N, G_COLS): GainIdentifier's fields ----
+(G_RHO_V, G_RHO_W, G_PRIMED, G_UV, G_UW, G_XV, G_XW, G_H, G_N, G_PEND_H, G_PEND_N,
+ G_INFO_V, G_INFO_W) = range(13)
+G_P = 13              # psi at the last step (6): v, w^2, tanh_v, w, v w, tanh_w
+G_Q = G_P + 6         # filter states (9): F[psi] (6), F[1], F[u_v], F[u_w]
+G_SUM = G_Q + 9       # block sums (11): the nine filter states, y_v, y_w
+G_PEND = G_SUM + 11   # the block before (11), pending
+G_R_V = G_PEND + 11   # R of each channel, packed lower triangle (15)
+G_R_W = G_R_V + 15
+G_TH_V = G_R_W + 15   # theta_hat of each channel (5)
+G_TH_W = G_TH_V + 5
+G_L = G_TH_W + 5      # work space: the Cholesky factor (15) and the step (5)
+G_D = G_L + 15
+G_COLS = G_D + 5
+# The learnt input gain's laws as the kernel's codes (P_RHO_LAW).
+RHO_OFF, RHO_IDENT, RHO_GRADIENT = 0, 1, 2
 #: Record columns (:data:`firmware_py.experiments.runner.COLUMNS`): 20.
 N_COLUMNS = 20
 
@@ -154,7 +189,9 @@ _KNOWN = {
     # default (so a new option of a law falls back to numpy instead of being ignored)
     RbfConfig: {"gain_k", "centres", "widths", "learning_rate", "initial_weight", "sigma",
                 "weight_bound", "paper_sign", "gain_adapt", "gain_rate_v", "gain_rate_w",
-                "gain_min", "gain_max", "gain_gate_v_m_s", "gain_gate_w_rad_s"},
+                "gain_min", "gain_max", "gain_gate_v_m_s", "gain_gate_w_rad_s", "gain_law",
+                "gain_id_tau_s", "gain_id_forget_s", "gain_id_excitation_v_m_s2",
+                "gain_id_excitation_w_rad_s2", "gain_id_gate_v_m_s", "gain_id_gate_w_rad_s"},
     PdConfig: {"form", "kv", "kvd", "kw", "kwd", "deriv_tau_s"},
     KanayamaGains: {"kx", "ky", "kth"},
     LimitsConfig: {"torque_nm", "wheel_speed_rad_s", "accel_m_s2"},
@@ -168,13 +205,10 @@ _CONTROLLER_KNOWN = {"kinematic", "torque", "xd_dot_tau_s", "kanayama", "positio
 
 
 def _check_known(obj: Any, what: str) -> None:
-    """Every field of ``obj`` the kernel does not implement is at its default (for the RBF
-    law: but the learnt input gain's settings, ``gain_*``, which act only with
-    ``gain_adapt``, refused anyway)."""
+    """Every field of ``obj`` the kernel does not implement is at its default."""
     known = _KNOWN[type(obj)]
     for f in dataclasses.fields(obj):
-        if f.name in known or (isinstance(obj, RbfConfig) and f.name.startswith("gain_")
-                               and f.name != "gain_k"):
+        if f.name in known:
             continue
         if f.default is not dataclasses.MISSING:
             default = f.default
@@ -206,8 +240,6 @@ def check_supported(scs: Sequence[SimScenario]) -> None:
         _check_known(c.limits, f"{where}: limits")
         if c.torque == "rbf":
             _check_known(c.rbf, f"{where}: rbf")
-            if c.rbf.gain_adapt:
-                raise KernelUnsupported(f"{where}: rbf.gain_adapt (the learnt input gain)")
         else:
             _check_known(c.pd, f"{where}: pd")
         if s.scenario.reference.kind not in REF_KINDS:
@@ -394,16 +426,17 @@ def _derivative(a: float, b: float, pa: float, pb: float, da: float, db: float,
 def _rbf(v: float, w: float, vd: float, wd: float, dvd: float, dwd: float, dt: float,
          centres: np.ndarray, weights: np.ndarray, i: int, iv: float, iw: float, k0: float,
          k1: float, b00: float, b01: float, b10: float, b11: float, gain: float,
-         keep: float, bound: float, n2: float, adapt: bool
-         ) -> tuple[float, float, float]:
-    """RbfTorqueController.update with gain_adapt off, W of robot i (``weights[i]``, its
-    centres ``centres[i]``) updated in place.
+         keep: float, bound: float, n2: float, adapt: bool, rho_v: float, rho_w: float
+         ) -> tuple[float, float, float, float, float]:
+    """RbfTorqueController.update but for the learnt input gain's own update (the
+    caller's), W of robot i (``weights[i]``, its centres ``centres[i]``) updated in place.
 
     phi_i = exp(-((v - c_i1)^2/s_1^2 + (w - c_i2)^2/s_2^2)/2), f^ = W^T phi (old W),
-    U = Bu^-1 (X_d' - f^ + K e) (eq. 12); when adapting, W <- keep W + (-F dt) phi e^T
+    y = X_d' - f^, U = Bu^-1 (diag(rho_hat) y + K e) (eq. 12; rho_hat = 1 with gain_adapt
+    off, and 1 y == y); when adapting, W <- keep W + (-F dt) phi e^T
     (eq. 22 with the sigma leak, keep = 1 - F sigma dt; gain = -F dt, +F dt with the
     printed sign), then W projected onto |W|_F <= bound (bound > 0). Returns (tau_R Nm,
-    tau_L Nm, |W|_F^2)."""
+    tau_L Nm, |W|_F^2, y_v, y_w)."""
     ev, ew = vd - v, wd - w
     f0 = f1 = 0.0
     m2 = 0.0
@@ -432,9 +465,11 @@ def _rbf(v: float, w: float, vd: float, wd: float, dvd: float, dwd: float, dt: f
                 w0 = weights[i, u, 0] = weights[i, u, 0] * k
                 w1 = weights[i, u, 1] = weights[i, u, 1] * k
                 n2 += w0 * w0 + w1 * w1
-    a0 = (dvd - f0) + k0 * ev
-    a1 = (dwd - f1) + k1 * ew
-    return b00 * a0 + b01 * a1, b10 * a0 + b11 * a1, n2
+    y0 = dvd - f0
+    y1 = dwd - f1
+    a0 = rho_v * y0 + k0 * ev
+    a1 = rho_w * y1 + k1 * ew
+    return b00 * a0 + b01 * a1, b10 * a0 + b11 * a1, n2, y0, y1
 
 
 @_jit()
@@ -461,6 +496,144 @@ def _guard(tr: float, tl: float, lim: float) -> tuple[float, float]:
     if not (math.isfinite(tr) and math.isfinite(tl)):
         return 0.0, 0.0
     return _clip(tr, lim), _clip(tl, lim)
+
+
+@_jit(inline='always')
+def _ident_applied(g: np.ndarray, tau_r: float, tau_l: float, lim: float, bv: float,
+                   bw: float) -> None:
+    """GainIdentifier.applied into robot i's row ``g`` of the identifier state: the
+    commanded torques saturated as by the guard (a non-finite one zeroes both), as
+    u = Bu U in the nominal units."""
+    if not (math.isfinite(tau_r) and math.isfinite(tau_l)):
+        tau_r = tau_l = 0.0
+    tau_r, tau_l = _clip(tau_r, lim), _clip(tau_l, lim)
+    g[G_UV] = bv * (tau_r + tau_l)
+    g[G_UW] = bw * (tau_r - tau_l)
+
+
+@_jit(inline='always')
+def _ident_tick(g: np.ndarray, r0: int, t0: int, info: int, z0: float, z1: float,
+                z2: float, z3: float, z4: float, y: float, h: float, lam: float) -> None:
+    """gain_identifier._Channel.tick on the channel whose R starts at column r0, theta_hat
+    at t0 and I_beta at ``info`` of ``g``: R <- lam R + h z z^T + (1 - lam) RIDGE I,
+    theta_hat += R^-1 (h z eps + (1 - lam) RIDGE (theta0 - theta_hat)) by the Cholesky
+    factor (work space G_L, G_D), I_beta = the last pivot squared."""
+    eps = y - (z0 * g[t0] + z1 * g[t0 + 1] + z2 * g[t0 + 2] + z3 * g[t0 + 3]
+               + z4 * g[t0 + 4])
+    prior = (1.0 - lam) * RIDGE
+    he = h * eps
+    z = (z0, z1, z2, z3, z4)
+    for i in range(5):
+        ti = r0 + i * (i + 1) // 2
+        for j in range(i):
+            g[ti + j] = lam * g[ti + j] + h * z[i] * z[j]
+        g[ti + i] = lam * g[ti + i] + h * z[i] * z[i] + prior
+    for i in range(4):
+        g[G_D + i] = he * z[i] - prior * g[t0 + i]
+    g[G_D + 4] = he * z4 + prior * (1.0 - g[t0 + 4])
+    for i in range(5):  # Cholesky R = L L^T, packed
+        ti = i * (i + 1) // 2
+        for j in range(i + 1):
+            tj = j * (j + 1) // 2
+            s = g[r0 + ti + j]
+            for k in range(j):
+                s -= g[G_L + ti + k] * g[G_L + tj + k]
+            if j == i:
+                if s <= 0.0:  # cannot happen with R >= RIDGE I; keep theta_hat
+                    return
+                g[G_L + ti + i] = math.sqrt(s)
+            else:
+                g[G_L + ti + j] = s / g[G_L + tj + j]
+    for i in range(5):  # forward L c = g
+        ti = i * (i + 1) // 2
+        s = g[G_D + i]
+        for k in range(i):
+            s -= g[G_L + ti + k] * g[G_D + k]
+        g[G_D + i] = s / g[G_L + ti + i]
+    for i in range(4, -1, -1):  # back L^T Delta = c
+        s = g[G_D + i]
+        for k in range(i + 1, 5):
+            s -= g[G_L + k * (k + 1) // 2 + i] * g[G_D + k]
+        g[G_D + i] = s / g[G_L + i * (i + 1) // 2 + i]
+    for i in range(5):
+        g[t0 + i] += g[G_D + i]
+    last = g[G_L + 14]
+    g[info] = last * last
+
+
+@_jit(inline='always')
+def _ident_step(g: np.ndarray, v: float, w: float, dt: float, a: float, inv: float,
+                evidence: bool, forget: float, min_v: float, min_w: float, lo: float,
+                hi: float) -> None:
+    """GainIdentifier.step on robot i's row ``g`` (a = dt/(tau + dt), inv = 1/(tau + dt)):
+    restart or advance the filters and block sums; at the end of a block the pending
+    block's least squares (GainIdentifier._solve) and rho_hat, then this block pending."""
+    if not evidence:
+        g[G_PRIMED] = 0.0
+        return
+    tv, tw = math.tanh(v / COULOMB_V_M_S), math.tanh(w / COULOMB_W_RAD_S)
+    w2, vw = w * w, v * w
+    if g[G_PRIMED] == 0.0:  # restart at zero state from this sample
+        g[G_P], g[G_P + 1], g[G_P + 2] = v, w2, tv
+        g[G_P + 3], g[G_P + 4], g[G_P + 5] = w, vw, tw
+        for k in range(9):
+            g[G_Q + k] = 0.0
+        for k in range(11):
+            g[G_SUM + k] = 0.0
+        g[G_XV], g[G_XW] = v, w
+        g[G_H] = 0.0
+        g[G_N] = 0.0
+        g[G_PEND_N] = 0.0
+        g[G_PRIMED] = 1.0
+        return
+    yv = (v - g[G_XV]) * inv
+    yw = (w - g[G_XW]) * inv
+    g[G_XV] += a * (v - g[G_XV])
+    g[G_XW] += a * (w - g[G_XW])
+    psi = (v, w2, tv, w, vw, tw)
+    for k in range(6):  # F[psi], psi by the trapezoid
+        q = g[G_Q + k] + a * (0.5 * (g[G_P + k] + psi[k]) - g[G_Q + k])
+        g[G_Q + k] = q
+        g[G_P + k] = psi[k]
+        g[G_SUM + k] += q
+    q = g[G_Q + 6] + a * (1.0 - g[G_Q + 6])
+    g[G_Q + 6] = q
+    g[G_SUM + 6] += q
+    q = g[G_Q + 7] + a * (g[G_UV] - g[G_Q + 7])
+    g[G_Q + 7] = q
+    g[G_SUM + 7] += q
+    q = g[G_Q + 8] + a * (g[G_UW] - g[G_Q + 8])
+    g[G_Q + 8] = q
+    g[G_SUM + 8] += q
+    g[G_SUM + 9] += yv
+    g[G_SUM + 10] += yw
+    g[G_N] += 1.0
+    g[G_H] += dt
+    if g[G_H] < SOLVE_PERIOD_S:
+        return
+    if g[G_PEND_N] != 0.0:  # commit the pending block: the least squares, rho_hat
+        h = g[G_PEND_H]
+        m = 1.0 / g[G_PEND_N]
+        lam = math.exp(-h / forget)
+        c = g[G_PEND + 6] * m
+        _ident_tick(g, G_R_V, G_TH_V, G_INFO_V, g[G_PEND] * m, g[G_PEND + 1] * m, c,
+                    g[G_PEND + 2] * m, g[G_PEND + 7] * m, g[G_PEND + 9] * m, h, lam)
+        _ident_tick(g, G_R_W, G_TH_W, G_INFO_W, g[G_PEND + 3] * m, g[G_PEND + 4] * m, c,
+                    g[G_PEND + 5] * m, g[G_PEND + 8] * m, g[G_PEND + 10] * m, h, lam)
+        b = g[G_TH_V + 4]
+        if g[G_INFO_V] >= min_v and b > 0.0:
+            r = 1.0 / b
+            g[G_RHO_V] = lo if r < lo else (hi if r > hi else r)
+        b = g[G_TH_W + 4]
+        if g[G_INFO_W] >= min_w and b > 0.0:
+            r = 1.0 / b
+            g[G_RHO_W] = lo if r < lo else (hi if r > hi else r)
+    for k in range(11):  # hold this block for one block
+        g[G_PEND + k] = g[G_SUM + k]
+        g[G_SUM + k] = 0.0
+    g[G_PEND_H], g[G_PEND_N] = g[G_H], g[G_N]
+    g[G_H] = 0.0
+    g[G_N] = 0.0
 
 
 @_jit()
@@ -553,13 +726,14 @@ def _record(rec: np.ndarray, j: int, i: int, row: tuple[float, ...]) -> None:
 @_jit()
 def _robot(i: int, k0: int, n_k: int, dt: float, settle: float, law: int, ref_kind: int,
            shared_ref: bool, record: bool, substeps: int, prm: np.ndarray,
-           ist: np.ndarray, st: np.ndarray, centres: np.ndarray, weights: np.ndarray,
-           ring: np.ndarray, pulses: np.ndarray, coefs: np.ndarray, pay_at: np.ndarray,
-           noise: np.ndarray, ref: np.ndarray, rec: np.ndarray) -> None:
+           ist: np.ndarray, st: np.ndarray, gst: np.ndarray, centres: np.ndarray,
+           weights: np.ndarray, ring: np.ndarray, pulses: np.ndarray, coefs: np.ndarray,
+           pay_at: np.ndarray, noise: np.ndarray, ref: np.ndarray, rec: np.ndarray) -> None:
     """Steps k0 .. k0 + n_k - 1 of robot i (rows 0 .. n_k - 1 of the block's ``noise``,
     ``ref``, ``rec``): the state loaded from its rows into locals, the periods run, the
     state stored back. One period is the pipeline of the module doc, stage by stage."""
     p, s, q = prm[i], st[i], ist[i]  # robot i's constants, state, integer state
+    g = gst[i]  # robot i's identifier state (GainIdentifier's fields)
     r_n, track, big_r_n = p[P_R], p[P_TRACK], p[P_BIG_R]
     kx, ky, kth = p[P_KX], p[P_KY], p[P_KTH]
     wheel_max, accel, tau_xd, tau_lim = p[P_WHEEL_LIM], p[P_ACCEL], p[P_TAU_XD], p[P_TAU_LIM]
@@ -588,6 +762,12 @@ def _robot(i: int, k0: int, n_k: int, dt: float, settle: float, law: int, ref_ki
     pay_end = q[I_PAY_1]
     t_next_pay = pay_at[next_pay] if next_pay < pay_end else math.inf
     h = dt / substeps
+    # the learnt input gain rho_hat (RbfTorqueController): its law and settings
+    rho_law = int(p[P_RHO_LAW])
+    rho_v, rho_w = g[G_RHO_V], g[G_RHO_W]
+    rho_lo, rho_hi = p[P_RHO_LO], p[P_RHO_HI]
+    id_a = dt / (p[P_ID_TAU] + dt)  # as GainIdentifier.step forms them
+    id_inv = 1.0 / (p[P_ID_TAU] + dt)
     for j in range(n_k):
         k = k0 + j
         t = k * dt
@@ -621,11 +801,27 @@ def _robot(i: int, k0: int, n_k: int, dt: float, settle: float, law: int, ref_ki
         xd_pa, xd_pb = vd, wd
         # torque law, guard
         if law == LAW_RBF:
-            tr, tl, n2 = _rbf(ov, ow, vd, wd, xd_da, xd_db, dt, centres, weights, i,
-                              p[P_IV], p[P_IW], p[P_K0], p[P_K1], p[P_B00], p[P_B01],
-                              p[P_B10], p[P_B11], p[P_GAIN], p[P_KEEP], p[P_BOUND], n2,
-                              math.isfinite(ov + ow))
-            if math.isfinite(ov + ow):
+            adapt = math.isfinite(ov + ow)
+            if rho_law == RHO_IDENT:  # the identifier takes X first, inside its gate
+                ev, ew = vd - ov, wd - ow
+                _ident_step(g, ov, ow, dt, id_a, id_inv, adapt and abs(ev) < p[P_ID_GATE_V]
+                            and abs(ew) < p[P_ID_GATE_W], p[P_ID_FORGET], p[P_ID_MIN_V],
+                            p[P_ID_MIN_W], rho_lo, rho_hi)
+                rho_v, rho_w = g[G_RHO_V], g[G_RHO_W]
+            tr, tl, n2, y0, y1 = _rbf(ov, ow, vd, wd, xd_da, xd_db, dt, centres, weights, i,
+                                      p[P_IV], p[P_IW], p[P_K0], p[P_K1], p[P_B00],
+                                      p[P_B01], p[P_B10], p[P_B11], p[P_GAIN], p[P_KEEP],
+                                      p[P_BOUND], n2, adapt, rho_v, rho_w)
+            if rho_law == RHO_IDENT:  # the torque acts over the next period
+                _ident_applied(g, tr, tl, p[P_ID_LIM], p[P_ID_BV], p[P_ID_BW])
+            elif rho_law == RHO_GRADIENT and adapt:  # rho_hat' = Gamma e y, in the gate
+                ev, ew = vd - ov, wd - ow
+                if abs(ev) < p[P_RHO_GATE_V] and abs(ew) < p[P_RHO_GATE_W]:
+                    rv = rho_v + p[P_RHO_GV] * dt * ev * y0
+                    rw = rho_w + p[P_RHO_GW] * dt * ew * y1
+                    rho_v = rho_lo if rv < rho_lo else (rho_hi if rv > rho_hi else rv)
+                    rho_w = rho_lo if rw < rho_lo else (rho_hi if rw > rho_hi else rw)
+            if adapt:
                 updates += 1
         else:
             ev, ew = vd - ov, wd - ow
@@ -681,38 +877,41 @@ def _robot(i: int, k0: int, n_k: int, dt: float, settle: float, law: int, ref_ki
     s[S_N2], s[S_T_PLANT] = n2, t_p
     s[S_SQ_SUM], s[S_ERR_MAX], s[S_TAU_MAX] = sq_sum, err_max, tau_max
     s[S_APPLIED_R], s[S_APPLIED_L] = app_r, app_l
+    g[G_RHO_V], g[G_RHO_W] = rho_v, rho_w
     q[I_SLOT], q[I_PAYLOADS], q[I_UPDATES] = slot, payloads, updates
 
 
 @_jit(parallel=True)
 def _advance_parallel(groups: int, k0: int, n_k: int, dt: float, settle: float, law: int,
                       ref_kind: int, shared_ref: bool, record: bool, substeps: int,
-                      prm: np.ndarray, ist: np.ndarray, st: np.ndarray, centres: np.ndarray,
-                      weights: np.ndarray, ring: np.ndarray, pulses: np.ndarray,
-                      coefs: np.ndarray, pay_at: np.ndarray, noise: np.ndarray,
-                      ref: np.ndarray, rec: np.ndarray) -> None:
+                      prm: np.ndarray, ist: np.ndarray, st: np.ndarray, gst: np.ndarray,
+                      centres: np.ndarray, weights: np.ndarray, ring: np.ndarray,
+                      pulses: np.ndarray, coefs: np.ndarray, pay_at: np.ndarray,
+                      noise: np.ndarray, ref: np.ndarray, rec: np.ndarray) -> None:
     """Every robot through steps k0 .. k0 + n_k - 1, the robots cut into ``groups`` (one
     per thread: the robots are independent)."""
     n = prm.shape[0]
     for g in _prange(groups):
         for i in range(g * n // groups, (g + 1) * n // groups):
             _robot(i, k0, n_k, dt, settle, law, ref_kind, shared_ref, record, substeps, prm,
-                   ist, st, centres, weights, ring, pulses, coefs, pay_at, noise, ref, rec)
+                   ist, st, gst, centres, weights, ring, pulses, coefs, pay_at, noise, ref,
+                   rec)
 
 
 @_jit()
 def _advance_serial(groups: int, k0: int, n_k: int, dt: float, settle: float, law: int,
                     ref_kind: int, shared_ref: bool, record: bool, substeps: int,
-                    prm: np.ndarray, ist: np.ndarray, st: np.ndarray, centres: np.ndarray,
-                    weights: np.ndarray, ring: np.ndarray, pulses: np.ndarray,
-                    coefs: np.ndarray, pay_at: np.ndarray, noise: np.ndarray,
-                    ref: np.ndarray, rec: np.ndarray) -> None:
+                    prm: np.ndarray, ist: np.ndarray, st: np.ndarray, gst: np.ndarray,
+                    centres: np.ndarray, weights: np.ndarray, ring: np.ndarray,
+                    pulses: np.ndarray, coefs: np.ndarray, pay_at: np.ndarray,
+                    noise: np.ndarray, ref: np.ndarray, rec: np.ndarray) -> None:
     """:func:`_advance_parallel` on one thread (``groups`` unused): for few robots, or a
     process per core. A function of its own: numba's cache tells functions apart by name
     and signature, not by their options."""
     for i in range(prm.shape[0]):
         _robot(i, k0, n_k, dt, settle, law, ref_kind, shared_ref, record, substeps, prm,
-               ist, st, centres, weights, ring, pulses, coefs, pay_at, noise, ref, rec)
+               ist, st, gst, centres, weights, ring, pulses, coefs, pay_at, noise, ref,
+               rec)
 
 
 # ------------------------------------------------------------------------------------------
@@ -743,6 +942,8 @@ class KernelRun:
     applied_torque_nm: np.ndarray
     #: (5, N) odometry: x, y, theta, v, w.
     odometry: np.ndarray
+    #: (N, 2) rho_hat = (rho_v, rho_w), the learnt input gain (ones where it is off).
+    gain_estimate: np.ndarray
     #: Wall time of the steps (s), of the first call (compile or cache load, s), threads.
     wall_s: float
     compile_s: float
@@ -777,6 +978,7 @@ def _pack_robot(i: int, s: SimScenario, plant: Plant, dt: float, prm: np.ndarray
         decay = float(rbf.learning_rate * rbf.sigma)
         p[P_KEEP] = 1.0 - decay * dt if decay > 0.0 else 1.0
         p[P_BOUND] = float(rbf.weight_bound)
+        _pack_gain(rbf, nom, p)
     else:
         pd = c.pd
         p[P_KV], p[P_KVD], p[P_KW], p[P_KWD] = pd.kv, pd.kvd, pd.kw, pd.kwd
@@ -795,6 +997,39 @@ def _pack_robot(i: int, s: SimScenario, plant: Plant, dt: float, prm: np.ndarray
     q[S_OX], q[S_OY], q[S_OTH] = s.scenario.start.pose_rad
     q[S_COS], q[S_SIN] = math.cos(q[S_OTH]), math.sin(q[S_OTH])
     q[S_PCOS], q[S_PSIN] = math.cos(q[S_TH]), math.sin(q[S_TH])
+
+
+def _pack_gain(rbf: RbfConfig, nom: Any, p: np.ndarray) -> None:
+    """The learnt input gain's settings of one robot into its row ``p``, each number as
+    RbfTorqueController and GainIdentifier form it."""
+    if rbf.gain_adapt:
+        p[P_RHO_LAW] = RHO_IDENT if rbf.gain_law == "identifier" else RHO_GRADIENT
+    p[P_RHO_GV], p[P_RHO_GW] = float(rbf.gain_rate_v), float(rbf.gain_rate_w)
+    p[P_RHO_LO], p[P_RHO_HI] = float(rbf.gain_min), float(rbf.gain_max)
+    p[P_RHO_GATE_V] = float(rbf.gain_gate_v_m_s) or math.inf
+    p[P_RHO_GATE_W] = float(rbf.gain_gate_w_rad_s) or math.inf
+    forget = float(rbf.gain_id_forget_s)
+    p[P_ID_TAU], p[P_ID_FORGET] = float(rbf.gain_id_tau_s), forget
+    p[P_ID_MIN_V] = float(rbf.gain_id_excitation_v_m_s2) ** 2 * forget
+    p[P_ID_MIN_W] = float(rbf.gain_id_excitation_w_rad_s2) ** 2 * forget
+    bu = np.array(nom.bu, dtype=float)
+    p[P_ID_BV], p[P_ID_BW] = float(bu[0, 0]), float(bu[1, 0])
+    p[P_ID_LIM] = float(nom.torque_limit_nm)
+    p[P_ID_GATE_V] = float(rbf.gain_id_gate_v_m_s) or math.inf
+    p[P_ID_GATE_W] = float(rbf.gain_id_gate_w_rad_s) or math.inf
+
+
+def _ident_start(n: int) -> np.ndarray:
+    """The identifier state of n robots as GainIdentifier.reset leaves it: rho_hat = 1,
+    R = RIDGE I, theta_hat = theta0 = (0, 0, 0, 0, 1), I_beta = RIDGE, no data."""
+    gst = np.zeros((n, G_COLS))
+    gst[:, G_RHO_V] = gst[:, G_RHO_W] = 1.0
+    for r0 in (G_R_V, G_R_W):
+        for k in range(5):
+            gst[:, r0 + k * (k + 1) // 2 + k] = RIDGE
+    gst[:, G_TH_V + 4] = gst[:, G_TH_W + 4] = 1.0
+    gst[:, G_INFO_V] = gst[:, G_INFO_W] = RIDGE
+    return gst
 
 
 def _plant_tables(plants: Sequence[Plant], ist: np.ndarray
@@ -852,7 +1087,8 @@ def _call_empty(f: Callable[..., None]) -> None:
     z2 = np.zeros((0, 1))
     z3 = np.zeros((1, 1, 2))
     f(1, 0, 0, 1e-3, 0.0, 0, 0, False, False, 1, np.zeros((0, P_COLS)),
-      np.zeros((0, I_COLS), dtype=np.int64), np.zeros((0, S_COLS)), z3, z3, z3,
+      np.zeros((0, I_COLS), dtype=np.int64), np.zeros((0, S_COLS)), np.zeros((0, G_COLS)),
+      z3, z3, z3,
       np.zeros((0, 6)), np.zeros((1, 8)), np.zeros(1), z3, z2, np.zeros((1, 1, N_COLUMNS)))
 
 
@@ -892,6 +1128,7 @@ def run_kernel(scs: Sequence[SimScenario], plants: Sequence[Plant], record: bool
     shared = all(r == refs[0] for r in refs)
     prm = np.zeros((n, P_COLS))
     st = np.zeros((n, S_COLS))
+    gst = _ident_start(n)
     ist = np.zeros((n, I_COLS), dtype=np.int64)
     for i, (s, pl) in enumerate(zip(scs, plants)):
         _pack_robot(i, s, pl, dt, prm, st)
@@ -934,7 +1171,7 @@ def run_kernel(scs: Sequence[SimScenario], plants: Sequence[Plant], record: bool
                              float(c.amplitude_m), 2.0 * math.pi / c.period_s,
                              float(c.speed_m_s), k0, n_k, dt, ref)
         f(threads, k0, n_k, dt, settle, law, kind, shared, record, int(substeps), prm, ist, st,
-          centres, weights, ring, pulses, coefs, pay_at, noise, ref,
+          gst, centres, weights, ring, pulses, coefs, pay_at, noise, ref,
           rec[k0:k0 + n_k] if rec is not None else rec_dummy)
     wall = time.perf_counter() - t0
     return KernelRun(
@@ -945,5 +1182,6 @@ def run_kernel(scs: Sequence[SimScenario], plants: Sequence[Plant], record: bool
         payloads_applied=ist[:, I_PAYLOADS].copy(),
         true_params=[par[int(j)] for par, j in zip(params, ist[:, I_PAYLOADS])],
         applied_torque_nm=st[:, [S_APPLIED_R, S_APPLIED_L]].T.copy(),
-        odometry=st[:, [S_OX, S_OY, S_OTH, S_OV, S_OW]].T.copy(), wall_s=wall,
+        odometry=st[:, [S_OX, S_OY, S_OTH, S_OV, S_OW]].T.copy(),
+        gain_estimate=gst[:, [G_RHO_V, G_RHO_W]].copy(), wall_s=wall,
         compile_s=compile_s, threads=threads)

@@ -4,8 +4,10 @@ Robot i of a jit batch must give the numbers of ``run_scenario`` on robot i's sc
 every column of the full-rate record within 1e-9, over robots that differ in mass and
 inertia, start, encoder (resolution, filter, noise seed), events (push, wheel torque
 pulse, payload), transport delay, limits and RBF settings; with the RBF and PD laws and a
-shared and per-robot reference. What the kernel does not implement falls back to numpy
-under ``engine="auto"`` and says so. Runs are short (the first test compiles the kernel,
+shared and per-robot reference; the RBF law with and without the learnt input gain
+(``gain_adapt``: the least-squares identifier, the gradient law), whose final rho_hat must
+agree too. What the kernel does not implement falls back to numpy under
+``engine="auto"`` and says so. Runs are short (the first test compiles the kernel,
 or loads it from numba's cache).
 """
 
@@ -23,7 +25,7 @@ from firmware_py.core.scenario_base import StartSpec
 from firmware_py.experiments import batch_jit
 from firmware_py.experiments.batch import add_batch_subparser, run_batch, spread, variant
 from firmware_py.experiments.bench_sim import shortened
-from firmware_py.experiments.runner import COLUMNS, run_scenario
+from firmware_py.experiments.runner import COLUMNS, RunResult, run_scenario
 from firmware_py.experiments.scenario import SimScenario, load_sim_scenario
 from sim_target.physics.encoder import EncoderSpec
 from sim_target.physics.events import EventSpec
@@ -45,6 +47,20 @@ def _assert_same(batch_data: np.ndarray, single_data: np.ndarray, i: int) -> Non
     assert not np.isnan(diff).any()
     worst = np.unravel_index(np.argmax(diff), diff.shape)
     assert diff.max() <= TOL, (i, COLUMNS[worst[1]], int(worst[0]), float(diff.max()))
+
+
+def _gain(res: SimScenario, adapt: bool, law: str = "identifier") -> SimScenario:
+    """``res`` with the learnt input gain pinned on (``law``) or off."""
+    c = res.controller
+    return variant(res, controller=dataclasses.replace(
+        c, rbf=dataclasses.replace(c.rbf, gain_adapt=adapt, gain_law=law)))
+
+
+def _assert_same_gain(batch_rho: np.ndarray, single: RunResult, i: int) -> None:
+    rbf = single.stack.rbf
+    assert rbf is not None
+    np.testing.assert_allclose(batch_rho, rbf.gain_estimate, rtol=0, atol=TOL,
+                               err_msg=f"robot {i}")
 
 
 def _varied(res: SimScenario) -> list[SimScenario]:
@@ -81,7 +97,7 @@ def _varied(res: SimScenario) -> list[SimScenario]:
 def test_jit_equals_single_runs_rbf() -> None:
     """2 s (two kernel blocks) of the lemniscate, RBF, every column and the summaries."""
     res = _settle_at(shortened(load_sim_scenario("lemniscate_short"), 2.0), 1.0)
-    robots = _varied(res)
+    robots = _varied(_gain(res, False))
     batch = run_batch(robots, record=True, engine="jit")
     assert batch.engine == "jit" and batch.fallback_reason is None
     assert batch.data is not None and batch.data.shape == (2000, 4, len(COLUMNS))
@@ -96,12 +112,74 @@ def test_jit_equals_single_runs_rbf() -> None:
         np.testing.assert_allclose(batch.control.weights[i], single.stack.rbf.weights,
                                    rtol=0, atol=TOL)
         assert batch.control.update_count[i] == single.stack.rbf.update_count
+        _assert_same_gain(batch.control.gain_estimate[i], single, i)
+    assert np.all(batch.control.gain_estimate == 1.0)  # gain_adapt off: rho_hat = 1
     # the robots really differ, the projection acted on robot 2, robot 1's payload counted
     finals = batch.data[-1, :, COLUMNS.index("x_true_m")]
     assert len({round(float(x), 6) for x in finals}) == 4
     assert batch.col("weight_norm")[:, 2].max() == pytest.approx(0.05, rel=1e-9)
     assert batch.plant.payload_changes == 1
     assert batch.plant.params[1].mass_kg == pytest.approx(8.5)
+
+
+@needs_numba
+@pytest.mark.timeout(240)
+def test_jit_equals_single_runs_with_the_gain_identifier() -> None:
+    """gain_adapt on, the least-squares identifier: robots with mass and inertia spread and
+    payload events, with and without encoder noise, pushes and pulses (the gate restarts
+    the filters): every column and the final rho_hat agree with the single runs."""
+    res = _settle_at(shortened(load_sim_scenario("lemniscate_short"), 3.0), 1.5)
+    tr = res.plant.true_robot
+    base = _gain(res, True, "identifier")
+    heavy = variant(base, true_robot=dataclasses.replace(tr, mass_kg=tr.mass_kg * 1.3,
+                                                         yaw_inertia_kgm2=tr.yaw_inertia_kgm2
+                                                         * 0.8),
+                    events=(EventSpec(at_s=0.9, kind="payload", mass_kg=1.5,
+                                      inertia_kgm2=0.01),))
+    robots = [*_varied(base), heavy,
+              variant(heavy, encoder=EncoderSpec(vel_noise_turns_s=0.01, seed=5),
+                      events=(EventSpec(at_s=0.5, kind="force", magnitude_n=15.0,
+                                        direction_deg=-30.0, duration_s=0.05),
+                              EventSpec(at_s=2.0, kind="payload", mass_kg=-1.0,
+                                        inertia_kgm2=-0.005)))]
+    assert all(r.controller.rbf.gain_adapt and r.controller.rbf.gain_law == "identifier"
+               for r in robots)
+    batch = run_batch(robots, record=True, engine="jit")
+    assert batch.engine == "jit" and batch.fallback_reason is None
+    assert batch.data is not None
+    for i, sc in enumerate(robots):
+        single = run_scenario(sc)
+        _assert_same(batch.data[:, i, :], single.data, i)
+        _assert_same_gain(batch.control.gain_estimate[i], single, i)
+        for key in ("rms_pos_err_after_settle_m", "max_pos_err_m", "peak_torque_nm",
+                    "final_weight_norm"):
+            assert batch.summaries[i][key] == pytest.approx(single.summary[key], rel=1e-9,
+                                                            abs=1e-12), key
+        assert single.stack.rbf is not None and single.stack.rbf.identifier is not None
+        np.testing.assert_allclose(batch.control.weights[i], single.stack.rbf.weights,
+                                   rtol=0, atol=TOL)
+    # the identifier acted: rho_hat moved off 1 on the robots unlike their nominal one
+    # (the heavy ones' rho_v well above), and stayed near 1 on the nominal robot
+    rho = batch.control.gain_estimate
+    assert np.all(np.abs(rho[[1, 3, 4, 5]] - 1.0).max(axis=1) > 0.05)
+    assert rho[1, 0] > 1.2 and rho[4, 0] > 1.2
+    assert np.all(np.abs(rho[0] - 1.0) < 0.01)
+    assert batch.plant.payload_changes == 3
+
+
+@needs_numba
+@pytest.mark.timeout(120)
+def test_jit_equals_single_runs_with_the_gradient_gain_law() -> None:
+    """gain_adapt on, ``gain_law: gradient``: columns and rho_hat as the single runs."""
+    res = _settle_at(shortened(load_sim_scenario("lemniscate_short"), 1.5), 0.5)
+    robots = _varied(_gain(res, True, "gradient"))
+    batch = run_batch(robots, record=True, engine="jit")
+    assert batch.engine == "jit" and batch.data is not None
+    for i, sc in enumerate(robots):
+        single = run_scenario(sc)
+        _assert_same(batch.data[:, i, :], single.data, i)
+        _assert_same_gain(batch.control.gain_estimate[i], single, i)
+    assert np.all(np.abs(batch.control.gain_estimate - 1.0).max(axis=1) > 1e-4)
 
 
 @needs_numba
@@ -149,10 +227,12 @@ def test_jit_equals_single_runs_with_a_reference_per_robot() -> None:
 
 @needs_numba
 @pytest.mark.timeout(120)
-def test_jit_and_numpy_engines_agree_and_parallel_equals_serial() -> None:
-    """Streamed figures of both engines; the threaded kernel's numbers equal the serial's."""
-    res = _settle_at(shortened(load_sim_scenario("lemniscate_short"), 0.6), 0.3)
-    robots = spread(res, 20, seed=3)
+@pytest.mark.parametrize("gain_adapt", [False, True])
+def test_jit_and_numpy_engines_agree_and_parallel_equals_serial(gain_adapt: bool) -> None:
+    """Streamed figures and rho_hat of both engines; the threaded kernel's numbers equal
+    the serial's (long enough for the identifier to take a rho_hat)."""
+    res = _settle_at(shortened(load_sim_scenario("lemniscate_short"), 1.5), 0.5)
+    robots = spread(_gain(res, gain_adapt), 20, seed=3)
     jit, num = run_batch(robots, engine="jit"), run_batch(robots, engine="numpy")
     assert (jit.engine, num.engine) == ("jit", "numpy") and jit.data is None
     for a, b in zip(jit.summaries, num.summaries):
@@ -161,23 +241,23 @@ def test_jit_and_numpy_engines_agree_and_parallel_equals_serial() -> None:
             assert a[key] == pytest.approx(b[key], rel=1e-9), key
     np.testing.assert_allclose(jit.plant.state, num.plant.state, rtol=0, atol=TOL)
     np.testing.assert_allclose(jit.control.weights, num.control.weights, rtol=0, atol=TOL)
+    np.testing.assert_allclose(jit.control.gain_estimate, num.control.gain_estimate, rtol=0,
+                               atol=TOL)
+    assert (jit.control.gain_estimate != 1.0).any() == gain_adapt
     runs = [batch_jit.run_kernel(robots, [s.plant.make_plant() for s in robots],
                                  parallel=par) for par in (False, True)]
     assert runs[1].threads >= 1
     np.testing.assert_array_equal(runs[0].plant_state, runs[1].plant_state)
     np.testing.assert_array_equal(runs[0].sq_sum, runs[1].sq_sum)
+    np.testing.assert_array_equal(runs[0].gain_estimate, runs[1].gain_estimate)
 
 
 @needs_numba
 @pytest.mark.timeout(60)
 def test_auto_falls_back_to_numpy_and_says_why() -> None:
     res = shortened(load_sim_scenario("lemniscate_short"), 0.05)
-    c = res.controller
-    adaptive_gain = variant(res, controller=dataclasses.replace(
-        c, rbf=dataclasses.replace(c.rbf, gain_adapt=True)))
     cases = (([res.with_laws("ct")], "torque law 'ct'"),
-             ([res.with_laws(kinematic="positioning_pd")], "kinematic law 'positioning_pd'"),
-             ([res, adaptive_gain], "gain_adapt"))
+             ([res.with_laws(kinematic="positioning_pd")], "kinematic law 'positioning_pd'"))
     for robots, why in cases:
         out = run_batch(robots)
         assert out.engine == "numpy", why
@@ -185,6 +265,9 @@ def test_auto_falls_back_to_numpy_and_says_why() -> None:
         with pytest.raises(batch_jit.KernelUnsupported, match=why):
             run_batch(robots, engine="jit")
     assert run_batch([res]).engine == "jit"  # supported: auto takes the kernel
+    # the learnt input gain, both laws, with the old law beside it
+    mixed = [_gain(res, False), _gain(res, True), _gain(res, True, "gradient")]
+    assert run_batch(mixed).engine == "jit"
 
 
 def test_jit_without_numba_fails_at_once(monkeypatch: pytest.MonkeyPatch) -> None:
