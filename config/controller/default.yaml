@@ -30,24 +30,24 @@ rbf:                         # eq. (12)-(22)
   weight_bound: 10.0         # projection of W onto |W|_F <= bound (0 = off)
   paper_sign: false          # true = the paper's printed (diverging) update sign
   # Learnt input gain (beyond the paper, docs/paper.md "Learning the input gain"):
-  # U = Bu^-1 (diag(rho) (X_d' - W^T phi) + K e), rho' = gamma e (X_d' - W^T phi),
-  # rho = effective mass and yaw inertia over the nominal robot's, projected on [min, max].
-  gain_adapt: false          # true = learn it (not default: the one-hour push bar fails)
-  gain_rate_v: 2000.0        # gamma_v, s^2/m^2
-  gain_rate_w: 200.0         # gamma_w, s^2/rad^2
+  # U = Bu^-1 (diag(rho) (X_d' - W^T phi) + K e), rho = effective mass and yaw inertia
+  # over the nominal robot's, projected on [gain_min, gain_max]; false = the nominal Bu.
+  gain_adapt: true
+  # How rho is learnt: identifier = least squares on the filtered plant (the default),
+  # gradient = rho' = gamma e (X_d' - W^T phi) (gain_rate_*, gain_gate_* below).
+  gain_law: identifier       # identifier | gradient
   gain_min: 0.5              # projection bounds on rho (ratios to the nominal robot)
   gain_max: 3.0
-  gain_gate_v_m_s: 0.01      # rho adapts only while |e_v| < this (0 = always)
-  gain_gate_w_rad_s: 0.03    # ... and |e_w| < this (0 = always)
-  # How rho is learnt: identifier = least squares on the filtered plant (docs/paper.md),
-  # gradient = rho' = gamma e y above (gain_rate_*, gain_gate_*).
-  gain_law: identifier       # identifier | gradient
   gain_id_tau_s: 0.5         # filter F = 1/(tau s + 1) of both sides of the plant (s)
   gain_id_forget_s: 5.0      # forgetting time constant of the least squares (s)
   gain_id_excitation_v_m_s2: 0.004   # rho_v taken only with this RMS excitation (m/s^2)
   gain_id_excitation_w_rad_s2: 0.004 # ... rho_w (rad/s^2)
   gain_id_gate_v_m_s: 0.05   # identifier data only while |e_v| < this (0 = always)
   gain_id_gate_w_rad_s: 0.2  # ... and |e_w| < this (0 = always)
+  gain_rate_v: 2000.0        # gradient law: gamma_v, s^2/m^2
+  gain_rate_w: 200.0         # gradient law: gamma_w, s^2/rad^2
+  gain_gate_v_m_s: 0.01      # gradient law: rho adapts only while |e_v| < this (0 = always)
+  gain_gate_w_rad_s: 0.03    # ... and |e_w| < this (0 = always)
 pd:                          # dynamic PD baseline, Section VI.B
   form: stable               # stable | literal (literal is unstable, see docs/paper.md)
   kv: 0.8

@@ -103,22 +103,35 @@ def _gain_row(r: RunResult) -> dict[str, Any]:
             "gain_estimate": r.summary.get("gain_estimate")}
 
 
+def _gain_adapt(res: Any, on: bool) -> Any:
+    """``res`` with the RBF law's input gain learnt (``rbf.gain_adapt``, the default) or
+    the nominal Bu of eq. (12), the paper's law."""
+    from dataclasses import replace
+
+    c = res.controller
+    return replace(res, controller=replace(c, rbf=replace(c.rbf, gain_adapt=on)))
+
+
+def learnt(res: Any) -> Any:
+    """``res`` with the input gain learnt (the default controller already does)."""
+    return _gain_adapt(res, True)
+
+
+def nominal_bu(res: Any) -> Any:
+    """``res`` with the nominal Bu (``rbf.gain_adapt: false``, as in the paper)."""
+    return _gain_adapt(res, False)
+
+
 def exp_payload_gain(plus100_nominal: RunResult | None = None
                      ) -> tuple[dict[str, Any], dict[str, RunResult]]:
     """Payload +60 % and +100 % of mass and yaw inertia at 60 s with the input gain learnt
-    (``rbf.gain_adapt: true``, the identifier of ``gain_law``, otherwise the default
-    gains), and +100 % with the default law (the nominal Bu); and the nominal robot on the
-    same lemniscate with the gain learnt (its estimate should stay 1)."""
-    from dataclasses import replace
-
-    def learnt(res: Any) -> Any:
-        c = res.controller
-        return replace(res, controller=replace(c, rbf=replace(c.rbf, gain_adapt=True)))
-
+    (``rbf.gain_adapt: true``, the default, with the identifier of ``gain_law``), and
+    +100 % with the paper's law (the nominal Bu); and the nominal robot on the same
+    lemniscate with the gain learnt (its estimate should stay 1)."""
     runs = {"plus60": run_scenario(learnt(load_sim_scenario("payload")), torque="rbf")}
     res = load_sim_scenario("payload100")
     runs["plus100"] = run_scenario(learnt(res), torque="rbf")
-    runs["plus100_nominal_bu"] = plus100_nominal or run_scenario(res, torque="rbf")
+    runs["plus100_nominal_bu"] = plus100_nominal or run_scenario(nominal_bu(res), torque="rbf")
     out = {k: _gain_row(v) for k, v in runs.items()}
     runs["nominal"] = r = run_scenario(learnt(load_sim_scenario("lemniscate")), torque="rbf")
     out["nominal"] = {"rms_pos_err_after_settle_m": r.summary["rms_pos_err_after_settle_m"],

@@ -46,7 +46,8 @@ class Run:
 
     def __init__(self, paper_sign: bool, t_end: float, dt: float, stop_above: float = math.inf
                  ) -> None:
-        cfg = RbfConfig(paper_sign=paper_sign, sigma=0.0, weight_bound=0.0)  # eq. (20) as is
+        # eq. (20) as is: no leak, no bound, the nominal Bu (the paper's law)
+        cfg = RbfConfig(paper_sign=paper_sign, sigma=0.0, weight_bound=0.0, gain_adapt=False)
         ctrl = RbfTorqueController(cfg, NOMINAL)
         w_star = np.random.default_rng(SEED).normal(0.0, 0.5, size=(cfg.n_units, 2))
         self.w_star = w_star
@@ -91,7 +92,8 @@ def corrected() -> Run:
 def test_ideal_plant_is_nontrivial(corrected: Run) -> None:
     """The unknown f = W*^T phi is large against the control authority used: the learning
     has something to do (|W*^T phi| of order 1 m/s^2 vs. |X_d'| <= 0.19)."""
-    ctrl = RbfTorqueController(RbfConfig(sigma=0.0, weight_bound=0.0), NOMINAL)
+    ctrl = RbfTorqueController(RbfConfig(sigma=0.0, weight_bound=0.0, gain_adapt=False),
+                               NOMINAL)
     f0 = ctrl.features(0.0, 0.0) @ corrected.w_star
     assert float(np.hypot(*f0)) > 0.3
     assert corrected.V[0] > 0.04

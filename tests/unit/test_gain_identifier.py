@@ -182,7 +182,8 @@ def test_the_gradient_law_stays_selectable() -> None:
     ctrl.update(0.2, 0.1, 0.21, 0.12, 0.3, -0.2, 1e-3)
     assert ctrl.rho_v == pytest.approx(1.0 + 2000.0 * 1e-3 * 0.01 * 0.3)
     assert ctrl.rho_w == pytest.approx(1.0 + 200.0 * 1e-3 * 0.02 * -0.2)
-    assert RbfTorqueController(RbfConfig(), P).identifier is None  # off by default
+    assert RbfTorqueController(RbfConfig(gain_adapt=False), P).identifier is None
+    assert RbfTorqueController(RbfConfig(), P).identifier is not None  # the default
 
 
 # --- no allocation per step (as tests/unit/test_hot_path_allocations.py) ------------------
