@@ -19,6 +19,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from batch_checks import TOL, assert_matches_single_runs, assert_same_record, settle_at
 
 from firmware_py.control.references import ReferenceSpec
 from firmware_py.core.scenario_base import StartSpec
@@ -31,22 +32,8 @@ from sim_target.physics.encoder import EncoderSpec
 from sim_target.physics.events import EventSpec
 from sim_target.physics.plant import PlantOptions
 
-TOL = 1e-9
-
 needs_numba = pytest.mark.skipif(
     not batch_jit.AVAILABLE, reason=f"numba is not installed ({batch_jit.INSTALL})")
-
-
-def _settle_at(res: SimScenario, settle_s: float) -> SimScenario:
-    m = dataclasses.replace(res.scenario.metrics, settle_s=settle_s, vel_settle_s=settle_s)
-    return dataclasses.replace(res, scenario=dataclasses.replace(res.scenario, metrics=m))
-
-
-def _assert_same(batch_data: np.ndarray, single_data: np.ndarray, i: int) -> None:
-    diff = np.abs(batch_data - single_data)
-    assert not np.isnan(diff).any()
-    worst = np.unravel_index(np.argmax(diff), diff.shape)
-    assert diff.max() <= TOL, (i, COLUMNS[worst[1]], int(worst[0]), float(diff.max()))
 
 
 def _gain(res: SimScenario, adapt: bool, law: str = "identifier") -> SimScenario:
@@ -96,23 +83,12 @@ def _varied(res: SimScenario) -> list[SimScenario]:
 @pytest.mark.timeout(240)
 def test_jit_equals_single_runs_rbf() -> None:
     """2 s (two kernel blocks) of the lemniscate, RBF, every column and the summaries."""
-    res = _settle_at(shortened(load_sim_scenario("lemniscate_short"), 2.0), 1.0)
+    res = settle_at(shortened(load_sim_scenario("lemniscate_short"), 2.0), 1.0)
     robots = _varied(_gain(res, False))
     batch = run_batch(robots, record=True, engine="jit")
     assert batch.engine == "jit" and batch.fallback_reason is None
     assert batch.data is not None and batch.data.shape == (2000, 4, len(COLUMNS))
-    for i, sc in enumerate(robots):
-        single = run_scenario(sc)
-        _assert_same(batch.data[:, i, :], single.data, i)
-        for key in ("rms_pos_err_after_settle_m", "max_pos_err_m", "peak_torque_nm",
-                    "rms_vel_err_m_s", "final_weight_norm"):
-            assert batch.summaries[i][key] == pytest.approx(single.summary[key], rel=1e-9,
-                                                            abs=1e-12), key
-        assert single.stack.rbf is not None
-        np.testing.assert_allclose(batch.control.weights[i], single.stack.rbf.weights,
-                                   rtol=0, atol=TOL)
-        assert batch.control.update_count[i] == single.stack.rbf.update_count
-        _assert_same_gain(batch.control.gain_estimate[i], single, i)
+    assert_matches_single_runs(batch, robots)
     assert np.all(batch.control.gain_estimate == 1.0)  # gain_adapt off: rho_hat = 1
     # the robots really differ, the projection acted on robot 2, robot 1's payload counted
     finals = batch.data[-1, :, COLUMNS.index("x_true_m")]
@@ -128,7 +104,7 @@ def test_jit_equals_single_runs_with_the_gain_identifier() -> None:
     """gain_adapt on, the least-squares identifier: robots with mass and inertia spread and
     payload events, with and without encoder noise, pushes and pulses (the gate restarts
     the filters): every column and the final rho_hat agree with the single runs."""
-    res = _settle_at(shortened(load_sim_scenario("lemniscate_short"), 3.0), 1.5)
+    res = settle_at(shortened(load_sim_scenario("lemniscate_short"), 3.0), 1.5)
     tr = res.plant.true_robot
     base = _gain(res, True, "identifier")
     heavy = variant(base, true_robot=dataclasses.replace(tr, mass_kg=tr.mass_kg * 1.3,
@@ -149,7 +125,7 @@ def test_jit_equals_single_runs_with_the_gain_identifier() -> None:
     assert batch.data is not None
     for i, sc in enumerate(robots):
         single = run_scenario(sc)
-        _assert_same(batch.data[:, i, :], single.data, i)
+        assert_same_record(batch.data[:, i, :], single.data, i)
         _assert_same_gain(batch.control.gain_estimate[i], single, i)
         for key in ("rms_pos_err_after_settle_m", "max_pos_err_m", "peak_torque_nm",
                     "final_weight_norm"):
@@ -171,13 +147,13 @@ def test_jit_equals_single_runs_with_the_gain_identifier() -> None:
 @pytest.mark.timeout(120)
 def test_jit_equals_single_runs_with_the_gradient_gain_law() -> None:
     """gain_adapt on, ``gain_law: gradient``: columns and rho_hat as the single runs."""
-    res = _settle_at(shortened(load_sim_scenario("lemniscate_short"), 1.5), 0.5)
+    res = settle_at(shortened(load_sim_scenario("lemniscate_short"), 1.5), 0.5)
     robots = _varied(_gain(res, True, "gradient"))
     batch = run_batch(robots, record=True, engine="jit")
     assert batch.engine == "jit" and batch.data is not None
     for i, sc in enumerate(robots):
         single = run_scenario(sc)
-        _assert_same(batch.data[:, i, :], single.data, i)
+        assert_same_record(batch.data[:, i, :], single.data, i)
         _assert_same_gain(batch.control.gain_estimate[i], single, i)
     assert np.all(np.abs(batch.control.gain_estimate - 1.0).max(axis=1) > 1e-4)
 
@@ -196,7 +172,7 @@ def test_jit_equals_single_runs_pd_on_a_sinusoid() -> None:
     batch = run_batch(robots, record=True, engine="jit")
     assert batch.data is not None and batch.engine == "jit"
     for i, sc in enumerate(robots):
-        _assert_same(batch.data[:, i, :], run_scenario(sc).data, i)
+        assert_same_record(batch.data[:, i, :], run_scenario(sc).data, i)
 
 
 @needs_numba
@@ -204,7 +180,7 @@ def test_jit_equals_single_runs_pd_on_a_sinusoid() -> None:
 def test_jit_equals_single_runs_with_a_reference_per_robot() -> None:
     """Circles of different radius and centre (the reference sampled per robot), the
     literal PD form included, and a Bernoulli lemniscate (one shared reference)."""
-    base = _settle_at(shortened(load_sim_scenario("circle"), 1.0), 0.5)
+    base = settle_at(shortened(load_sim_scenario("circle"), 1.0), 0.5)
     robots = [dataclasses.replace(base, scenario=dataclasses.replace(
         base.scenario, reference=ReferenceSpec(kind="circle", centre=(0.1 * k, 0.0),
                                                amplitude_m=1.0 + 0.5 * k, period_s=40.0)))
@@ -213,7 +189,7 @@ def test_jit_equals_single_runs_with_a_reference_per_robot() -> None:
         batch = run_batch(robots, record=True, torque=law, engine="jit")
         assert batch.data is not None and batch.engine == "jit"
         for i, sc in enumerate(robots):
-            _assert_same(batch.data[:, i, :], run_scenario(sc, torque=law).data, i)
+            assert_same_record(batch.data[:, i, :], run_scenario(sc, torque=law).data, i)
     c = base.controller
     literal = dataclasses.replace(c, torque="pd", pd=dataclasses.replace(c.pd, form="literal"))
     bern = ReferenceSpec(kind="lemniscate_bernoulli", centre=(0.0, 0.0), amplitude_m=1.0,
@@ -222,7 +198,7 @@ def test_jit_equals_single_runs_with_a_reference_per_robot() -> None:
         base.scenario, reference=bern)), controller=literal)
     batch = run_batch([one], record=True, engine="jit")
     assert batch.data is not None
-    _assert_same(batch.data[:, 0, :], run_scenario(one).data, 0)
+    assert_same_record(batch.data[:, 0, :], run_scenario(one).data, 0)
 
 
 @needs_numba
@@ -231,7 +207,7 @@ def test_jit_equals_single_runs_with_a_reference_per_robot() -> None:
 def test_jit_and_numpy_engines_agree_and_parallel_equals_serial(gain_adapt: bool) -> None:
     """Streamed figures and rho_hat of both engines; the threaded kernel's numbers equal
     the serial's (long enough for the identifier to take a rho_hat)."""
-    res = _settle_at(shortened(load_sim_scenario("lemniscate_short"), 1.5), 0.5)
+    res = settle_at(shortened(load_sim_scenario("lemniscate_short"), 1.5), 0.5)
     robots = spread(_gain(res, gain_adapt), 20, seed=3)
     jit, num = run_batch(robots, engine="jit"), run_batch(robots, engine="numpy")
     assert (jit.engine, num.engine) == ("jit", "numpy") and jit.data is None

@@ -16,6 +16,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from batch_checks import assert_matches_single_runs, assert_same_record, settle_at
 
 from firmware_py.control.references import ReferenceSpec
 from firmware_py.core.scenario_base import StartSpec
@@ -25,8 +26,6 @@ from firmware_py.experiments.runner import COLUMNS, run_scenario
 from firmware_py.experiments.scenario import SimScenario, load_sim_scenario
 from sim_target.physics.encoder import EncoderSpec
 from sim_target.physics.events import EventSpec
-
-TOL = 1e-9
 
 
 def _robots(res: SimScenario) -> list[SimScenario]:
@@ -53,37 +52,13 @@ def _robots(res: SimScenario) -> list[SimScenario]:
     ]
 
 
-def _settle_at(res: SimScenario, settle_s: float) -> SimScenario:
-    m = dataclasses.replace(res.scenario.metrics, settle_s=settle_s, vel_settle_s=settle_s)
-    return dataclasses.replace(res, scenario=dataclasses.replace(res.scenario, metrics=m))
-
-
-def _assert_same(batch_data: np.ndarray, single_data: np.ndarray, i: int) -> None:
-    diff = np.abs(batch_data - single_data)
-    assert not np.isnan(diff).any()
-    worst = np.unravel_index(np.argmax(diff), diff.shape)
-    assert diff.max() <= TOL, (i, COLUMNS[worst[1]], int(worst[0]), float(diff.max()))
-
-
 @pytest.mark.timeout(120)
 def test_batch_equals_single_runs_rbf() -> None:
-    res = _settle_at(shortened(load_sim_scenario("lemniscate_short"), 4.0), 2.0)
+    res = settle_at(shortened(load_sim_scenario("lemniscate_short"), 4.0), 2.0)
     robots = _robots(res)
     batch = run_batch(robots, record=True)
     assert batch.data is not None and batch.data.shape == (4000, 4, len(COLUMNS))
-    for i, sc in enumerate(robots):
-        single = run_scenario(sc)
-        _assert_same(batch.data[:, i, :], single.data, i)
-        for key in ("rms_pos_err_after_settle_m", "max_pos_err_m", "peak_torque_nm",
-                    "rms_vel_err_m_s", "final_weight_norm"):
-            assert batch.summaries[i][key] == pytest.approx(single.summary[key], rel=1e-9,
-                                                            abs=1e-12), key
-        assert single.stack.rbf is not None
-        np.testing.assert_allclose(batch.control.weights[i], single.stack.rbf.weights,
-                                   rtol=0, atol=TOL)
-        np.testing.assert_allclose(batch.control.gain_estimate[i],
-                                   single.stack.rbf.gain_estimate, rtol=0, atol=TOL)
-        assert batch.control.update_count[i] == single.stack.rbf.update_count
+    assert_matches_single_runs(batch, robots)
     # the learnt input gain moved (robot 2) and stayed 1 where it is off (robot 3)
     rho = batch.control.gain_estimate
     assert np.all(np.abs(rho[2] - 1.0) > 1e-4) and np.all(rho[3] == 1.0)
@@ -103,11 +78,11 @@ def test_batch_equals_single_runs_pd_on_a_sinusoid_with_pushes() -> None:
     batch = run_batch(robots, record=True)
     assert batch.data is not None
     for i, sc in enumerate(robots):
-        _assert_same(batch.data[:, i, :], run_scenario(sc).data, i)
+        assert_same_record(batch.data[:, i, :], run_scenario(sc).data, i)
 
 
 def test_streamed_summary_equals_the_recorded_one() -> None:
-    res = _settle_at(shortened(load_sim_scenario("lemniscate_short"), 1.5), 0.5)
+    res = settle_at(shortened(load_sim_scenario("lemniscate_short"), 1.5), 0.5)
     robots = spread(res, 3, seed=2)
     full, lean = run_batch(robots, record=True), run_batch(robots)
     assert lean.data is None
@@ -122,7 +97,7 @@ def test_streamed_summary_equals_the_recorded_one() -> None:
 def test_batch_equals_single_runs_positioning_pd_set_point() -> None:
     """The positioning PD (eq. 4-6) with RBF to a set point: robots stop inside the 1 cm
     radius (filters reset per robot) at different times."""
-    res = _settle_at(shortened(load_sim_scenario("setpoint"), 25.0), 5.0)
+    res = settle_at(shortened(load_sim_scenario("setpoint"), 25.0), 5.0)
     starts = [StartSpec(pose=p, velocity=(0.0, 0.0)) for p in
               ((2.0, 2.0, 0.0), (-1.0, -2.0, 90.0), (0.05, 0.0, 45.0))]
     push = (EventSpec(at_s=15.0, kind="force", magnitude_n=20.0, direction_deg=0.0,
@@ -132,7 +107,7 @@ def test_batch_equals_single_runs_positioning_pd_set_point() -> None:
     batch = run_batch(robots, record=True)
     assert batch.data is not None
     for i, sc in enumerate(robots):
-        _assert_same(batch.data[:, i, :], run_scenario(sc).data, i)
+        assert_same_record(batch.data[:, i, :], run_scenario(sc).data, i)
     stopped = batch.col("vd_m_s")[:, 2] == 0.0
     assert np.count_nonzero(np.diff(stopped.astype(int))) >= 2  # stopped, pushed, resumed
 
@@ -145,7 +120,7 @@ def test_batch_equals_single_runs_computed_torque_with_a_payload() -> None:
     batch = run_batch(robots, record=True)
     assert batch.data is not None
     for i, sc in enumerate(robots):
-        _assert_same(batch.data[:, i, :], run_scenario(sc).data, i)
+        assert_same_record(batch.data[:, i, :], run_scenario(sc).data, i)
 
 
 def test_batch_refuses_what_it_cannot_batch() -> None:
