@@ -6,14 +6,13 @@ from __future__ import annotations
 
 import copy
 import math
-import tracemalloc
-from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import pytest
 import yaml
+from alloc_probe import assert_no_per_cycle_allocation
 
 from firmware_py.control import gain_identifier as gi
 from firmware_py.control.rbf_torque import RbfConfig, RbfTorqueController
@@ -188,21 +187,6 @@ def test_the_gradient_law_stays_selectable() -> None:
 
 # --- no allocation per step (as tests/unit/test_hot_path_allocations.py) ------------------
 
-def _traced(fn: Callable[[], object], n: int) -> tuple[int, int]:
-    for _ in range(500):
-        fn()
-    tracemalloc.start()
-    try:
-        base, _ = tracemalloc.get_traced_memory()
-        tracemalloc.reset_peak()
-        for _ in range(n):
-            fn()
-        cur, peak = tracemalloc.get_traced_memory()
-    finally:
-        tracemalloc.stop()
-    return cur - base, peak - base
-
-
 def test_the_law_with_the_identifier_allocates_nothing() -> None:
     ctrl = RbfTorqueController(RbfConfig(gain_adapt=True), P)
     state = [0.0]
@@ -215,14 +199,10 @@ def test_the_law_with_the_identifier_allocates_nothing() -> None:
     for _ in range(5000):  # until rho_hat is taken (its floats then change every block)
         step()
     assert ctrl.gain_estimate != (1.0, 1.0)
-    empty_net, empty_peak = _traced(lambda: None, 2000)
-    net_short, peak_short = _traced(step, 2000)  # 100 blocks: the solve runs too
-    net_long, peak_long = _traced(step, 20000)
-    # nothing held grows with the steps (18000 more here): a few floats of jitter (the float
-    # free list) at most, where one float per step would be 430 kB
-    assert abs(net_long - net_short) <= 3 * 24
-    assert net_long - empty_net < 256
-    assert max(peak_short, peak_long) - empty_peak < 256
+    # 100 blocks in 2000 steps: the solve runs too. Nothing held grows with the steps: a
+    # few floats of jitter (the float free list) at most, where one float per step would
+    # be 430 kB
+    assert_no_per_cycle_allocation(step, jitter_b=3 * 24)
 
 
 # --- config errors of the new keys ---------------------------------------------------------

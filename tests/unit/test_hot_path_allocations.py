@@ -11,10 +11,8 @@ loop over a numpy step shows its temporaries.
 
 from __future__ import annotations
 
-import tracemalloc
-from collections.abc import Callable
-
 import numpy as np
+from alloc_probe import PEAK_BUDGET_B, assert_no_per_cycle_allocation, traced
 
 from firmware_py.control.rbf_torque import RbfConfig, RbfTorqueController
 from firmware_py.control.references import Reference, ReferenceSpec, RefSample
@@ -25,37 +23,6 @@ from sim_target.physics.events import EventSpec
 from sim_target.physics.plant import Plant
 
 P = RobotParams()
-#: Peak above an empty loop's, in bytes: a few floats (24 B each) beyond the free lists.
-PEAK_BUDGET_B = 256
-
-
-def _traced(fn: Callable[[], object], n: int = 5000) -> tuple[int, int]:
-    """(net bytes, peak bytes above the start) over ``n`` calls after a warm-up.
-
-    The warm-up runs traced too: a compiled kernel's dispatcher fills caches of its own
-    the first time it runs under tracemalloc (about 200 kB, once), which is set-up, not a
-    cost per cycle."""
-    tracemalloc.start()
-    try:
-        for _ in range(500):
-            fn()
-        base, _ = tracemalloc.get_traced_memory()
-        tracemalloc.reset_peak()
-        for _ in range(n):
-            fn()
-        cur, peak = tracemalloc.get_traced_memory()
-    finally:
-        tracemalloc.stop()
-    return cur - base, peak - base
-
-
-def _assert_no_per_cycle_allocation(fn: Callable[[], object]) -> None:
-    empty_net, empty_peak = _traced(lambda: None, 2000)
-    net_short, peak_short = _traced(fn, 2000)
-    net_long, peak_long = _traced(fn, 20000)
-    assert net_long <= net_short, "memory held grows with the number of steps"
-    assert net_long - empty_net < PEAK_BUDGET_B, (net_long, empty_net)
-    assert max(peak_short, peak_long) - empty_peak < PEAK_BUDGET_B, (peak_long, empty_peak)
 
 
 def test_rbf_step_allocates_nothing() -> None:
@@ -69,7 +36,7 @@ def test_rbf_step_allocates_nothing() -> None:
             state[0] += 1e-3
             ctrl.update(0.2, 0.1 + state[0], 0.25, 0.05, 0.01, 0.0, 1e-3)
 
-        _assert_no_per_cycle_allocation(step)
+        assert_no_per_cycle_allocation(step)
 
 
 def test_plant_step_and_encoders_allocate_nothing() -> None:
@@ -82,7 +49,7 @@ def test_plant_step_and_encoders_allocate_nothing() -> None:
         plant.step(0.3, -0.2, 1e-3)
         plant.read_encoders(1e-3)
 
-    _assert_no_per_cycle_allocation(step)
+    assert_no_per_cycle_allocation(step)
 
 
 def test_the_check_sees_numpy_temporaries() -> None:
@@ -93,8 +60,8 @@ def test_the_check_sees_numpy_temporaries() -> None:
     def numpy_features() -> None:
         np.exp(np.sum(((x - centres) * 2.0) ** 2, axis=1) * -0.5)
 
-    _, empty_peak = _traced(lambda: None, 500)
-    _, peak = _traced(numpy_features, 500)
+    _, empty_peak = traced(lambda: None, 500)
+    _, peak = traced(numpy_features, 500)
     assert peak - empty_peak >= PEAK_BUDGET_B
 
 
@@ -107,4 +74,4 @@ def test_control_stack_step_allocates_nothing() -> None:
     def step() -> None:
         stack.step(1.0, 3.0, 0.5, 0.2, 0.1, rs, 1e-3)
 
-    _assert_no_per_cycle_allocation(step)
+    assert_no_per_cycle_allocation(step)
