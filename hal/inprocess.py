@@ -47,19 +47,23 @@ class InProcessDrives(WheelDrives):
         self.state.stats.sent += 2
 
     def sync(self, seq: int) -> None:
-        self.plant.step(self._tau[0], self._tau[1], self.period_s)
+        tau_r, tau_l = self._tau
+        self.plant.step(tau_r, tau_l, self.period_s)
 
     def poll(self, now_s: float) -> None:
-        enc = self.plant.read_encoders(self.period_s)
-        for i in (0, 1):
-            fb = self.state.feedback[i]
-            s = self.signs[i]
-            fb.pos_turns, fb.vel_turns_s, fb.stamp_s = s * enc[i][0], s * enc[i][1], now_s
-            fb.seq += 1
-            st = self.state.status[i]
-            st.stamp_s = now_s
-            st.seq += 1
-        self.state.stats.received += 2
+        (pos_r, vel_r), (pos_l, vel_l) = self.plant.read_encoders(self.period_s)
+        state = self.state
+        sign_r, sign_l = self.signs
+        fb_r, fb_l = state.feedback
+        fb_r.pos_turns, fb_r.vel_turns_s, fb_r.stamp_s = sign_r * pos_r, sign_r * vel_r, now_s
+        fb_l.pos_turns, fb_l.vel_turns_s, fb_l.stamp_s = sign_l * pos_l, sign_l * vel_l, now_s
+        fb_r.seq += 1
+        fb_l.seq += 1
+        st_r, st_l = state.status
+        st_r.stamp_s = st_l.stamp_s = now_s
+        st_r.seq += 1
+        st_l.seq += 1
+        state.stats.received += 2
 
     def disarm(self) -> None:
         self._tau = (0.0, 0.0)

@@ -221,6 +221,12 @@ class GainIdentifier:
         self._n = 0
         self._pend_n = 0
 
+    def interrupt(self) -> None:
+        """The data stop being consecutive (the torque recorded by :meth:`applied` was not
+        applied, or periods were skipped): the filters restart at the next :meth:`step`,
+        which drops the pending block; rho_hat and the least squares are kept."""
+        self._primed = False
+
     @property
     def information(self) -> tuple[float, float]:
         """(I_beta_v, I_beta_w): the information about beta left after the nuisance terms

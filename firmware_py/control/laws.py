@@ -57,3 +57,8 @@ class AdaptiveTorqueLaw(TorqueLaw, Protocol):
 
     def load_weights(self, w: np.ndarray, update_count: int = 0) -> None:
         """Replace the learnt weights (shape checked by the law)."""
+
+    def interrupt(self) -> None:
+        """The loop did not run this law's last output (a fault, a stop, another torque
+        sent): what it learns from consecutive periods (the input-gain identifier's
+        filters) starts again from the next update."""

@@ -12,8 +12,8 @@ The printed sign (+F phi e^T) makes V of eq. (16) grow (PAPER_NOTES.md); it stay
 selectable as ``paper_sign`` for the Lyapunov test. Options beyond the paper:
 sigma-modification W' = -F (phi e^T + sigma W), and projection of W onto |W|_F <= bound.
 
-Beyond the paper, the input gain is learnt too (``gain_adapt``, on by default; false is
-the paper's law with the nominal Bu).
+Beyond the paper, the input gain can be learnt too (``gain_adapt``, off by default; false
+is the paper's law with the nominal Bu).
 Bu has the structure [[b_v, b_v], [b_w, -b_w]], so a robot whose mass or yaw inertia
 differs from the nominal one has Bu_true = diag(1/rho_v, 1/rho_w) Bu, with rho the
 effective mass and yaw inertia over the nominal ones. With the estimate rho_hat (1 = the
@@ -67,9 +67,10 @@ class RbfConfig:
     weight_bound: float = field(default=10.0, metadata=rng(0.0, 1e6))
     #: Use the paper's printed update sign (+F phi e^T): unstable, for demonstrations.
     paper_sign: bool = False
-    #: Learn the input gain (beyond the paper; the default): rho_hat, the effective mass and
-    #: yaw inertia over the nominal robot's; false = Bu of the nominal robot, as in the paper.
-    gain_adapt: bool = True
+    #: Learn the input gain (beyond the paper; off by default, docs/paper.md says why):
+    #: rho_hat, the effective mass and yaw inertia over the nominal robot's; false = Bu of
+    #: the nominal robot, as in the paper.
+    gain_adapt: bool = False
     #: Gradient law (``gain_law: gradient``): gamma_v of rho_v' = gamma_v e_v y_v, s^2/m^2.
     gain_rate_v: float = field(default=2000.0, metadata=rng(0.0, 1e9))
     #: gamma_w of rho_w' = gamma_w e_w y_w, s^2/rad^2.
@@ -187,6 +188,13 @@ class RbfTorqueController:
         if self.identifier is not None:
             self.identifier.reset()
         self.update_count = 0
+
+    def interrupt(self) -> None:
+        """The torque of the last update was not the one applied (the loop skipped the law,
+        zeroed or changed the torque): the identifier's filters restart at the next update
+        (its estimate and least squares are kept; the block in flight is dropped)."""
+        if self.identifier is not None:
+            self.identifier.interrupt()
 
     @property
     def gain_estimate(self) -> tuple[float, float]:

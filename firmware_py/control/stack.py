@@ -120,6 +120,13 @@ class ControlStack:
         self._vd_prev = vd
         return vd, wd
 
+    def interrupt(self) -> None:
+        """The loop did not apply the last step's torques (a fault, a stop, or the safety
+        gate changed them): learning that needs consecutive periods restarts
+        (:meth:`AdaptiveTorqueLaw.interrupt`)."""
+        if self.rbf is not None:
+            self.rbf.interrupt()
+
     def step(self, x: float, y: float, theta: float, v: float, w: float, ref: RefSample,
              dt_s: float, adapt: bool = True) -> StepOut:
         """One control period from the estimated pose (m, rad) and body speeds (m/s, rad/s)."""

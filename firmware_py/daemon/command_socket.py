@@ -28,7 +28,6 @@ import json
 import logging
 import math
 import os
-import queue
 import select
 import socket
 import threading
@@ -220,8 +219,11 @@ class CommandServer:
         self.evict_idle_s = evict_idle_s
         self._listener: socket.socket | None = None
         self._clients: list[_Client] = []
-        self._inbox: queue.Queue[tuple[_Client, list[dict[str, Any] | None], Request]] = (
-            queue.Queue(maxsize=max_queue))
+        # Requests the server thread parsed, waiting for the loop: only that thread
+        # appends and only the loop pops (deque operations are atomic), so the loop can
+        # look without a lock, and without an exception when there is nothing.
+        self._inbox: deque[tuple[_Client, list[dict[str, Any] | None], Request]] = deque()
+        self.max_queue = max_queue
         self._lock = threading.Lock()
         self._thread: threading.Thread | None = None
         self._stop = threading.Event()
@@ -282,16 +284,15 @@ class CommandServer:
     def poll(self) -> int:
         """Run the handler for up to ``max_per_poll`` waiting requests (in the caller's
         thread, which owns the state the handler touches); returns how many."""
+        inbox = self._inbox
+        if not inbox:
+            return 0
         handled = 0
-        while handled < self.max_per_poll:
-            try:
-                client, slot, req = self._inbox.get_nowait()
-            except queue.Empty:
-                break
+        while handled < self.max_per_poll and inbox:
+            _client, slot, req = inbox.popleft()
             handled += 1
             slot[0] = self._run_handler(req)
-        if handled:
-            self._wake()
+        self._wake()
         return handled
 
     def _run_handler(self, req: Request) -> dict[str, Any]:
@@ -426,12 +427,11 @@ class CommandServer:
             log.warning("command preparation failed: %s", type(exc).__name__)
             self._error(c, f"internal error: {type(exc).__name__}")
             return
-        slot: list[dict[str, Any] | None] = [None]
-        try:
-            self._inbox.put_nowait((c, slot, req))
-        except queue.Full:
+        if 0 < self.max_queue <= len(self._inbox):
             self._error(c, "busy: too many requests waiting for the control loop")
             return
+        slot: list[dict[str, Any] | None] = [None]
+        self._inbox.append((c, slot, req))
         c.slots.append(slot)
 
     def _error(self, c: _Client, message: str) -> None:

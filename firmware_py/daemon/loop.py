@@ -100,6 +100,12 @@ CONNECT_RETRY_S = 0.5
 #: While not armed, how often the transport is asked whether its peer moved, s.
 RECONNECT_CHECK_S = 1.0
 _WHEELS = ("right", "left")
+# Module constants for the states the cycle compares against: a member read through its
+# enum class costs about 0.2 us in CPython 3.11 (see firmware_py/daemon/safety.py).
+_CONNECTING = SafetyState.CONNECTING
+_RUNNING = SafetyState.RUNNING
+_FAULT = SafetyState.FAULT
+_SAFE_STOP = SafetyState.SAFE_STOP
 
 
 def resolve_for_daemon(cfg: DaemonConfig, res: Resolved | None = None) -> Resolved:
@@ -251,6 +257,15 @@ class _Errors:
     ew: float = 0.0
 
 
+def _gain_estimate(rbf: Any) -> dict[str, float] | None:
+    """rho_hat of the RBF law (effective mass and yaw inertia over the nominal robot's),
+    or None when the law does not learn the input gain."""
+    rho = getattr(rbf, "gain_estimate", None)
+    if rho is None or not getattr(rbf.cfg, "gain_adapt", False):
+        return None
+    return {"rho_v": float(rho[0]), "rho_w": float(rho[1])}
+
+
 class ControlDaemon:
     """The control loop of one robot; see the module doc.
 
@@ -320,7 +335,11 @@ class ControlDaemon:
         self.seq = 0
         self.t_ctrl = 0.0
         self.tau = (0.0, 0.0)
-        self.err = _Errors()
+        self._err = _Errors()
+        # what :attr:`err` needs of the latest cycle beyond the pose and the reference
+        self._err_vd = self._err_wd = 0.0
+        self._err_allowed = False
+        self._err_stale = False
         self.exit_code = 0
         self.io_errors = 0
         self.done = False
@@ -398,7 +417,7 @@ class ControlDaemon:
             if why is not None:
                 return {"ok": False, "error": f"cannot re-arm: {why}"}
             self._rearm(req.pose)
-            if sup.state is not SafetyState.RUNNING:
+            if sup.state is not _RUNNING:
                 last = sup.last_fault
                 return {"ok": False, "error": "re-arm failed: " + (
                     last.message if last is not None else sup.state.value)}
@@ -460,6 +479,7 @@ class ControlDaemon:
         theta deg), or the start pose, when it was held after an encoder discontinuity or
         when ``pose`` is given."""
         if self.supervisor.release_odometry() or pose is not None:
+            self._settle_errors()  # err stays that of the last cycle until the next one
             x, y, th = pose if pose is not None else self.res.scenario.start.pose
             self.odo.reset((x, y, math.radians(th)))
             log.warning("odometry reset to (%.3f m, %.3f m, %.1f deg)", x, y, th)
@@ -718,6 +738,13 @@ class ControlDaemon:
                 n += 1
         finally:
             self.shutdown()
+        exiting = self._exit_thread
+        if exiting is not None:
+            # A second signal came: its thread zeroes the torque and exits with status 1.
+            # The graceful stop of the first one may finish sooner; it must not return 0
+            # past it (seen under load: both signals pending, exit status 0).
+            exiting.join(EMERGENCY_EXIT_S + 1.0)
+            return 1
         return self.exit_code
 
     # ------------------------------------------------------------------ one cycle
@@ -726,89 +753,102 @@ class ControlDaemon:
         """Wait for the next deadline and run one read -> update -> write cycle."""
         info = self.sched.wait_next()
         now = info.now_s
-        sup, drives, odo = self.supervisor, self.drives, self.odo
-        if sup.state is SafetyState.CONNECTING:
+        sup, drives = self.supervisor, self.drives
+        state = sup.state
+        if state is _CONNECTING:
             if self._stop_requests and not sup.stop_requested:
                 sup.request_stop(now, self.stop_reason)
             elif now >= self._next_connect_s:
                 self._try_connect(now)
             self._after_write(now)
             return
-        running = sup.state is SafetyState.RUNNING
-        dt = self.period_s if (self.lockstep or self.seq == 0) else info.measured_period_s
-        if self.seq > 0:
+        running = state is _RUNNING
+        lockstep = self.lockstep
+        seq = self.seq
+        dt = self.period_s if (lockstep or seq == 0) else info.measured_period_s
+        if seq > 0:
             self.t_ctrl += dt
-        if self.lockstep and info.missed:
+        if lockstep and info.missed:
             self.late_lockstep_cycles += 1
         # --- read
         try:
-            if self.lockstep:
-                wait = (self.cfg.lockstep_timeout_s if running
-                        else min(self.cfg.lockstep_timeout_s, IDLE_FEEDBACK_WAIT_S))
-                got = drives.wait_feedback(now, self.seq, wait)
+            if lockstep:
+                wait = self.cfg.lockstep_timeout_s
+                if not running:
+                    wait = min(wait, IDLE_FEEDBACK_WAIT_S)
+                got = drives.wait_feedback(now, seq, wait)
                 self._fb_misses = 0 if got else self._fb_misses + 1
                 if not got:
                     self._io_fault(now, FaultKind.FEEDBACK_STALE,
-                                   f"no lockstep feedback for cycle {self.seq} within "
-                                   f"{wait} s")
+                                   f"no lockstep feedback for cycle {seq} within {wait} s")
             else:
                 drives.poll(now)
         except HalError as exc:
             self._io_fault(now, FaultKind.BUS_ERROR, f"read failed: {exc}")
         if self._stop_requests and not sup.stop_requested:
             sup.request_stop(now, self.stop_reason)
-        fb = drives.state.feedback
-        gaps_count = not self.lockstep or self._fb_misses > 0 or self._fb_missed_before
-        self._fb_missed_before = self._fb_misses > 0
-        trusted = (sup.screen_feedback(now, drives.state, gaps_count)
-                   and not sup.odometry_hold)
-        self.control.observe(fb, self.t_ctrl, odometry=trusted)
+        ds = drives.state
+        fb = ds.feedback
+        missing = self._fb_misses > 0
+        gaps_count = not lockstep or missing or self._fb_missed_before
+        self._fb_missed_before = missing
+        trusted = sup.screen_feedback(now, ds, gaps_count) and not sup.odometry_hold
+        control, odo = self.control, self.odo
+        control.observe(fb, self.t_ctrl, trusted)
         # --- update
         fig = self._figures
         fig.consecutive_overruns = self.sched.stats.consecutive_overruns
         fig.last_tau_nm = self.tau
-        fig.realtime = not self.lockstep
+        fig.realtime = not lockstep
         fig.missed_deadlines = info.missed
         fig.measured_period_s = info.measured_period_s
-        allowed = sup.check(now, drives.state, (odo.x, odo.y, odo.theta, odo.v, odo.w),
-                            self._figures)
-        if allowed:  # the longest feedback gap seen while RUNNING, per wheel (telemetry)
-            self._last_running_s = now
-            for i in (0, 1):
-                age = now - max(fb[i].stamp_s, sup.running_since_s)
-                if age > self.feedback_age_max_s[i]:
-                    self.feedback_age_max_s[i] = age
-        o = self.stack.out
+        allowed = sup.check(now, ds, (odo.x, odo.y, odo.theta, odo.v, odo.w), fig)
         if allowed:
-            o = self.control.act(dt)
+            self._last_running_s = now
+            # the longest feedback gap seen while RUNNING, per wheel (telemetry)
+            since, ages = sup.running_since_s, self.feedback_age_max_s
+            for i in (0, 1):
+                stamp = fb[i].stamp_s
+                age = now - (since if since > stamp else stamp)  # max(stamp, since)
+                if age > ages[i]:
+                    ages[i] = age
+            o = control.act(dt)
             sup.check_output(now, o.tau_r, o.tau_l, o.ok)
-        tau_r, tau_l = sup.gate(o.tau_r, o.tau_l)
+        else:
+            o = self.stack.out
+        tau = sup.gate(o.tau_r, o.tau_l)
+        if not allowed or tau[0] != o.tau_r or tau[1] != o.tau_l:
+            self.stack.interrupt()  # the law's torque was not the one sent
         # --- write (every cycle: the command path feeds the drives' watchdogs)
         wrote = True
+        lock = self._write_lock  # shared with _exit_now: after it, only zeros go out
         try:
-            with self._write_lock:  # shared with _exit_now: after it, only zeros go out
+            lock.acquire()  # (not ``with``: Lock.__exit__ costs as much as the write here)
+            try:
                 if self._exiting:
-                    tau_r = tau_l = 0.0
-                drives.send_torques(tau_r, tau_l)
+                    tau = (0.0, 0.0)
+                drives.send_torques(tau[0], tau[1])
+            finally:
+                lock.release()
         except HalError as exc:
             wrote = False
             self._io_fault(now, FaultKind.BUS_ERROR, f"write failed: {exc}")
-        self.tau = (tau_r, tau_l)
+        self.tau = tau
         if sup.idle_pending:  # then this cycle's write was zero torque (gate)
             self._write_zero_and_idle(write_zero=not wrote)
-        if self.lockstep:
+        if lockstep:
             try:
-                drives.sync(self.seq)
+                drives.sync(seq)
             except HalError as exc:
                 self._io_fault(now, FaultKind.BUS_ERROR, f"sync failed: {exc}")
                 if sup.idle_pending:
                     self._write_zero_and_idle()
-        self.seq += 1
+        self.seq = seq + 1
         self._track(o.vd, o.wd, allowed)
         if self.run_log is not None:
             rs = self.rs
             self.run_log.add((self.t_ctrl, float(info.k), info.measured_period_s, odo.x, odo.y,
-                              odo.theta, rs.x, rs.y, odo.v, odo.w, o.vd, o.wd, tau_r, tau_l,
+                              odo.theta, rs.x, rs.y, odo.v, odo.w, o.vd, o.wd, tau[0], tau[1],
                               self.weight_norm, float(STATE_CODES.index(sup.state.value))))
         self._after_write(now)
 
@@ -816,22 +856,43 @@ class ControlDaemon:
         """A transport failure: a fault while RUNNING, else only counted (no log flood
         while the drives are stopped anyway)."""
         self.io_errors += 1
-        if self.supervisor.state is SafetyState.RUNNING:
+        if self.supervisor.state is _RUNNING:
             self.supervisor.report(now, kind, message)
 
     def _track(self, vd: float, wd: float, allowed: bool) -> None:
-        odo, rs, e = self.odo, self.rs, self.err
-        e.ex, e.ey = rs.x - odo.x, rs.y - odo.y
-        e.dist = math.hypot(e.ex, e.ey)
-        e.eth = math.remainder(rs.heading - odo.theta, 2.0 * math.pi) if rs.speed > 1e-9 else (
-            0.0)
-        e.ev, e.ew = (vd - odo.v, wd - odo.w) if allowed else (0.0, 0.0)
-        if math.isfinite(e.dist):
-            self._rms_sum += e.dist * e.dist
+        """The tracking error of this cycle: its distance goes into the RMS trend now; the
+        rest of :attr:`err` is worked out when it is read (telemetry), from what it needs
+        kept here."""
+        odo, rs = self.odo, self.rs
+        dist = math.hypot(rs.x - odo.x, rs.y - odo.y)
+        self._err_vd, self._err_wd, self._err_allowed = vd, wd, allowed
+        self._err_stale = True
+        if math.isfinite(dist):
+            self._rms_sum += dist * dist
             self._rms_n += 1
         if self.t_ctrl - self._rms_t0 >= self.cfg.rms_window_s and self._rms_n:
             self.rms_trend.append(math.sqrt(self._rms_sum / self._rms_n))
             self._rms_sum, self._rms_n, self._rms_t0 = 0.0, 0, self.t_ctrl
+
+    @property
+    def err(self) -> _Errors:
+        """The tracking errors of the latest cycle (pose against the reference sample, and
+        body speeds against the kinematic law's targets; zero while not driving)."""
+        return self._settle_errors() if self._err_stale else self._err
+
+    def _settle_errors(self) -> _Errors:
+        """Work out :attr:`err` from the pose and reference sample of the latest cycle
+        (call it before anything moves them between cycles)."""
+        odo, rs, e = self.odo, self.rs, self._err
+        if self._err_stale:
+            e.ex, e.ey = rs.x - odo.x, rs.y - odo.y
+            e.dist = math.hypot(e.ex, e.ey)
+            e.eth = (math.remainder(rs.heading - odo.theta, 2.0 * math.pi)
+                     if rs.speed > 1e-9 else 0.0)
+            e.ev, e.ew = ((self._err_vd - odo.v, self._err_wd - odo.w) if self._err_allowed
+                          else (0.0, 0.0))
+            self._err_stale = False
+        return e
 
     def _after_write(self, now: float) -> None:
         """Bookkeeping and the slack work of a cycle."""
@@ -847,25 +908,25 @@ class ControlDaemon:
             self.done = True
             log.info("stopping: %s", self.stop_reason or "stop requested")
             return
-        if sup.state is SafetyState.SAFE_STOP and self.cfg.exit_on_safe_stop:
+        cfg, state = self.cfg, sup.state
+        if state is _SAFE_STOP and cfg.exit_on_safe_stop:
             self.done = True
             self.exit_code = 1
             return
-        if (self.cfg.run_for_s > 0.0 and now - self._t_start >= self.cfg.run_for_s
+        if (cfg.run_for_s > 0.0 and now - self._t_start >= cfg.run_for_s
                 and not sup.stop_requested):
             # Not a stop *request* (that counter is the signals'): a later SIGTERM is then
             # still a first signal, not the second that exits at once.
-            self.stop_reason = self.stop_reason or f"run_for_s={self.cfg.run_for_s:g} s elapsed"
+            self.stop_reason = self.stop_reason or f"run_for_s={cfg.run_for_s:g} s elapsed"
             sup.request_stop(now, self.stop_reason)
             return
         if self._stop_requests or self._exiting:
             return  # stopping: no re-arm, no slack work
-        if sup.poll_recovery(now):
-            log.warning("re-arming (%d/%d)", sup.rearms, self.cfg.safety.max_rearms)
+        if state is _FAULT and sup.poll_recovery(now):
+            log.warning("re-arming (%d/%d)", sup.rearms, cfg.safety.max_rearms)
             self._rearm()
             return
-        if (sup.state in (SafetyState.FAULT, SafetyState.SAFE_STOP)
-                and now >= self._next_reconnect_s):
+        if (state is _FAULT or state is _SAFE_STOP) and now >= self._next_reconnect_s:
             # Not armed: a restarted SIL target may have announced a new bus; follow it so
             # its heartbeats come in and `rbfbot ctl rearm` can succeed.
             self._next_reconnect_s = now + RECONNECT_CHECK_S
@@ -877,24 +938,24 @@ class ControlDaemon:
             if moved:
                 log.warning("transport moved: %s; rbfbot ctl rearm when the drives answer",
                             moved)
+        sched = self.sched
         margin = 0.25 * self.period_s
         # Served in the slack while RUNNING; in any other state (nothing to keep on time)
         # and at least every SERVICE_MAX_GAP_S regardless, so the daemon never goes mute.
-        serve = (self.sched.slack_s() > margin or sup.state is not SafetyState.RUNNING
-                 or now - self._last_service_s >= SERVICE_MAX_GAP_S)
-        if serve:
+        if (sched.slack_s() > margin or state is not _RUNNING
+                or now - self._last_service_s >= SERVICE_MAX_GAP_S):
             self._last_service_s = now
             if self.commands is not None:
                 self.commands.poll()
             if self.telemetry is not None and now >= self._next_telemetry:
-                self._next_telemetry = now + 1.0 / self.cfg.telemetry_rate_hz
+                self._next_telemetry = now + 1.0 / cfg.telemetry_rate_hz
                 self.telemetry.publish(self.snapshot())
-        interval = self.cfg.checkpoint_interval_s
+        interval = cfg.checkpoint_interval_s
         if (interval > 0.0 and now - self._last_ckpt_t >= interval and self.stack.rbf
-                is not None and self.sched.slack_s() > margin):
+                is not None and sched.slack_s() > margin):
             self.checkpoint()
         if self.gc is not None:
-            self.gc.collect_in_slack(self.sched.slack_s())
+            self.gc.collect_in_slack(sched.slack_s())
 
     # ------------------------------------------------------------------ telemetry
 
@@ -981,7 +1042,8 @@ class ControlDaemon:
             "torque": {"r_nm": self.tau[0], "l_nm": self.tau[1],
                        "limit_nm": self.stack.torque_limit_nm},
             "rbf": None if rbf is None else {"weight_norm": rbf.weight_norm,
-                                             "update_count": rbf.update_count},
+                                             "update_count": rbf.update_count,
+                                             "gain_estimate": _gain_estimate(rbf)},
             "rms_err_m": {"window_s": self.cfg.rms_window_s,
                           "last": self.rms_trend[-1] if self.rms_trend else None,
                           "trend": list(self.rms_trend)},

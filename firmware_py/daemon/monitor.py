@@ -328,6 +328,10 @@ def _learning_line(snap: dict[str, Any]) -> Text:
     if rbf:
         line.append(f"weight norm {_fmt(rbf.get('weight_norm'), '.4f')} updates "
                     f"{rbf.get('update_count', '-')}  ")
+        rho = rbf.get("gain_estimate")
+        if rho:  # the learnt input gain: effective mass / yaw inertia over the nominal
+            line.append(f"rho {_fmt(rho.get('rho_v'), '.3f')}/{_fmt(rho.get('rho_w'), '.3f')}"
+                        "  ")
     else:
         line.append("no RBF network  ")
     rms = snap.get("rms_err_m") or {}

@@ -106,6 +106,17 @@ class FaultKind(StrEnum):
     SECOND_SOURCE = "second_source"
 
 
+# A member read through its enum class (``SafetyState.RUNNING``) goes through the enum
+# metaclass: about 0.2 us in CPython 3.11, as much as a dozen plain comparisons. The
+# per-cycle checks compare against these module constants instead.
+_RUNNING = SafetyState.RUNNING
+_FAULT = SafetyState.FAULT
+#: The four second-source rate buckets, in the order their faults are recorded: (wheel,
+#: kind), kind 0 = heartbeats, 1 = encoder estimates.
+_BUCKETS = ((0, 0), (0, 1), (1, 0), (1, 1))
+_BUCKET_NAMES = ("heartbeats", "encoder estimates")
+
+
 @dataclass(frozen=True, slots=True)
 class SafetyConfig:
     """Fault thresholds and the recovery policy (section ``safety`` of the daemon file)."""
@@ -232,6 +243,17 @@ class SafetySupervisor:
         transitions: recent ``(t_s, from, to, reason)``.
     """
 
+    # Slots: an instance with this many attributes would lose CPython's compact (shared
+    # keys) instance dict, and every attribute read of the per-cycle checks would become a
+    # dict lookup.
+    __slots__ = ("cfg", "current_limit_a", "_rate_seq", "_rate_tokens", "_rate_t",
+                 "_rate_t_prev", "_rate_full", "_rate_period", "_refill", "_conflicts_seen",
+                 "_el_seen", "too_fast", "state", "torque_allowed", "idle_pending", "faults",
+                 "fault_count", "rearms", "stop_requested", "transitions", "idle_at_s",
+                 "running_since_s", "_bus_base", "_foreign_base", "_fb_last_stamp",
+                 "_fb_last_pos", "_fb_last_vel", "_fb_same", "_fb_prev_stamp", "_fb_prev_pos",
+                 "_fb_prev_seq", "_fb_last_seq", "_pending", "odometry_hold", "state_since_s")
+
     def __init__(self, cfg: SafetyConfig | None = None, history: int = 64, *,
                  torque_limit_nm: float = 0.0) -> None:
         self.cfg = cfg or SafetyConfig()
@@ -239,10 +261,20 @@ class SafetySupervisor:
         self.current_limit_a = (self.cfg.current_margin * torque_limit_nm
                                 / self.cfg.torque_constant_nm_per_a
                                 if torque_limit_nm > 0.0 else math.inf)
-        # per wheel and kind (heartbeat, feedback): (seq seen, tokens, t_s) of the rate
-        # check; conflict counts seen; electrical readings seen
-        self._rate: list[list[tuple[int, float, float] | None]] = [[None, None], [None, None]]
-        self._conflicts_seen: list[tuple[int, int]] | None = None
+        # The second-source rate check: per bucket (see _BUCKETS) the frame count seen
+        # (-1: not yet seen while RUNNING), the tokens left and when they were counted;
+        # the time of the previous screened cycle; the conflict counts seen (heartbeats
+        # right, left, then encoder estimates right, left; None: not yet seen while
+        # RUNNING); electrical readings seen.
+        self._rate_seq = [-1, -1, -1, -1]
+        self._rate_tokens = [0.0, 0.0, 0.0, 0.0]
+        self._rate_t = [0.0, 0.0, 0.0, 0.0]
+        self._rate_t_prev = math.nan
+        # ... and its cap, for the drive period it was worked out for; the refill rate
+        self._rate_full = [0.0, 0.0, 0.0, 0.0]
+        self._rate_period = [math.nan, math.nan, math.nan, math.nan]
+        self._refill = 1.0 + self.cfg.frame_rate_margin
+        self._conflicts_seen: list[int] | None = None
         self._el_seen = [0, 0]
         #: Times a node's frames were found faster than its drive sends them (telemetry:
         #: ``faults.rate_violations``).
@@ -260,10 +292,13 @@ class SafetySupervisor:
         self._bus_base: int | None = None
         self._foreign_base: int | None = None
         # per wheel: stamp and values of the last encoder message seen, identical repeats
-        self._fb_last: list[tuple[float, float, float]] = [(math.nan,) * 3, (math.nan,) * 3]
+        self._fb_last_stamp = [math.nan, math.nan]
+        self._fb_last_pos = [math.nan, math.nan]
+        self._fb_last_vel = [math.nan, math.nan]
         self._fb_same = [0, 0]
         # per wheel: stamp and position of the last encoder message screened
-        self._fb_prev: list[tuple[float, float]] = [(math.nan, math.nan)] * 2
+        self._fb_prev_stamp = [math.nan, math.nan]
+        self._fb_prev_pos = [math.nan, math.nan]
         # per wheel: ``seq`` of the last encoder message screened / checked for freezing (a
         # new message may carry an equal stamp: receive times are clamped monotonic)
         self._fb_prev_seq = [-1, -1]
@@ -329,7 +364,7 @@ class SafetySupervisor:
         self.running_since_s = t_s
         self._fb_same = [0, 0]
         self._pending.clear()
-        self._rate = [[None, None], [None, None]]
+        self._rate_seq = [-1, -1, -1, -1]
         self._conflicts_seen = None
         self._go(t_s, SafetyState.RUNNING, "armed")
 
@@ -426,121 +461,179 @@ class SafetySupervisor:
         vmax = self.cfg.max_wheel_speed_turns_s
         if vmax <= 0.0:
             return ok
+        running = self.state is _RUNNING
+        prev_stamp, prev_pos, prev_seq = self._fb_prev_stamp, self._fb_prev_pos, self._fb_prev_seq
         for i in (0, 1):
             fb = drives.feedback[i]
-            stamp, pos = self._fb_prev[i]
-            if fb.stamp_s == stamp and fb.seq == self._fb_prev_seq[i]:
+            stamp, pos = prev_stamp[i], prev_pos[i]
+            new_stamp, new_pos = fb.stamp_s, fb.pos_turns
+            if new_stamp == stamp and fb.seq == prev_seq[i]:
                 continue
-            self._fb_prev[i] = (fb.stamp_s, fb.pos_turns)
-            self._fb_prev_seq[i] = fb.seq
-            if (abs(fb.vel_turns_s) > vmax or abs(fb.pos_turns) > MAX_POSITION_TURNS) and (
-                    math.isfinite(fb.vel_turns_s) and math.isfinite(fb.pos_turns)):
+            prev_stamp[i], prev_pos[i] = new_stamp, new_pos
+            prev_seq[i] = fb.seq
+            if (abs(fb.vel_turns_s) > vmax or abs(new_pos) > MAX_POSITION_TURNS) and (
+                    math.isfinite(fb.vel_turns_s) and math.isfinite(new_pos)):
                 ok = False
-                if self.odometry_hold and self.state is not SafetyState.RUNNING:
+                if self.odometry_hold and not running:
                     continue
                 self.odometry_hold = True
-                f = Fault(FaultKind.FEEDBACK_IMPLAUSIBLE, i,
-                          {"pos_turns": fb.pos_turns, "vel_turns_s": fb.vel_turns_s,
-                           "limit_turns_s": vmax}, t_s,
-                          f"{_WHEEL[i]} feedback is implausible (position "
-                          f"{fb.pos_turns:.3g} turns, speed {fb.vel_turns_s:.3g} turns/s, "
-                          f"limit {vmax:g}): odometry held until re-arm")
-                (self._pending.append if self.state is SafetyState.RUNNING
-                 else self._record)(f)
+                self._fault_now(Fault(
+                    FaultKind.FEEDBACK_IMPLAUSIBLE, i,
+                    {"pos_turns": new_pos, "vel_turns_s": fb.vel_turns_s,
+                     "limit_turns_s": vmax}, t_s,
+                    f"{_WHEEL[i]} feedback is implausible (position {new_pos:.3g} turns, "
+                    f"speed {fb.vel_turns_s:.3g} turns/s, limit {vmax:g}): odometry held "
+                    "until re-arm"))
                 continue
-            if not (math.isfinite(stamp) and math.isfinite(pos)
-                    and math.isfinite(fb.pos_turns)):
+            if not (math.isfinite(stamp) and math.isfinite(pos) and math.isfinite(new_pos)):
                 continue
-            dt = fb.stamp_s - stamp
-            step = abs(fb.pos_turns - pos)
-            limit = vmax * (max(dt, 0.0) + 0.01) + 0.01
-            lost = (gaps_count and self.state is not SafetyState.RUNNING
-                    and dt > self.cfg.heartbeat_timeout_s)
-            if lost:
-                why = (f"{_WHEEL[i]} feedback resumed after a {dt:.2f} s gap (step "
-                       f"{step:.3g} turns): odometry held until re-arm")
-            elif step > limit:
-                why = (f"{_WHEEL[i]} encoder jumped {step:.3g} turns in {dt:.4f} s (at most "
-                       f"{limit:.3g}): odometry held until re-arm")
-            else:
+            dt = new_stamp - stamp
+            step = abs(new_pos - pos)
+            limit = vmax * ((0.0 if dt < 0.0 else dt) + 0.01) + 0.01
+            lost = gaps_count and not running and dt > self.cfg.heartbeat_timeout_s
+            if not lost and not step > limit:
                 continue
+            self._encoder_jump(t_s, i, step, limit, dt, lost)
             ok = False
-            if self.odometry_hold and self.state is not SafetyState.RUNNING:
-                continue  # already held: one record per discontinuity, not one per frame
-            self.odometry_hold = True
-            f = Fault(FaultKind.ENCODER_JUMP, i,
-                      {"step_turns": step, "limit_turns": limit, "dt_s": dt}, t_s, why)
-            if self.state is SafetyState.RUNNING:
-                self._pending.append(f)
-            else:
-                self._record(f)
         return ok
+
+    def _encoder_jump(self, t_s: float, i: int, step: float, limit: float, dt: float,
+                      lost: bool) -> None:
+        """Wheel ``i``'s feedback is discontinuous (a jump, or ``lost`` and resumed): hold
+        the odometry, and a fault (one per discontinuity while not RUNNING)."""
+        if self.odometry_hold and self.state is not _RUNNING:
+            return  # already held: one record per discontinuity, not one per frame
+        self.odometry_hold = True
+        if lost:
+            why = (f"{_WHEEL[i]} feedback resumed after a {dt:.2f} s gap (step "
+                   f"{step:.3g} turns): odometry held until re-arm")
+        else:
+            why = (f"{_WHEEL[i]} encoder jumped {step:.3g} turns in {dt:.4f} s (at most "
+                   f"{limit:.3g}): odometry held until re-arm")
+        self._fault_now(Fault(FaultKind.ENCODER_JUMP, i,
+                              {"step_turns": step, "limit_turns": limit, "dt_s": dt}, t_s,
+                              why))
 
     def _fault_now(self, f: Fault) -> None:
         """A fault found while screening: this cycle's :meth:`check` enters FAULT."""
-        (self._pending.append if self.state is SafetyState.RUNNING else self._record)(f)
+        (self._pending.append if self.state is _RUNNING else self._record)(f)
 
     def _screen_sources(self, t_s: float, drives: DriveSet) -> bool:
         """RUNNING only: one source per node (see ``second_source`` in the module doc).
-        False when a wheel's frames of this cycle came from a second sender."""
-        if self.state is not SafetyState.RUNNING:
+        False when a wheel's frames of this cycle came from a second sender.
+
+        The rate check is one token bucket per wheel and kind (:data:`_BUCKETS`), capped at
+        ``frame_rate_burst`` plus ``frame_rate_margin`` x ``frame_rate_window_s`` of
+        messages and refilled at ``1 + frame_rate_margin`` messages per period of the
+        drive. A bucket is touched only on cycles that bring new messages of its kind
+        (:meth:`_take_tokens`): on the others it cannot run dry, only refill up to its cap,
+        and that refill is added when its next messages come, capped as of the cycle
+        before them, which is what a per-cycle update gives.
+        """
+        if self.state is not _RUNNING:
             return True
+        s0, s1 = drives.status
+        f0, f1 = drives.feedback
         ok = True
-        seen = [(drives.status[i].conflicts, drives.feedback[i].conflicts) for i in (0, 1)]
-        before, self._conflicts_seen = self._conflicts_seen, seen
-        if before is not None:
-            for i in (0, 1):
-                hb, fb = seen[i][0] - before[i][0], seen[i][1] - before[i][1]
-                if hb > 0 or fb > 0:
-                    ok = False
-                    what = (f"{hb} heartbeat(s) with another state or other error bits"
-                            if hb else f"{fb} encoder estimate(s) no speed explains")
-                    self._fault_now(Fault(FaultKind.SECOND_SOURCE, i,
-                                          {"heartbeat_conflicts": hb, "feedback_conflicts": fb},
-                                          t_s, f"{_WHEEL[i]} node: {what} in one cycle: a "
-                                               "second sender on its ID"))
-        cfg = self.cfg
-        rate = 1.0 + cfg.frame_rate_margin
-        for i in (0, 1):
-            for k, (seq, period, name) in enumerate((
-                    (drives.status[i].seq, drives.heartbeat_period_s, "heartbeats"),
-                    (drives.feedback[i].seq, drives.feedback_period_s, "encoder estimates"))):
-                if period <= 0.0:
-                    continue
-                full = cfg.frame_rate_burst + cfg.frame_rate_margin * (
-                    cfg.frame_rate_window_s / period)
-                prev = self._rate[i][k]
-                if prev is None:
-                    self._rate[i][k] = (seq, full, t_s)
-                    continue
-                seq0, tokens, t0 = prev
-                new = seq - seq0
-                tokens += max(0.0, t_s - t0) * rate / period - new
-                self._rate[i][k] = (seq, min(tokens, full), t_s)
-                if tokens < 0.0:
-                    ok = False
-                    self.too_fast += 1
-                    self._rate[i][k] = (seq, full, t_s)
-                    self._fault_now(Fault(
-                        FaultKind.SECOND_SOURCE, i,
-                        {"messages": new, "period_s": period, "excess": -tokens}, t_s,
-                        f"{_WHEEL[i]} node: {name} arrive faster than the drive sends them "
-                        f"(one per {period * 1e3:g} ms, {cfg.frame_rate_margin:.0%} margin "
-                        f"over {cfg.frame_rate_window_s:g} s, {cfg.frame_rate_burst} early): "
-                        "a second sender on its ID"))
+        seen = self._conflicts_seen
+        if seen is None:
+            self._conflicts_seen = [s0.conflicts, s1.conflicts, f0.conflicts, f1.conflicts]
+        elif (s0.conflicts != seen[0] or s1.conflicts != seen[1] or f0.conflicts != seen[2]
+              or f1.conflicts != seen[3]):
+            ok = self._conflict_faults(t_s, drives)
+        t_prev, self._rate_t_prev = self._rate_t_prev, t_s
+        hb, fb = drives.heartbeat_period_s, drives.feedback_period_s
+        rseq = self._rate_seq
+        if hb > 0.0:
+            if s0.seq != rseq[0]:
+                ok = self._take_tokens(0, s0.seq, hb, t_s, t_prev) and ok
+            if s1.seq != rseq[2]:
+                ok = self._take_tokens(2, s1.seq, hb, t_s, t_prev) and ok
+        if fb > 0.0:
+            if f0.seq != rseq[1]:
+                ok = self._take_tokens(1, f0.seq, fb, t_s, t_prev) and ok
+            if f1.seq != rseq[3]:
+                ok = self._take_tokens(3, f1.seq, fb, t_s, t_prev) and ok
         return ok
+
+    def _conflict_faults(self, t_s: float, drives: DriveSet) -> bool:
+        """The conflict counts changed since the previous cycle: a ``second_source`` fault
+        per wheel whose count grew; False when one did."""
+        seen = [drives.status[0].conflicts, drives.status[1].conflicts,
+                drives.feedback[0].conflicts, drives.feedback[1].conflicts]
+        before, self._conflicts_seen = self._conflicts_seen, seen
+        assert before is not None
+        ok = True
+        for i in (0, 1):
+            hb, fb = seen[i] - before[i], seen[2 + i] - before[2 + i]
+            if hb > 0 or fb > 0:
+                ok = False
+                what = (f"{hb} heartbeat(s) with another state or other error bits"
+                        if hb else f"{fb} encoder estimate(s) no speed explains")
+                self._fault_now(Fault(FaultKind.SECOND_SOURCE, i,
+                                      {"heartbeat_conflicts": hb, "feedback_conflicts": fb},
+                                      t_s, f"{_WHEEL[i]} node: {what} in one cycle: a "
+                                           "second sender on its ID"))
+        return ok
+
+    def _take_tokens(self, b: int, seq: int, period: float, t_s: float, t_prev: float
+                     ) -> bool:
+        """Rate bucket ``b`` on a cycle at ``t_s`` whose messages bring its count to
+        ``seq`` (``t_prev``: the previous screened cycle); False when they came faster than
+        the drive sends them (a ``second_source`` fault of this cycle)."""
+        if period != self._rate_period[b]:  # the bucket's cap, for this drive period
+            cfg = self.cfg
+            self._rate_period[b] = period
+            self._rate_full[b] = cfg.frame_rate_burst + cfg.frame_rate_margin * (
+                cfg.frame_rate_window_s / period)
+        full = self._rate_full[b]
+        seqs, times = self._rate_seq, self._rate_t
+        seq0, tokens, t0 = seqs[b], self._rate_tokens[b], times[b]
+        seqs[b] = seq
+        times[b] = t_s
+        if seq0 < 0:  # the first cycle RUNNING: a full bucket
+            self._rate_tokens[b] = full
+            return True
+        rate = self._refill
+        if t0 != t_prev:  # cycles without messages since t0: their refill, capped at t_prev
+            gap = t_prev - t0
+            tokens += (gap if gap > 0.0 else 0.0) * rate / period
+            if tokens > full:
+                tokens = full
+            t0 = t_prev
+        new = seq - seq0
+        gap = t_s - t0
+        tokens += (gap if gap > 0.0 else 0.0) * rate / period - new
+        if not tokens < 0.0:
+            self._rate_tokens[b] = full if full < tokens else tokens
+            return True
+        self.too_fast += 1
+        self._rate_tokens[b] = full
+        i, kind = _BUCKETS[b]
+        cfg = self.cfg
+        self._fault_now(Fault(
+            FaultKind.SECOND_SOURCE, i, {"messages": new, "period_s": period, "excess": -tokens},
+            t_s, f"{_WHEEL[i]} node: {_BUCKET_NAMES[kind]} arrive faster than the drive sends "
+                 f"them (one per {period * 1e3:g} ms, {cfg.frame_rate_margin:.0%} margin over "
+                 f"{cfg.frame_rate_window_s:g} s, {cfg.frame_rate_burst} early): a second "
+                 "sender on its ID"))
+        return False
 
     def _screen_electrical(self, t_s: float, drives: DriveSet) -> bool:
         """RUNNING only: new electrical readings within bounds (module doc); False when
         one is not (a ``feedback_implausible`` fault of this cycle)."""
+        seen = self._el_seen
+        e0, e1 = drives.electrical
+        if e0.seq == seen[0] and e1.seq == seen[1]:
+            return True  # nothing new (the readings are polled at a low rate)
         ok = True
         cfg = self.cfg
         for i in (0, 1):
             el = drives.electrical[i]
-            if el.seq == self._el_seen[i]:
+            if el.seq == seen[i]:
                 continue
-            self._el_seen[i] = el.seq
-            if self.state is not SafetyState.RUNNING:
+            seen[i] = el.seq
+            if self.state is not _RUNNING:
                 continue
             why = ""
             v = el.bus_voltage_v
@@ -569,12 +662,13 @@ class SafetySupervisor:
     def release_odometry(self) -> bool:
         """At a re-arm: True when the odometry was held and must be reset now."""
         held, self.odometry_hold = self.odometry_hold, False
-        self._fb_prev = [(math.nan, math.nan)] * 2
+        self._fb_prev_stamp = [math.nan, math.nan]
+        self._fb_prev_pos = [math.nan, math.nan]
         return held
 
     def poll_recovery(self, t_s: float) -> bool:
         """True (and state ARMING) when the loop should clear errors and re-arm now."""
-        if (self.state is not SafetyState.FAULT or self.idle_pending
+        if (self.state is not _FAULT or self.idle_pending
                 or not self._can_rearm() or t_s - self.idle_at_s < self.cfg.rearm_delay_s):
             return False
         self.rearms += 1
@@ -590,12 +684,13 @@ class SafetySupervisor:
         ``values`` are further state figures that must be finite (pose, body speeds);
         the wheel feedback in ``drives`` is always checked.
         """
-        if self.state is not SafetyState.RUNNING:
+        if self.state is not _RUNNING:
             self.torque_allowed = False
             return False
-        found = self._pending + self._faults_in(t_s, drives, values, loop)
-        self._pending = []
+        found = self._pending  # the screens' faults of this cycle come first
+        self._faults_in(t_s, drives, values, loop, found)
         if found:
+            self._pending = []
             self._enter_fault(t_s, found)
             return False
         self.torque_allowed = True
@@ -605,7 +700,7 @@ class SafetySupervisor:
                      ok: bool = True) -> bool:
         """The controller's torques (Nm) must be finite (``ok`` False = the torque guard
         found a non-finite value); True = torque allowed."""
-        if not self.torque_allowed or self.state is not SafetyState.RUNNING:
+        if not self.torque_allowed or self.state is not _RUNNING:
             self.torque_allowed = False
             return False
         if ok and math.isfinite(tau_r_nm) and math.isfinite(tau_l_nm):
@@ -625,21 +720,21 @@ class SafetySupervisor:
         """Count wheel ``i``'s new encoder messages that repeat the previous one exactly
         while the wheel was under torque; True once ``feedback_frozen_count`` is reached."""
         fb = drives.feedback[i]
-        stamp, pos, vel = self._fb_last[i]
-        if fb.stamp_s == stamp and fb.seq == self._fb_last_seq[i]:
+        stamp, pos, vel = fb.stamp_s, fb.pos_turns, fb.vel_turns_s
+        if stamp == self._fb_last_stamp[i] and fb.seq == self._fb_last_seq[i]:
             return False  # no new message this cycle
         self._fb_last_seq[i] = fb.seq
-        under_torque = abs(loop.last_tau_nm[i]) >= self.cfg.feedback_frozen_min_torque_nm
-        if fb.pos_turns == pos and fb.vel_turns_s == vel and under_torque:
+        if (pos == self._fb_last_pos[i] and vel == self._fb_last_vel[i]
+                and abs(loop.last_tau_nm[i]) >= self.cfg.feedback_frozen_min_torque_nm):
             self._fb_same[i] += 1
         else:
             self._fb_same[i] = 0
-        self._fb_last[i] = (fb.stamp_s, fb.pos_turns, fb.vel_turns_s)
+        self._fb_last_stamp[i], self._fb_last_pos[i], self._fb_last_vel[i] = stamp, pos, vel
         return self._fb_same[i] >= self.cfg.feedback_frozen_count
 
-    def _timing_faults(self, t_s: float, loop: LoopFigures) -> list[Fault]:
+    def _timing_faults(self, t_s: float, loop: LoopFigures, found: list[Fault]) -> None:
+        """Real time: the loop's timing limits; faults are appended to ``found``."""
         cfg = self.cfg
-        found = []
         if loop.consecutive_overruns > cfg.max_consecutive_overruns:
             found.append(Fault(FaultKind.OVERRUNS, None,
                                {"consecutive": loop.consecutive_overruns,
@@ -655,41 +750,44 @@ class SafetySupervisor:
                                {"period_s": loop.measured_period_s,
                                 "limit_s": cfg.max_period_s}, t_s,
                                f"a period lasted {loop.measured_period_s * 1e3:.1f} ms"))
-        return found
 
     def _faults_in(self, t_s: float, drives: DriveSet, values: Sequence[float],
-                   loop: LoopFigures | None) -> list[Fault]:
+                   loop: LoopFigures | None, found: list[Fault]) -> None:
+        """The checks of :meth:`check`; faults are appended to ``found``, in a fixed order."""
         cfg = self.cfg
-        found: list[Fault] = []
         # Ages count from the start of RUNNING at the earliest: what arrived while
         # connecting and arming may carry the stamp of an earlier clock reading.
-        since = self.running_since_s if math.isfinite(self.running_since_s) else -math.inf
+        since = self.running_since_s
+        if not math.isfinite(since):
+            since = -math.inf
         for i in (0, 1):
             st = drives.status[i]
-            name = _WHEEL[i]
             err = st.axis_error | st.latched_error
             if err:
                 found.append(Fault(FaultKind.DRIVE_ERROR, i, {"axis_error": err,
                                                               "axis_state": st.axis_state},
-                                   t_s, f"{name} drive reports error 0x{err:x}"))
+                                   t_s, f"{_WHEEL[i]} drive reports error 0x{err:x}"))
             elif cfg.require_closed_loop and st.axis_state != cfg.closed_loop_state:
                 found.append(Fault(FaultKind.AXIS_STATE, i, {"axis_state": st.axis_state},
-                                   t_s, f"{name} drive left closed loop (state "
+                                   t_s, f"{_WHEEL[i]} drive left closed loop (state "
                                         f"{st.axis_state})"))
-            hb_age = t_s - max(st.stamp_s, since)
+            stamp = st.stamp_s
+            hb_age = t_s - (since if since > stamp else stamp)  # max(stamp, since)
             if hb_age > cfg.heartbeat_timeout_s:
                 found.append(Fault(FaultKind.HEARTBEAT_TIMEOUT, i,
                                    {"age_s": hb_age, "limit_s": cfg.heartbeat_timeout_s}, t_s,
-                                   f"{name} drive heartbeat is {hb_age:.3f} s old"))
+                                   f"{_WHEEL[i]} drive heartbeat is {hb_age:.3f} s old"))
         if loop is not None:
             limit = cfg.feedback_stale_periods * loop.period_s
+            frozen_count = cfg.feedback_frozen_count
             for i in (0, 1):
-                age = t_s - max(drives.feedback[i].stamp_s, since)
+                stamp = drives.feedback[i].stamp_s
+                age = t_s - (since if since > stamp else stamp)
                 if age > limit:
                     found.append(Fault(FaultKind.FEEDBACK_STALE, i,
                                        {"age_s": age, "limit_s": limit}, t_s,
                                        f"{_WHEEL[i]} feedback is {age:.4f} s old"))
-                if cfg.feedback_frozen_count and self._frozen(i, drives, loop):
+                if frozen_count and self._frozen(i, drives, loop):
                     fb = drives.feedback[i]
                     found.append(Fault(FaultKind.FEEDBACK_FROZEN, i,
                                        {"messages": self._fb_same[i],
@@ -698,19 +796,28 @@ class SafetySupervisor:
                                        f"{_WHEEL[i]} feedback unchanged in {self._fb_same[i]} "
                                        f"messages under {loop.last_tau_nm[i]:.3f} Nm"))
             if loop.realtime:
-                found += self._timing_faults(t_s, loop)
-        for i in (0, 1):
-            fb = drives.feedback[i]
-            if not (math.isfinite(fb.pos_turns) and math.isfinite(fb.vel_turns_s)):
-                found.append(Fault(FaultKind.NONFINITE_STATE, i,
-                                   {"pos_turns": fb.pos_turns, "vel_turns_s": fb.vel_turns_s},
-                                   t_s, f"{_WHEEL[i]} feedback is not finite"))
-        for j, v in enumerate(values):
-            if not math.isfinite(v):
-                found.append(Fault(FaultKind.NONFINITE_STATE, None, {"index": j, "value": v},
-                                   t_s, f"state value {j} is not finite ({v!r})"))
-                break
-        foreign = drives.stats.foreign_commands
+                self._timing_faults(t_s, loop, found)
+        # A sum is finite when every term is (and may overflow when they all are): one
+        # test for the usual case, the terms one by one only when it fails.
+        isfinite = math.isfinite
+        f0, f1 = drives.feedback
+        if not isfinite(f0.pos_turns + f0.vel_turns_s + f1.pos_turns + f1.vel_turns_s):
+            for i in (0, 1):
+                fb = drives.feedback[i]
+                if not (isfinite(fb.pos_turns) and isfinite(fb.vel_turns_s)):
+                    found.append(Fault(FaultKind.NONFINITE_STATE, i,
+                                       {"pos_turns": fb.pos_turns,
+                                        "vel_turns_s": fb.vel_turns_s},
+                                       t_s, f"{_WHEEL[i]} feedback is not finite"))
+        if not isfinite(sum(values)):
+            for j, v in enumerate(values):
+                if not isfinite(v):
+                    found.append(Fault(FaultKind.NONFINITE_STATE, None,
+                                       {"index": j, "value": v}, t_s,
+                                       f"state value {j} is not finite ({v!r})"))
+                    break
+        stats = drives.stats
+        foreign = stats.foreign_commands
         if self._foreign_base is None:
             self._foreign_base = foreign
         if foreign > self._foreign_base:
@@ -718,7 +825,7 @@ class SafetySupervisor:
                                {"frames": foreign - self._foreign_base}, t_s,
                                f"{foreign - self._foreign_base} command frame(s) to our drives "
                                "from another master on the bus"))
-        bus_errors = drives.stats.bus_errors
+        bus_errors = stats.bus_errors
         if self._bus_base is None:
             self._bus_base = bus_errors
         new = bus_errors - self._bus_base
@@ -726,4 +833,3 @@ class SafetySupervisor:
             found.append(Fault(FaultKind.BUS_ERROR, None,
                                {"bus_errors": new, "limit": cfg.max_bus_errors}, t_s,
                                f"{new} bus errors since arming"))
-        return found

@@ -15,6 +15,7 @@ maximum, like the controller manager's statistics.
 from __future__ import annotations
 
 import math
+from array import array
 from dataclasses import dataclass
 from typing import Any
 
@@ -62,24 +63,31 @@ def _p99(v: np.ndarray) -> float:
 
 
 class RingStats:
-    """Last ``n`` values of one figure in a preallocated float64 ring buffer."""
+    """Last ``n`` values of one figure in a preallocated float64 ring buffer.
 
-    __slots__ = ("buf", "count", "_i")
+    The buffer is an ``array('d')``: storing a float there costs about half of a numpy
+    item assignment, and the loop stores three a cycle; the statistics read it through a
+    numpy view of the same memory.
+    """
+
+    __slots__ = ("buf", "count", "_i", "_n", "_view")
 
     def __init__(self, n: int) -> None:
         if n < 1:
             raise ValueError(f"ring length must be >= 1, got {n}")
-        self.buf = np.zeros(n, dtype=np.float64)
+        self.buf = array("d", bytes(8 * n))
+        self._view = np.frombuffer(self.buf, dtype=np.float64)
+        self._n = n
         self.count = 0
         self._i = 0
 
     def add(self, value: float) -> None:
         """Store one value (overwrites the oldest once full)."""
-        self.buf[self._i] = value
-        self._i += 1
-        if self._i == self.buf.shape[0]:
-            self._i = 0
-        if self.count < self.buf.shape[0]:
+        i = self._i
+        self.buf[i] = value
+        i += 1
+        self._i = 0 if i == self._n else i
+        if self.count < self._n:
             self.count += 1
 
     def clear(self) -> None:
@@ -88,7 +96,7 @@ class RingStats:
 
     def values(self) -> np.ndarray:
         """The stored values (a view, oldest-first order is NOT guaranteed)."""
-        return self.buf[: self.count]
+        return self._view[: self.count]
 
     def last(self) -> float:
         """The newest value (nan when empty)."""
@@ -196,7 +204,7 @@ class FixedRateScheduler:
 
     def slack_s(self) -> float:
         """Time left until the next deadline, s (negative when already late)."""
-        return self.next_deadline() - self.clock.now()
+        return self.t0_s + (self._k + 1) * self.period_s - self.clock.now()
 
     def wait_next(self) -> CycleInfo:
         """Finish the current cycle and sleep until the next deadline; see the module doc.
@@ -207,9 +215,10 @@ class FixedRateScheduler:
             self.start()
         clock, st, info = self.clock, self.stats, self.info
         end = clock.now()
-        primed = not math.isnan(self._last_start)
+        start = self._last_start
+        primed = not math.isnan(start)
         if primed:
-            st.exec.add(end - self._last_start)
+            st.exec.add(end - start)
         k = self._k + 1
         deadline = self.t0_s + k * self.period_s
         missed = 0
@@ -228,7 +237,7 @@ class FixedRateScheduler:
         clock.sleep_until(deadline)
         now = clock.now()
         if primed:
-            measured = now - self._last_start
+            measured = now - start
             st.period.add(measured)
         else:
             measured = self.period_s

@@ -17,12 +17,16 @@ import logging
 import tempfile
 import timeit
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from firmware_py.control.references import Reference, RefSample
 from firmware_py.control.stack import ControlStack
 from firmware_py.experiments.scenario import SimScenario, load_sim_scenario
 from hal.odrive import can_codec as codec
 from sim_target.physics.plant import Plant
+
+if TYPE_CHECKING:
+    from firmware_py.daemon.loop import ControlDaemon
 
 _SCALE = {"n": 1.0, "repeat": 5}
 
@@ -33,36 +37,52 @@ def _per_call_us(fn, n: int = 20000) -> float:
 
 
 def _daemon_rows() -> list[tuple[str, float]]:
-    """A daemon cycle in-process (plant included, simulated clock, no sockets) and a
-    telemetry snapshot (build + JSON line), which runs in a cycle's slack."""
-    from firmware_py.daemon.clock import SimClock
-    from firmware_py.daemon.daemon_config import DaemonConfig
-    from firmware_py.daemon.loop import ControlDaemon, resolve_for_daemon
+    """A daemon cycle in-process (plant included, simulated clock, no sockets), the same
+    with the telemetry and command sockets open (a snapshot published at the telemetry
+    rate, 20 Hz of simulated time, the command inbox looked at every cycle; no client), and
+    a telemetry snapshot (build + JSON line), which runs in a cycle's slack."""
     from firmware_py.daemon.telemetry import encode_line
-    from firmware_py.experiments.runner import make_inprocess
 
     log = logging.getLogger("rbfbot")
     level = log.level
     log.setLevel(logging.ERROR)  # the cold-start warning; restored after (the caller's)
     try:
         with tempfile.TemporaryDirectory() as tmp:
-            cfg = DaemonConfig(scenario="lemniscate", transport="inprocess", bus="",
-                               rate_hz=1000.0, weights_dir=str(Path(tmp) / "w"),
-                               checkpoint_interval_s=0.0)
-            res = resolve_for_daemon(cfg, load_sim_scenario(cfg.scenario))
-            _, drives = make_inprocess(res)
-            d = ControlDaemon(cfg, drives, res, SimClock(), lockstep=True, sockets=False,
-                              checkpoint_thread=False)
-            d.start()
-            for _ in range(max(16, int(4096 * _SCALE["n"]))):  # fill the statistics windows
-                d.cycle()
+            d = _started_daemon(Path(tmp), sockets=False)
             rows = [("daemon cycle, in-process (plant included)", _per_call_us(d.cycle, 2000)),
                     ("telemetry snapshot + JSON line", _per_call_us(
                         lambda: encode_line(d.snapshot()), 500))]
             d.shutdown()
+            d = _started_daemon(Path(tmp), sockets=True)
+            rows.insert(1, ("daemon cycle, in-process, sockets open",
+                            _per_call_us(d.cycle, 2000)))
+            d.shutdown()
     finally:
         log.setLevel(level)
     return rows
+
+
+def _started_daemon(tmp: Path, sockets: bool) -> ControlDaemon:
+    """The lemniscate's daemon at 1 kHz on in-process drives and the simulated clock,
+    RUNNING, its statistics windows filled."""
+    from firmware_py.daemon.clock import SimClock
+    from firmware_py.daemon.daemon_config import DaemonConfig
+    from firmware_py.daemon.loop import ControlDaemon, resolve_for_daemon
+    from firmware_py.experiments.runner import make_inprocess
+
+    tag = "s" if sockets else "n"
+    cfg = DaemonConfig(scenario="lemniscate", transport="inprocess", bus="", rate_hz=1000.0,
+                       weights_dir=str(tmp / f"w{tag}"), checkpoint_interval_s=0.0,
+                       command_socket=str(tmp / f"c{tag}.sock"),
+                       telemetry_socket=str(tmp / f"t{tag}.sock"))
+    res = resolve_for_daemon(cfg, load_sim_scenario(cfg.scenario))
+    _, drives = make_inprocess(res)
+    d = ControlDaemon(cfg, drives, res, SimClock(), lockstep=True, sockets=sockets,
+                      checkpoint_thread=False)
+    d.start()
+    for _ in range(max(16, int(4096 * _SCALE["n"]))):  # fill the statistics windows
+        d.cycle()
+    return d
 
 
 def main(argv: list[str] | None = None) -> int:

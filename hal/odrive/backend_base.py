@@ -303,8 +303,8 @@ class OdriveDrives(WheelDrives):
         bus_now = self._bus_clock()
         self._bus_at_poll = bus_now
         self._rx_offset = now_s - bus_now
-        self._cycle_hb = [None, None]
-        self._cycle_fb = [None, None]
+        hb, fb = self._cycle_hb, self._cycle_fb  # emptied in place: no lists per cycle
+        hb[0] = hb[1] = fb[0] = fb[1] = None
         self._in_cycle = True
 
     def _rx_stamp(self, rx_s: float | None, previous_s: float) -> float | None:
@@ -321,8 +321,13 @@ class OdriveDrives(WheelDrives):
             self.state.stats.bad_stamps += 1
             self.state.stats.dropped += 1
             return None
-        stamp = min(rx_s + self._rx_offset, now)
-        return stamp if not stamp < previous_s else min(previous_s, now)
+        # min() as comparisons (a builtin call with two floats costs several of them)
+        stamp = rx_s + self._rx_offset
+        if now < stamp:
+            stamp = now  # min(stamp, now)
+        if not stamp < previous_s:
+            return stamp
+        return now if now < previous_s else previous_s  # min(previous_s, now)
 
     def _on_heartbeat(self, i: int, axis_error: int, axis_state: int,
                       rx_s: float | None = None) -> None:
@@ -554,14 +559,8 @@ class OdriveDrives(WheelDrives):
         failures have occurred.
         """
         self._ensure_open()
-        for i, tau in ((0, tau_r_nm), (1, tau_l_nm)):
-            if not (math.isfinite(tau) and abs(tau) <= _F32_MAX):
-                self.nonfinite_torques += 1
-                tau = 0.0
-            if not self.armed or tau == 0.0:
-                self._tx_torque(i, 0.0)
-            else:
-                self._tx_torque(i, self.directions[i] * float(tau))
+        self._send_torque(0, tau_r_nm)
+        self._send_torque(1, tau_l_nm)
         self._cycles += 1
         if self.electrical_every and self._cycles % self.electrical_every == 0:
             self._request_electrical()
@@ -570,6 +569,16 @@ class OdriveDrives(WheelDrives):
             streak = max(self._tx_fail_streak, self._rx_fail_streak)
             raise BusError(f"{streak} consecutive transport failures "
                            f"(limit {limit}); last: {self._last_io_error!r}")
+
+    def _send_torque(self, i: int, tau: float) -> None:
+        """Drive ``i``'s setpoint of :meth:`send_torques` (WHEEL frame, Nm)."""
+        if not (math.isfinite(tau) and abs(tau) <= _F32_MAX):
+            self.nonfinite_torques += 1
+            tau = 0.0
+        if not self.armed or tau == 0.0:
+            self._tx_torque(i, 0.0)
+        else:
+            self._tx_torque(i, self.directions[i] * float(tau))
 
     def poll(self, now_s: float) -> None:
         """Process everything received so far (stamped as the module doc says) without

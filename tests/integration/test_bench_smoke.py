@@ -14,10 +14,10 @@ def test_step_bench_prints_every_row(capsys: pytest.CaptureFixture[str]) -> None
     assert bench.main(["--quick"]) == 0
     out = capsys.readouterr().out
     for row in ("control step, rbf torque law", "plant step", "CAN decode",
-                "daemon cycle, in-process", "telemetry snapshot"):
+                "daemon cycle, in-process", "sockets open", "telemetry snapshot"):
         assert row in out
     figures = re.findall(r"^\S.*?\s([0-9.]+)\s+([0-9.]+)$", out, flags=re.M)
-    assert len(figures) == 9 and all(float(us) > 0.0 for us, _ in figures)
+    assert len(figures) == 10 and all(float(us) > 0.0 for us, _ in figures)
 
 
 @pytest.mark.subprocess

@@ -472,6 +472,24 @@ def test_second_stop_request_exits_at_once_with_torque_zeroed(tmp_path: Path) ->
     d.shutdown()
 
 
+def test_run_never_returns_0_past_a_second_stop_request(tmp_path: Path) -> None:
+    """Both signals pending at once: the graceful stop of the first can finish before the
+    exit thread of the second calls exit_hook(1). run() waits for that thread and returns
+    1 (it returned 0 when the thread was slow, seen under load)."""
+    exits: list[int] = []
+
+    def slow_exit(code: int) -> None:
+        time.sleep(0.3)  # the exit thread losing the race to the loop's own stop
+        exits.append(code)
+
+    d, _, _ = make_daemon(make_cfg(tmp_path, run_for_s=5.0), checkpoint_thread=False,
+                          exit_hook=slow_exit)
+    d.request_stop("SIGINT")
+    d.request_stop("SIGTERM")
+    assert d.run() == 1
+    assert exits == [1]
+
+
 def test_run_with_run_for_s_and_run_log(tmp_path: Path) -> None:
     cfg = make_cfg(tmp_path, run_for_s=1.0, run_log=str(tmp_path / "log" / "run.f64"))
     d, _, _ = make_daemon(cfg, checkpoint_thread=False)

@@ -181,8 +181,8 @@ def test_the_gradient_law_stays_selectable() -> None:
     ctrl.update(0.2, 0.1, 0.21, 0.12, 0.3, -0.2, 1e-3)
     assert ctrl.rho_v == pytest.approx(1.0 + 2000.0 * 1e-3 * 0.01 * 0.3)
     assert ctrl.rho_w == pytest.approx(1.0 + 200.0 * 1e-3 * 0.02 * -0.2)
-    assert RbfTorqueController(RbfConfig(gain_adapt=False), P).identifier is None
-    assert RbfTorqueController(RbfConfig(), P).identifier is not None  # the default
+    assert RbfTorqueController(RbfConfig(), P).identifier is None  # off by default
+    assert RbfTorqueController(RbfConfig(gain_adapt=True), P).identifier is not None
 
 
 # --- no allocation per step (as tests/unit/test_hot_path_allocations.py) ------------------
@@ -238,3 +238,31 @@ def test_config_errors_of_the_identifier_keys(tmp_path: Path, key: str, value: A
     err = info.value
     assert err.source == str(ctrl_path) and err.key == f"rbf.{key}", str(err)
     assert fragment in str(err), str(err)
+
+
+def test_interrupt_restarts_the_filters_as_the_gate_does() -> None:
+    """``interrupt`` (the daemon did not send the law's torque) is a restart: the next step
+    primes the filters and drops the block in flight, exactly as a step with learning
+    frozen does; the estimate and the least squares are kept."""
+    def run(at_1500: str) -> RbfTorqueController:
+        c = RbfTorqueController(RbfConfig(gain_adapt=True), P)
+        g = np.random.default_rng(3)
+        for k in range(4000):
+            v, w = 0.2 + 0.05 * math.sin(k * 2e-3), 0.3 * math.cos(k * 3e-3)
+            vd, wd = v + g.normal(0, 1e-3), w + g.normal(0, 1e-3)
+            dvd = 0.1 * math.cos(k * 2e-3)
+            if k == 1500 and at_1500 == "interrupt":
+                c.interrupt()
+            elif k == 1500 and at_1500 == "frozen":  # the gate's restart, W untouched
+                c.update(v, w, vd, wd, dvd, 0.0, 1e-3, adapt=False)
+            c.update(v, w, vd, wd, dvd, 0.0, 1e-3)
+        return c
+
+    a, b, d = run("interrupt"), run("frozen"), run("nothing")
+    ia, ib, id_ = a.identifier, b.identifier, d.identifier
+    assert ia is not None and ib is not None and id_ is not None
+    assert ia.ch_v.r == ib.ch_v.r and ia.ch_w.theta == ib.ch_w.theta
+    assert a.gain_estimate == b.gain_estimate
+    np.testing.assert_array_equal(a.weights, b.weights)
+    # the control case: without the restart the least squares took other data
+    assert ia.ch_v.r != id_.ch_v.r
