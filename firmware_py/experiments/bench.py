@@ -16,11 +16,13 @@ import json
 import logging
 import tempfile
 import timeit
+from dataclasses import replace
 from pathlib import Path
 from typing import TYPE_CHECKING
 
 from firmware_py.control.references import Reference, RefSample
 from firmware_py.control.stack import ControlStack
+from firmware_py.core import dynamics, jit
 from firmware_py.experiments.scenario import SimScenario, load_sim_scenario
 from hal.odrive import can_codec as codec
 from sim_target.physics.plant import Plant
@@ -60,6 +62,18 @@ def _daemon_rows() -> list[tuple[str, float]]:
     finally:
         log.setLevel(level)
     return rows
+
+
+def _python_plant_us(plant: Plant) -> float:
+    """The plant step with the RK4 kernel's Python function instead of the compiled one
+    (what runs without numba or with RBFBOT_JIT=0), in this process."""
+    compiled, coef = dynamics.rk4_body_steps, plant.dynamics._rk4_coef
+    dynamics.rk4_body_steps = jit.python_of(compiled)
+    plant.dynamics._rk4_coef = tuple(float(c) for c in coef)  # the Python kernel's form
+    try:
+        return _per_call_us(lambda: plant.step(0.1, 0.1, 1e-3))
+    finally:
+        dynamics.rk4_body_steps, plant.dynamics._rk4_coef = compiled, coef
 
 
 def _started_daemon(tmp: Path, sockets: bool) -> ControlDaemon:
@@ -107,8 +121,15 @@ def main(argv: list[str] | None = None) -> int:
             stack.step(1.0, 3.0, 0.5, 0.2, 0.1, rs, 1e-3)
 
         rows.append((f"control step, {law} torque law (kanayama)", _per_call_us(step)))
+    c = res.with_laws("rbf").controller
+    learnt = ControlStack(replace(c, rbf=replace(c.rbf, gain_adapt=True)), res.nominal,
+                          res.true_robot)
+    rows.append(("control step, rbf, input gain identified", _per_call_us(
+        lambda: learnt.step(1.0, 3.0, 0.5, 0.2, 0.1, rs, 1e-3))))
     plant = Plant(res.true_robot, res.plant.config.plant)
     rows.append(("plant step (RK4, 2 substeps)", _per_call_us(lambda: plant.step(0.1, 0.1, 1e-3))))
+    if jit.is_compiled(dynamics.rk4_body_steps):
+        rows.append(("plant step, the same RK4 as Python (no numba)", _python_plant_us(plant)))
     rows.append(("reference sample (lemniscate)", _per_call_us(lambda: ref.sample(3.0, rs))))
     msg = codec.SetInputTorque(0.25)
     rows.append(("CAN encode Set_Input_Torque", _per_call_us(lambda: codec.encode(1, msg))))

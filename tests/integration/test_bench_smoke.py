@@ -7,6 +7,7 @@ from pathlib import Path
 
 import pytest
 
+from firmware_py.core import jit
 from firmware_py.experiments import bench, bench_daemon
 
 
@@ -17,7 +18,9 @@ def test_step_bench_prints_every_row(capsys: pytest.CaptureFixture[str]) -> None
                 "daemon cycle, in-process", "sockets open", "telemetry snapshot"):
         assert row in out
     figures = re.findall(r"^\S.*?\s([0-9.]+)\s+([0-9.]+)$", out, flags=re.M)
-    assert len(figures) == 10 and all(float(us) > 0.0 for us, _ in figures)
+    # one row more with numba: the plant step with the RK4 kernel's Python function too
+    assert len(figures) == (12 if jit.ENABLED else 11)
+    assert all(float(us) > 0.0 for us, _ in figures)
 
 
 @pytest.mark.subprocess
