@@ -1,8 +1,8 @@
 """Compile a pure float function with numba when it is installed, else run it as Python.
 
-:func:`compiled` is for the few plain-float kernels of the hot path (the plant's RK4, the
-RBF law's pass over the units): functions of floats and float arrays only, written so that
-the same source is valid Python and valid numba. With the ``fast`` extra
+:func:`compiled` is for plain-float kernels of the hot path (today one: the plant's RK4,
+:func:`firmware_py.core.dynamics.rk4_body_steps`): functions of floats and float arrays
+only, written so that the same source is valid Python and valid numba. With the ``fast`` extra
 (``pip install -e '.[fast]'``) they are compiled with ``numba.njit`` (no ``fastmath``,
 so the operations, their order and the libm functions are the interpreter's: the results
 are the same to the last bit, ``tests/unit/test_jit_kernels.py``); without it, or with
