@@ -57,6 +57,32 @@ class SerialSpec:
 
 
 @dataclass(frozen=True, slots=True)
+class DriveLimits:
+    """Limits the host sets on both drives when it arms them (CAN: Set_Limits; ASCII:
+    ``controller.config.vel_limit`` and ``motor.config.current_lim``). 0 and 0 = leave the
+    drives' own settings alone; CAN Simple sets the two together, so both or neither.
+
+    Why: in torque control a drive still limits the torque near its velocity limit
+    (``enable_torque_mode_vel_limit``: ``|tau| <= (vel_limit - |vel|) * vel_gain``). A
+    factory ODrive (vel_limit 2 turns/s, vel_gain 1/6) then delivers about 0.28 Nm at
+    walking pace, not what the controller commands, and the input gain identifier
+    (``rbf.gain_adapt``) would read the shortfall as a heavier robot.
+    """
+
+    #: ``controller.config.vel_limit`` [turns/s]; 0 = leave it.
+    vel_limit_turns_s: float = field(default=0.0, metadata=rng(0.0, 1000.0))
+    #: ``motor.config.current_lim`` [A]; 0 = leave it. Check the motor's rating.
+    current_limit_a: float = field(default=0.0, metadata=rng(0.0, 1000.0))
+
+    @property
+    def pair(self) -> tuple[float, float] | None:
+        """(vel_limit [turns/s], current_lim [A]) to set, or None to leave the drives'."""
+        if self.vel_limit_turns_s > 0.0 and self.current_limit_a > 0.0:
+            return (self.vel_limit_turns_s, self.current_limit_a)
+        return None
+
+
+@dataclass(frozen=True, slots=True)
 class BusConfig:
     transport: str = field(default="can", metadata=choice("can", "serial", "inprocess"))
     #: ODrive firmware line of both drives: "0.6" (current) or "0.5" (fw-v0.5.x). The HAL
@@ -83,6 +109,8 @@ class BusConfig:
     #: Ask the drives for bus voltage/current and Iq this often, s (the supervisor checks
     #: them against the daemon's bounds); 0 = never.
     electrical_poll_s: float = field(default=0.1, metadata=rng(0.0, 60.0))
+    #: Limits set on the drives at arming (see :class:`DriveLimits`).
+    drive_limits: DriveLimits = DriveLimits()
     can: CanSpec = CanSpec()
     serial: SerialSpec = SerialSpec()
 
@@ -96,6 +124,12 @@ class BusConfig:
                                   f"{n} is out of range; allowed [0, {MAX_NODE_ID}]")
         if self.node_ids[0] == self.node_ids[1]:
             raise ConfigError(source, "node_ids", "the two drives need different node IDs")
+        lim = self.drive_limits
+        if (lim.vel_limit_turns_s > 0.0) != (lim.current_limit_a > 0.0):
+            key = "vel_limit_turns_s" if lim.vel_limit_turns_s <= 0.0 else "current_limit_a"
+            raise ConfigError(source, f"drive_limits.{key}",
+                              "give both vel_limit_turns_s and current_limit_a (> 0; CAN "
+                              "Set_Limits sets the two together), or neither (0 and 0)")
 
 
 def load_bus(name_or_path: str) -> BusConfig:

@@ -8,6 +8,13 @@ watchdog_timeout_s: 0.1
 heartbeat_period_s: 0.1   # the drives' can.heartbeat_rate_ms / 1000; faster = a second sender
 encoder_period_s: 0.0     # one per control period (the target: encoder_period_s 0)
 electrical_poll_s: 0.1    # bus voltage/current and Iq this often (0 = never)
+# Set on the drives when the daemon arms them (CAN Set_Limits; serial: w axisN...), so
+# that a drive's own torque-mode velocity limiter, |tau| <= (vel_limit - |vel|) vel_gain,
+# does not cut the torque the controller commands (a factory ODrive: vel_limit 2 turns/s).
+# 66 A x 8.27/270 Nm/A = 2 Nm, the emulated motor's torque_lim. 0 and 0 = leave them.
+drive_limits:
+  vel_limit_turns_s: 10.0
+  current_limit_a: 66.0
 can:
   interface: remote
   channel: auto             # the bus rbfbot sim --start-bus-server announces (a free port)

@@ -8,6 +8,12 @@ watchdog_timeout_s: 0.1
 heartbeat_period_s: 0.1   # the drives' can.heartbeat_rate_ms / 1000; faster = a second sender
 encoder_period_s: 0.002   # can.encoder_msg_rate_ms / 1000 on the drives (500 Hz loop)
 electrical_poll_s: 0.1    # bus voltage/current and Iq this often (0 = never)
+# Limits the daemon sets on the drives when it arms them (Set_Limits): 0 and 0 = the
+# boards' own (docs/odrive.md, "Real ODrives": set vel_limit there). Give both or neither;
+# current_limit_a must suit the motor.
+drive_limits:
+  vel_limit_turns_s: 0.0
+  current_limit_a: 0.0
 can:
   interface: socketcan
   channel: can0

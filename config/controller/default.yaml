@@ -32,7 +32,8 @@ rbf:                         # eq. (12)-(22)
   # Learnt input gain (beyond the paper, docs/paper.md "Learning the input gain"):
   # U = Bu^-1 (diag(rho) (X_d' - W^T phi) + K e), rho = effective mass and yaw inertia
   # over the nominal robot's, projected on [gain_min, gain_max]; false = the nominal Bu.
-  gain_adapt: false          # true = learn it (not yet the default: docs/paper.md says why)
+  gain_adapt: true           # false = the paper's nominal Bu (the drives must deliver the
+                             # commanded torque: bus file drive_limits, docs/odrive.md)
   # How rho is learnt: identifier = least squares on the filtered plant (the default),
   # gradient = rho' = gamma e (X_d' - W^T phi) (gain_rate_*, gain_gate_* below).
   gain_law: identifier       # identifier | gradient

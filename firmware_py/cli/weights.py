@@ -33,7 +33,7 @@ from rich.text import Text
 
 from firmware_py.persistence.checkpoint_store import CheckpointStore, GenerationInfo, inspect_file
 from firmware_py.persistence.health import HealthPolicy
-from firmware_py.persistence.weights_file import NetworkShape
+from firmware_py.persistence.weights_file import NetworkShape, RbfWeights, gain_estimate_of
 
 __all__ = ["add_weights_subparser", "run_weights", "format_time"]
 
@@ -118,13 +118,19 @@ def _shape_and_dir(args: argparse.Namespace
     return None, folder, HealthPolicy()
 
 
+def _rho_text(w: RbfWeights | None) -> str:
+    rho = None if w is None else gain_estimate_of(w)
+    return "-" if rho is None else f"{rho[0]:.3f}/{rho[1]:.3f}"
+
+
 def _show(path: Path, console: Console, shape: NetworkShape | None = None,
           health: HealthPolicy | None = None) -> int:
     infos = _infos(path, shape, health)
     table = Table(
         title=f"RBF weights in {path}",
         title_justify="left",
-        caption="shape: units,inputs->outputs; |W|_F: Frobenius norm of the weights",
+        caption="shape: units,inputs->outputs; |W|_F: Frobenius norm of the weights; "
+                "rho: the input-gain estimate rho_hat (v/w) learnt with them",
         caption_justify="left",
         box=box.SIMPLE_HEAD,
         show_edge=False,
@@ -135,6 +141,7 @@ def _show(path: Path, console: Console, shape: NetworkShape | None = None,
     table.add_column("saved (UTC)", no_wrap=True)
     table.add_column("updates", justify="right", no_wrap=True)
     table.add_column("|W|_F", justify="right", no_wrap=True)
+    table.add_column("rho", justify="right", no_wrap=True)
     table.add_column("shape", no_wrap=True)
     table.add_column("fingerprint", no_wrap=True)
     table.add_column("valid", no_wrap=True)
@@ -151,6 +158,7 @@ def _show(path: Path, console: Console, shape: NetworkShape | None = None,
             Text(format_time(info.saved_unix_s)),
             Text("-" if info.update_count is None else str(info.update_count)),
             Text("-" if w is None else f"{w.frobenius_norm:.5g}"),
+            Text(_rho_text(w)),
             Text("-" if w is None else f"{w.n_units},{w.n_inputs}->{w.n_outputs}"),
             Text("-" if w is None else w.fingerprint[:FINGERPRINT_PREFIX]),
             verdict,

@@ -58,6 +58,20 @@ class AdaptiveTorqueLaw(TorqueLaw, Protocol):
     def load_weights(self, w: np.ndarray, update_count: int = 0) -> None:
         """Replace the learnt weights (shape checked by the law)."""
 
+    @property
+    def learns_gain(self) -> bool:
+        """True when the law learns its input gain (rho_hat, saved with the weights)."""
+        ...
+
+    @property
+    def gain_estimate(self) -> tuple[float, float]:
+        """rho_hat = (rho_v, rho_w) (1, 1 when the gain is not learnt)."""
+        ...
+
+    def load_gain_estimate(self, rho_v: float, rho_w: float) -> bool:
+        """Start from a stored rho_hat; False when the law does not learn the gain."""
+        ...
+
     def interrupt(self) -> None:
         """The loop did not run this law's last output (a fault, a stop, another torque
         sent): what it learns from consecutive periods (the input-gain identifier's

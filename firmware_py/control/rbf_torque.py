@@ -12,8 +12,8 @@ The printed sign (+F phi e^T) makes V of eq. (16) grow (PAPER_NOTES.md); it stay
 selectable as ``paper_sign`` for the Lyapunov test. Options beyond the paper:
 sigma-modification W' = -F (phi e^T + sigma W), and projection of W onto |W|_F <= bound.
 
-Beyond the paper, the input gain can be learnt too (``gain_adapt``, off by default; false
-is the paper's law with the nominal Bu).
+Beyond the paper, the input gain is learnt too (``gain_adapt``, on by default; false is
+the paper's law with the nominal Bu).
 Bu has the structure [[b_v, b_v], [b_w, -b_w]], so a robot whose mass or yaw inertia
 differs from the nominal one has Bu_true = diag(1/rho_v, 1/rho_w) Bu, with rho the
 effective mass and yaw inertia over the nominal ones. With the estimate rho_hat (1 = the
@@ -67,10 +67,10 @@ class RbfConfig:
     weight_bound: float = field(default=10.0, metadata=rng(0.0, 1e6))
     #: Use the paper's printed update sign (+F phi e^T): unstable, for demonstrations.
     paper_sign: bool = False
-    #: Learn the input gain (beyond the paper; off by default, docs/paper.md says why):
+    #: Learn the input gain (beyond the paper; docs/paper.md, "Learning the input gain"):
     #: rho_hat, the effective mass and yaw inertia over the nominal robot's; false = Bu of
     #: the nominal robot, as in the paper.
-    gain_adapt: bool = False
+    gain_adapt: bool = True
     #: Gradient law (``gain_law: gradient``): gamma_v of rho_v' = gamma_v e_v y_v, s^2/m^2.
     gain_rate_v: float = field(default=2000.0, metadata=rng(0.0, 1e9))
     #: gamma_w of rho_w' = gamma_w e_w y_w, s^2/rad^2.
@@ -201,6 +201,25 @@ class RbfTorqueController:
         """rho_hat = (rho_v, rho_w): the effective mass and yaw inertia over the nominal
         robot's, as the law believes them (1, 1 with ``gain_adapt: false``)."""
         return self.rho_v, self.rho_w
+
+    @property
+    def learns_gain(self) -> bool:
+        """True when rho_hat is learnt (``gain_adapt``) and so worth saving."""
+        return self._gain_on
+
+    def load_gain_estimate(self, rho_v: float, rho_w: float) -> bool:
+        """Start from a stored rho_hat (a warm start), projected onto [gain_min, gain_max].
+        The identifier keeps no data of the run that found it: it re-identifies rho_hat
+        from the next informative motion and until then the law uses this one. False (and
+        nothing changes) when the law does not learn the gain or a value is not finite."""
+        if not (self._gain_on and math.isfinite(rho_v) and math.isfinite(rho_w)):
+            return False
+        lo, hi = self._rho_lo, self._rho_hi
+        self.rho_v = min(hi, max(lo, float(rho_v)))
+        self.rho_w = min(hi, max(lo, float(rho_w)))
+        if self.identifier is not None:
+            self.identifier.rho_v, self.identifier.rho_w = self.rho_v, self.rho_w
+        return True
 
     def load_weights(self, w: np.ndarray, update_count: int = 0) -> None:
         shape = (len(self._rows), self.N_OUT)

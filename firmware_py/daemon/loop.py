@@ -69,7 +69,7 @@ from firmware_py.daemon.scheduler import FixedRateScheduler
 from firmware_py.daemon.telemetry import TelemetryPublisher
 from firmware_py.persistence.checkpoint_store import CheckpointStore
 from firmware_py.persistence.health import Health, HealthPolicy, judge
-from firmware_py.persistence.weights_file import RbfWeights
+from firmware_py.persistence.weights_file import RbfWeights, gain_estimate_of
 from firmware_py.scenario.spec import Resolved, load_scenario
 from hal.errors import HalError
 from hal.interface import WheelDrives
@@ -498,7 +498,8 @@ class ControlDaemon:
         if health is not None:
             meta.update(health.as_meta())
         return shape.record(rbf.weights, rbf.update_count, created_unix_s=self._created_unix_s,
-                            meta=meta)
+                            meta=meta,
+                            gain_estimate=rbf.gain_estimate if rbf.learns_gain else None)
 
     def health(self) -> Health | None:
         """How healthy the controller is now, for a checkpoint (None before any tracking
@@ -548,10 +549,13 @@ class ControlDaemon:
             return None
         w, path = found
         rbf.load_weights(np.array(w.weights), w.update_count)
+        rho = gain_estimate_of(w)
+        if rho is not None:
+            rbf.load_gain_estimate(*rho)
         self._created_unix_s = w.created_unix_s
         self.warm_start_from = path.name
-        log.info("warm start from %s (update_count=%d, |W|=%.4g)", path, w.update_count,
-                 rbf.weight_norm)
+        log.info("warm start from %s (update_count=%d, |W|=%.4g, rho_hat %.4g / %.4g)", path,
+                 w.update_count, rbf.weight_norm, *rbf.gain_estimate)
         return path
 
     def checkpoint(self, wait: bool = False) -> bool:

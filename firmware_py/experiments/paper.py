@@ -171,8 +171,13 @@ def exp_warm_payload() -> tuple[dict[str, Any], dict[str, RunResult]]:
     run of the same robot learns the weights, a warm run starts from them."""
     res = load_sim_scenario("warm_payload")
     cold = run_scenario(res, torque="rbf")
-    warm = run_scenario(res, torque="rbf", initial_weights=cold.weights())
+    saved = cold.weights()
+    warm = run_scenario(res, torque="rbf", initial_weights=saved)
     out: dict[str, Any] = {}
+    #: rho_hat learnt by the cold run, saved with its weights and loaded by the warm one
+    #: (None when the law does not learn the input gain)
+    carried = weights_file.gain_estimate_of(saved)
+    out["gain_estimate_carried"] = None if carried is None else list(carried)
     for name, r in (("cold", cold), ("warm", warm)):
         win = r.summary["windows"][0]
         out[name] = {"rms_first_10s_m": win["rms_pos_err_m"],

@@ -61,7 +61,8 @@ class RunResult:
             raise ValueError("this run has no RBF network")
         return shape.record(rbf.weights, rbf.update_count,
                             meta={**(meta or {"scenario": self.resolved.scenario.name}),
-                                  **self.health().as_meta()})
+                                  **self.health().as_meta()},
+                            gain_estimate=rbf.gain_estimate if rbf.learns_gain else None)
 
     def health(self, window_s: float = 10.0) -> Health:
         """The run's health at its end, as a checkpoint records it: the RMS position error
@@ -200,6 +201,9 @@ def run_scenario(res: SimScenario, torque: str | None = None, kinematic: str | N
         weights_file.check_fits(initial_weights, shape, source=initial_weights.meta.get(
             "source", "initial weights"), force=force_weights)
         stack.rbf.load_weights(np.array(initial_weights.weights), initial_weights.update_count)
+        rho = weights_file.gain_estimate_of(initial_weights)
+        if rho is not None:
+            stack.rbf.load_gain_estimate(*rho)
     truth = None
     true_params = None
     if drives is None:

@@ -22,6 +22,10 @@ file (indentation may change; a changed number may not). Floats are written with
 shortest round-trip ``repr``, so every float64 value, including ``-0.0`` and subnormals,
 loads back bit for bit. NaN and infinities are refused on save and on load.
 
+``meta`` holds strings only; with a law that learns its input gain it carries rho_hat as
+``"rho_v"`` and ``"rho_w"`` (:data:`GAIN_KEYS`, shortest round-trip reprs), which must
+parse as finite numbers > 0.
+
 Version 1 is strict: unknown or missing keys, duplicate keys, wrong types or inconsistent
 shapes make a file :class:`WeightsCorrupt`. A new key needs a new version.
 
@@ -36,6 +40,7 @@ import dataclasses
 import hashlib
 import hmac
 import json
+import math
 import operator
 import os
 import re
@@ -43,7 +48,7 @@ import time
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Final
 
 import numpy as np
 import numpy.typing as npt
@@ -129,15 +134,20 @@ class NetworkShape:
 
     def record(self, weights: npt.ArrayLike, update_count: int, *,
                created_unix_s: float | None = None,
-               meta: Mapping[str, str] | None = None) -> RbfWeights:
-        """A weights record of this network, saved now (created ``created_unix_s``)."""
+               meta: Mapping[str, str] | None = None,
+               gain_estimate: tuple[float, float] | None = None) -> RbfWeights:
+        """A weights record of this network, saved now (created ``created_unix_s``), with
+        the law's input-gain estimate rho_hat when it learns one (:data:`GAIN_KEYS`)."""
         now = time.time()
+        meta = dict(meta or {})
+        if gain_estimate is not None:
+            meta.update(zip(GAIN_KEYS, (repr(float(x)) for x in gain_estimate), strict=True))
         return RbfWeights(weights=np.array(weights, dtype=float),
                           centres=np.array(self.centres, dtype=float),
                           widths=np.array(self.widths, dtype=float),
                           fingerprint=self.fingerprint, update_count=update_count,
                           created_unix_s=now if created_unix_s is None else created_unix_s,
-                          saved_unix_s=now, meta=dict(meta or {}))
+                          saved_unix_s=now, meta=meta)
 _CHECKSUM_RE = re.compile(r"^sha256:[0-9a-f]{64}$")
 
 
@@ -345,8 +355,40 @@ def _first_bad(arr: np.ndarray, bad: np.ndarray) -> str:
     return f"{int(bad.sum())} value(s), first at [{where}] = {arr[index]!r}"
 
 
+GAIN_KEYS: Final = ("rho_v", "rho_w")
+"""``meta`` keys of the input-gain estimate rho_hat (effective mass and yaw inertia over
+the nominal robot's) learnt with the weights; absent when the law does not learn it."""
+
+
+def gain_estimate_of(w: RbfWeights) -> tuple[float, float] | None:
+    """The rho_hat stored with ``w`` (finite, > 0: checked on load), or None."""
+    if not all(k in w.meta for k in GAIN_KEYS):
+        return None
+    return float(w.meta[GAIN_KEYS[0]]), float(w.meta[GAIN_KEYS[1]])
+
+
+def _check_gain(w: RbfWeights, source: str, verb: str) -> None:
+    present = [k for k in GAIN_KEYS if k in w.meta]
+    if not present:
+        return
+    for k in GAIN_KEYS:
+        text = w.meta.get(k)
+        try:
+            value = float(text) if text is not None else math.nan
+        except ValueError:
+            value = math.nan
+        if not (math.isfinite(value) and value > 0.0):
+            raise WeightsCorrupt(
+                f"{source}: {verb}: meta {k} must be a finite number > 0 (the input-gain "
+                f"estimate; {' and '.join(GAIN_KEYS)} come together), got {text!r}",
+                source=source,
+                code="invalid",
+            )
+
+
 def _check_values(w: RbfWeights, source: str, verb: str) -> None:
-    """Refuse values a network cannot use: non-finite numbers, widths <= 0, bad counts."""
+    """Refuse values a network cannot use: non-finite numbers, widths <= 0, bad counts,
+    an input-gain estimate that is not a finite number > 0."""
     for name in ("weights", "centres", "widths"):
         arr: np.ndarray = getattr(w, name)
         bad = ~np.isfinite(arr)
@@ -374,6 +416,7 @@ def _check_values(w: RbfWeights, source: str, verb: str) -> None:
             source=source,
             code="invalid",
         )
+    _check_gain(w, source, verb)
 
 
 def _body(w: RbfWeights) -> dict[str, Any]:

@@ -161,6 +161,8 @@ class OdriveDrives(WheelDrives):
         rx_timestamps: Real time: stamp messages with their receive time (module doc);
             False = with the poll's ``now_s``, for transports whose receive times are not
             on :meth:`_bus_clock`.
+        limits: (velocity limit [turns/s], current limit [A]) that :meth:`arm` sets on
+            both drives (:meth:`_tx_limits`), or None to leave the drives' own.
 
     Attributes:
         armed: True between a confirmed :meth:`arm` and :meth:`disarm` / :meth:`estop`. While
@@ -176,7 +178,8 @@ class OdriveDrives(WheelDrives):
                  bus_error_limit: int = DEFAULT_BUS_ERROR_LIMIT,
                  watchdog_timeout_s: float = 0.0, heartbeat_period_s: float = 0.0,
                  encoder_period_s: float = 0.0, electrical_poll_s: float = 0.0,
-                 rx_timestamps: bool = True) -> None:
+                 rx_timestamps: bool = True,
+                 limits: tuple[float, float] | None = None) -> None:
         super().__init__()
         if len(node_ids) != 2 or node_ids[0] == node_ids[1]:
             raise ValueError(f"need two different node ids, got {node_ids!r}")
@@ -192,6 +195,11 @@ class OdriveDrives(WheelDrives):
         self.lockstep = bool(lockstep)
         self.bus_error_limit = int(bus_error_limit)
         self.watchdog_timeout_s = float(watchdog_timeout_s)
+        if limits is not None and not all(math.isfinite(x) and x > 0.0 for x in limits):
+            raise ValueError(f"limits must be two finite values > 0, got {limits!r}")
+        #: (vel_limit [turns/s], current_lim [A]) set at arming, or None.
+        self.limits: tuple[float, float] | None = (
+            None if limits is None else (float(limits[0]), float(limits[1])))
         self.rx_timestamps = bool(rx_timestamps)
         self.state.heartbeat_period_s = max(0.0, float(heartbeat_period_s))
         self.state.feedback_period_s = (float(encoder_period_s) if encoder_period_s > 0.0
@@ -233,6 +241,11 @@ class OdriveDrives(WheelDrives):
         """Configure and enable drive ``i``'s watchdog with ``timeout_s`` s, where the
         protocol can (ASCII: ``w axisN.config.watchdog_timeout``; CAN Simple has no message
         for it: set it on the drive). Default: nothing."""
+
+    @abstractmethod
+    def _tx_limits(self, i: int, vel_limit_turns_s: float, current_limit_a: float) -> None:
+        """Set drive ``i``'s ``controller.config.vel_limit`` [turns/s] and
+        ``motor.config.current_lim`` [A] (CAN: Set_Limits)."""
 
     @abstractmethod
     def _tx_state(self, i: int, state: int) -> None:
@@ -512,7 +525,8 @@ class OdriveDrives(WheelDrives):
 
     def arm(self, timeout_s: float) -> None:
         """For each drive (right, then left): the watchdog configured where the protocol
-        can (``watchdog_timeout_s`` > 0, see :meth:`_tx_watchdog`),
+        can (``watchdog_timeout_s`` > 0, see :meth:`_tx_watchdog`), the velocity and
+        current limits when configured (``limits``, :meth:`_tx_limits`),
         Set_Controller_Mode(TORQUE, PASSTHROUGH), Clear_Errors,
         Set_Axis_State(CLOSED_LOOP_CONTROL); then wait up to ``timeout_s`` s for
         a status received after those requests reporting state 8 on both drives (in real time
@@ -525,6 +539,8 @@ class OdriveDrives(WheelDrives):
         for i in (0, 1):
             if self.watchdog_timeout_s > 0.0:
                 self._tx_watchdog(i, self.watchdog_timeout_s)
+            if self.limits is not None:
+                self._tx_limits(i, *self.limits)
             self._tx_controller_mode(i, ControlMode.TORQUE, InputMode.PASSTHROUGH)
             self._tx_clear_errors(i)
             self._tx_state(i, AxisState.CLOSED_LOOP_CONTROL)

@@ -132,7 +132,8 @@ class OdriveCanDrives(OdriveDrives):
                          heartbeat_period_s=config.heartbeat_period_s,
                          encoder_period_s=config.encoder_period_s,
                          electrical_poll_s=config.electrical_poll_s,
-                         rx_timestamps=spec.rx_timestamps == "wall")
+                         rx_timestamps=spec.rx_timestamps == "wall",
+                         limits=config.drive_limits.pair)
         self.channel = channel if channel is not None else spec.channel
         #: ``channel: auto``: the bus is the one rbfbot sim --start-bus-server announced,
         #: looked up again by :meth:`reconnect` (a restarted target announces a new one).
@@ -230,6 +231,9 @@ class OdriveCanDrives(OdriveDrives):
 
     def _tx_clear_errors(self, i: int) -> None:
         self._node_send(i, codec.ClearErrors(0))  # DLC 1 on 0.6, DLC 0 on 0.5
+
+    def _tx_limits(self, i: int, vel_limit_turns_s: float, current_limit_a: float) -> None:
+        self._node_send(i, codec.SetLimits(vel_limit_turns_s, current_limit_a))
 
     def _tx_state(self, i: int, state: int) -> None:
         self._node_send(i, codec.SetAxisState(int(state)))

@@ -109,7 +109,8 @@ class OdriveSerialDrives(OdriveDrives):
                          # ASCII has no heartbeats: a status answer every N batches
                          heartbeat_period_s=period_s * status_poll_every,
                          encoder_period_s=period_s,
-                         electrical_poll_s=config.electrical_poll_s)
+                         electrical_poll_s=config.electrical_poll_s,
+                         limits=config.drive_limits.pair)
         if any(n not in (0, 1) for n in self.node_ids):
             raise ValueError(f"serial axis numbers must be 0 or 1, got {self.node_ids!r}")
         if status_poll_every < 1:
@@ -171,6 +172,15 @@ class OdriveSerialDrives(OdriveDrives):
         self._write_lines([
             ascii_codec.format_write(f"axis{a}.config.watchdog_timeout", float(timeout_s)),
             ascii_codec.format_write(f"axis{a}.config.enable_watchdog", True),
+        ])
+
+    def _tx_limits(self, i: int, vel_limit_turns_s: float, current_limit_a: float) -> None:
+        a = self._axis(i)
+        self._write_lines([
+            ascii_codec.format_write(f"axis{a}.controller.config.vel_limit",
+                                     float(vel_limit_turns_s)),
+            ascii_codec.format_write(f"axis{a}.motor.config.current_lim",
+                                     float(current_limit_a)),
         ])
 
     def _tx_state(self, i: int, state: int) -> None:

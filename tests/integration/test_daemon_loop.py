@@ -41,6 +41,7 @@ from firmware_py.daemon.safety import FaultKind, SafetyConfig, SafetyState
 from firmware_py.daemon.telemetry import encode_line
 from firmware_py.experiments.runner import make_inprocess
 from firmware_py.experiments.scenario import load_sim_scenario
+from firmware_py.persistence import weights_file
 from firmware_py.persistence.checkpoint_store import CheckpointStore
 from hal.inprocess import InProcessDrives
 from hal.odrive.can_codec import AxisState
@@ -381,6 +382,7 @@ def test_checkpoint_and_warm_start_loads_exactly_those_weights(tmp_path: Path) -
     cfg = make_cfg(tmp_path, checkpoint_interval_s=0.5, keep_generations=3)
     d1, _, _ = make_daemon(cfg, checkpoint_thread=False)  # deterministic
     d1.start()
+    assert d1.stack.rbf is not None and d1.stack.rbf.load_gain_estimate(1.25, 0.9)
     run_cycles(d1, int(2.0 * RATE))
     d1.request_stop("test")
     while not d1.done:
@@ -401,6 +403,11 @@ def test_checkpoint_and_warm_start_loads_exactly_those_weights(tmp_path: Path) -
     assert d2.warm_start_from == newest.name
     assert np.array_equal(d2.stack.rbf.weights, w1)  # type: ignore[union-attr]
     assert d2.stack.rbf.update_count == n1  # type: ignore[union-attr]
+    # rho_hat (the input-gain estimate) is kept with the weights, bit for bit
+    rho1 = d1.stack.rbf.gain_estimate  # type: ignore[union-attr]
+    assert rho1 != (1.0, 1.0)
+    assert d2.stack.rbf.gain_estimate == rho1  # type: ignore[union-attr]
+    assert weights_file.gain_estimate_of(weights_file.load(newest)) == rho1
     assert d2.snapshot()["checkpoint"]["warm_start_from"] == newest.name
     d2.shutdown()
 

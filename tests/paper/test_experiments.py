@@ -130,6 +130,9 @@ def test_warm_start_shows_its_worth_with_a_payload():
     from firmware_py.experiments.paper import exp_warm_payload
 
     s, runs = exp_warm_payload()
+    # rho_hat learnt by the cold run is carried with the weights (the robot is heavier)
+    rho = s["gain_estimate_carried"]
+    assert rho == list(runs["cold"].stack.rbf.gain_estimate) and min(rho) > 1.05
     assert s["warm_over_cold_vel_first_10s"] <= 0.8
     assert s["warm_over_cold_pos_first_10s"] <= 1.0
     assert runs["warm"].summary["warm_start"] is True

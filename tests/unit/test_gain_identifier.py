@@ -181,8 +181,8 @@ def test_the_gradient_law_stays_selectable() -> None:
     ctrl.update(0.2, 0.1, 0.21, 0.12, 0.3, -0.2, 1e-3)
     assert ctrl.rho_v == pytest.approx(1.0 + 2000.0 * 1e-3 * 0.01 * 0.3)
     assert ctrl.rho_w == pytest.approx(1.0 + 200.0 * 1e-3 * 0.02 * -0.2)
-    assert RbfTorqueController(RbfConfig(), P).identifier is None  # off by default
-    assert RbfTorqueController(RbfConfig(gain_adapt=True), P).identifier is not None
+    assert RbfTorqueController(RbfConfig(gain_adapt=False), P).identifier is None
+    assert RbfTorqueController(RbfConfig(), P).identifier is not None  # the default
 
 
 # --- no allocation per step (as tests/unit/test_hot_path_allocations.py) ------------------
@@ -266,3 +266,23 @@ def test_interrupt_restarts_the_filters_as_the_gate_does() -> None:
     np.testing.assert_array_equal(a.weights, b.weights)
     # the control case: without the restart the least squares took other data
     assert ia.ch_v.r != id_.ch_v.r
+
+
+def test_a_stored_estimate_is_loaded_projected_and_only_where_the_gain_is_learnt() -> None:
+    c = RbfTorqueController(RbfConfig(), P)  # the default learns it
+    assert c.learns_gain and c.load_gain_estimate(1.58, 1.3)
+    assert c.gain_estimate == (1.58, 1.3)
+    ident = c.identifier
+    assert ident is not None and (ident.rho_v, ident.rho_w) == (1.58, 1.3)
+    assert c.load_gain_estimate(9.0, 0.01)  # projected onto [gain_min, gain_max]
+    assert c.gain_estimate == (3.0, 0.5)
+    assert not c.load_gain_estimate(math.nan, 1.0) and c.gain_estimate == (3.0, 0.5)
+    off = RbfTorqueController(RbfConfig(gain_adapt=False), P)
+    assert not off.learns_gain and not off.load_gain_estimate(1.58, 1.3)
+    assert off.gain_estimate == (1.0, 1.0)
+    # the law uses it from the first step: the feedforward is scaled by rho_hat
+    a, b = RbfTorqueController(RbfConfig(), P), RbfTorqueController(RbfConfig(), P)
+    b.load_gain_estimate(2.0, 2.0)
+    ta, tb = a.update(0.2, 0.0, 0.2, 0.0, 0.1, 0.0, 1e-3), b.update(0.2, 0.0, 0.2, 0.0, 0.1,
+                                                                   0.0, 1e-3)
+    assert tb[0] == pytest.approx(2.0 * ta[0])

@@ -312,6 +312,33 @@ def test_network_shape_dims_and_record() -> None:
     assert fresh.created_unix_s == fresh.saved_unix_s and fresh.meta == {}
 
 
+def test_the_input_gain_estimate_rides_in_meta_bit_for_bit() -> None:
+    rho = (1.5818765432109876, 0.1 + 0.2)
+    w = network().record(np.zeros((6, 2)), 7, meta={"scenario": "s"}, gain_estimate=rho)
+    back = loads(dumps(w))
+    assert wf.gain_estimate_of(back) == rho  # shortest reprs: the same floats
+    assert back.meta["scenario"] == "s"
+    assert wf.gain_estimate_of(network().record(np.zeros((6, 2)), 7)) is None
+
+
+@pytest.mark.parametrize("meta", [
+    {"rho_v": "nan", "rho_w": "1.0"},
+    {"rho_v": "1.2", "rho_w": "0"},
+    {"rho_v": "-1.2", "rho_w": "1.0"},
+    {"rho_v": "heavy", "rho_w": "1.0"},
+    {"rho_v": "1.2"},  # the pair comes together
+])
+def test_a_bad_input_gain_estimate_is_refused_on_save_and_on_load(meta: dict[str, str]) -> None:
+    with pytest.raises(WeightsCorrupt) as info:
+        dumps(make_weights(16, meta=meta))
+    assert info.value.code == "invalid" and "rho_" in str(info.value)
+    doc = json.loads(dumps(make_weights(16)))
+    doc["meta"] = meta
+    with pytest.raises(WeightsCorrupt) as info:
+        loads(redump(doc), source="g.json")
+    assert info.value.code == "invalid" and "g.json" in str(info.value)
+
+
 def test_check_fits_accepts_the_same_network() -> None:
     w = make_weights(15)
     check_fits(w, network())
