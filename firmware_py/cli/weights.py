@@ -120,7 +120,7 @@ def _shape_and_dir(args: argparse.Namespace
 
 def _rho_text(w: RbfWeights | None) -> str:
     rho = None if w is None else gain_estimate_of(w)
-    return "-" if rho is None else f"{rho[0]:.3f}/{rho[1]:.3f}"
+    return "-" if rho is None else f"{rho[0]:.2f}/{rho[1]:.2f}"
 
 
 def _show(path: Path, console: Console, shape: NetworkShape | None = None,
@@ -136,6 +136,7 @@ def _show(path: Path, console: Console, shape: NetworkShape | None = None,
         show_edge=False,
         padding=(0, 1),
         collapse_padding=True,
+        pad_edge=False,
     )
     table.add_column("gen", justify="right", no_wrap=True)
     table.add_column("saved (UTC)", no_wrap=True)
@@ -157,7 +158,7 @@ def _show(path: Path, console: Console, shape: NetworkShape | None = None,
             Text(str(info.generation) if info.generation >= 0 else "-"),
             Text(format_time(info.saved_unix_s)),
             Text("-" if info.update_count is None else str(info.update_count)),
-            Text("-" if w is None else f"{w.frobenius_norm:.5g}"),
+            Text("-" if w is None else f"{w.frobenius_norm:.4g}"),
             Text(_rho_text(w)),
             Text("-" if w is None else f"{w.n_units},{w.n_inputs}->{w.n_outputs}"),
             Text("-" if w is None else w.fingerprint[:FINGERPRINT_PREFIX]),

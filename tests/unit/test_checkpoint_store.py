@@ -336,7 +336,13 @@ def test_cli_show_verify_reset(tmp_path: Path) -> None:
         store.save(healthy_weights(i))
     code, out = run_cli("weights", "show", "--dir", str(tmp_path))
     assert code == 0
-    assert FP[:10] in out and "6,2->2" in out and f"{make_weights(3).frobenius_norm:.5g}" in out
+    assert FP[:10] in out and "6,2->2" in out and f"{make_weights(3).frobenius_norm:.4g}" in out
+    assert "rho" in out and "1.58/0.90" not in out  # no estimate stored: "-"
+    with_gain = CheckpointStore(tmp_path / "gain")
+    with_gain.save(dataclasses.replace(healthy_weights(4), meta={
+        **healthy_weights(4).meta, "rho_v": "1.5818", "rho_w": "0.9"}))
+    code, out = run_cli("weights", "show", "--dir", str(with_gain.folder))
+    assert code == 0 and "1.58/0.90" in out
 
     code, out = run_cli("weights", "verify", "--dir", str(tmp_path))
     assert code == 0 and out.count("OK") == 3

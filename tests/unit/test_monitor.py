@@ -66,8 +66,8 @@ def test_render_live_snapshot(live_snapshot: dict[str, Any]) -> None:
     assert "right" in text and "left" in text
     assert "CLOSED_LOOP" in text
     assert "weight norm" in text and f"{live_snapshot['rbf']['weight_norm']:.4f}" in text
-    assert live_snapshot["rbf"]["gain_estimate"] is None  # not learnt by default: no rho
-    assert "rho " not in text
+    rho = live_snapshot["rbf"]["gain_estimate"]  # learnt by default: on the learn row
+    assert f"rho {rho['rho_v']:.3f}/{rho['rho_w']:.3f}" in text
     assert "pose" in text and "ref x" in text
     assert "sent" in text and "bus_errors" in text
     assert "sinusoid_push" in text
@@ -253,8 +253,11 @@ def test_a_wide_terminal_adds_trends_and_counters(live_snapshot: dict[str, Any])
 
 
 def test_render_shows_the_learnt_input_gain(live_snapshot: dict[str, Any]) -> None:
-    """With ``rbf.gain_adapt: true`` the snapshot carries rho_hat and the learn row shows
-    it (effective mass / yaw inertia over the nominal robot's)."""
+    """With ``rbf.gain_adapt: true`` (the default) the snapshot carries rho_hat and the
+    learn row shows it (effective mass / yaw inertia over the nominal robot's); without it
+    (``gain_estimate`` None) the row has no rho."""
     snap = json.loads(json.dumps(live_snapshot))
     snap["rbf"]["gain_estimate"] = {"rho_v": 1.5, "rho_w": 0.9}
     assert "rho 1.500/0.900" in text_of(render(snap))
+    snap["rbf"]["gain_estimate"] = None
+    assert "rho " not in text_of(render(snap))
