@@ -121,11 +121,11 @@ def main(argv: list[str] | None = None) -> int:
             stack.step(1.0, 3.0, 0.5, 0.2, 0.1, rs, 1e-3)
 
         rows.append((f"control step, {law} torque law (kanayama)", _per_call_us(step)))
-    c = res.with_laws("rbf").controller
-    learnt = ControlStack(replace(c, rbf=replace(c.rbf, gain_adapt=True)), res.nominal,
-                          res.true_robot)
-    rows.append(("control step, rbf, input gain identified", _per_call_us(
-        lambda: learnt.step(1.0, 3.0, 0.5, 0.2, 0.1, rs, 1e-3))))
+    c = res.with_laws("rbf").controller  # the default identifies the input gain
+    nominal_bu = ControlStack(replace(c, rbf=replace(c.rbf, gain_adapt=False)), res.nominal,
+                              res.true_robot)
+    rows.append(("control step, rbf, nominal Bu (gain_adapt off)", _per_call_us(
+        lambda: nominal_bu.step(1.0, 3.0, 0.5, 0.2, 0.1, rs, 1e-3))))
     plant = Plant(res.true_robot, res.plant.config.plant)
     rows.append(("plant step (RK4, 2 substeps)", _per_call_us(lambda: plant.step(0.1, 0.1, 1e-3))))
     if jit.is_compiled(dynamics.rk4_body_steps):
