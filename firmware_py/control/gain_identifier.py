@@ -50,18 +50,24 @@ I_beta >= excitation^2 T: the data of a forgetting window carry at least the RMS
 rho_hat holds its last value.
 
 Pure: floats in, floats out; no clock (dt comes in), no I/O. :class:`GainIdentifier` is
-the single-robot form (plain floats, preallocated lists, no allocation per step);
+the single-robot form (plain floats on one preallocated flat block, no allocation per
+step; its kernels compiled with numba when installed);
 :class:`BatchGainIdentifier` the same operations, in the same order, on arrays of N robots.
 """
 
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numpy as np
 
-__all__ = ["COULOMB_V_M_S", "COULOMB_W_RAD_S", "N_PARAMS", "RIDGE", "SOLVE_PERIOD_S",
-           "BatchGainIdentifier", "GainIdentifier"]
+from firmware_py.core import jit
+from firmware_py.core.jit import compiled
+
+__all__ = ["COULOMB_V_M_S", "COULOMB_W_RAD_S", "G_SIZE", "N_PARAMS", "RIDGE",
+           "SOLVE_PERIOD_S", "BatchGainIdentifier", "GainIdentifier", "channel_tick",
+           "identifier_applied", "identifier_step"]
 
 #: Smoothing speed of the Coulomb regressor tanh(v / .), m/s.
 COULOMB_V_M_S = 0.02
@@ -80,90 +86,260 @@ _TRI = tuple(tuple((max(i, j) * (max(i, j) + 1)) // 2 + min(i, j) for j in range
 _DIAG = tuple(_TRI[i][i] for i in range(N_PARAMS))
 
 
+# --- the single form's state: one flat container (GainIdentifier._s from offset _o) -----
+# Positions relative to the block's start. A float64 array when the kernels are compiled,
+# a list of floats otherwise (firmware_py.core.jit.buffer_for); the kernels index it only.
+(G_RHO_V, G_RHO_W, G_PRIMED, G_UV, G_UW, G_XV, G_XW, G_H, G_N, G_PEND_H, G_PEND_N,
+ G_INFO_V, G_INFO_W,
+ # constants: tau s, T s, the gate's information excitation^2 T, rho's projection,
+ # (b_v, b_w) of the nominal Bu, the torque limit Nm
+ G_TAU, G_FORGET, G_MIN_V, G_MIN_W, G_LO, G_HI, G_BV, G_BW, G_LIM) = range(22)
+G_P = 22              # psi at the last step (6): v, w^2, tanh_v, w, v w, tanh_w
+G_Q = G_P + 6         # filter states (9): F[psi] (6), F[1], F[u_v], F[u_w]
+G_SUM = G_Q + 9       # block sums (11): the nine filter states, y_v, y_w
+G_PEND = G_SUM + 11   # the block before (11), pending
+G_R_V = G_PEND + 11   # R of each channel, packed lower triangle (15)
+G_R_W = G_R_V + 15
+G_TH_V = G_R_W + 15   # theta_hat of each channel (5)
+G_TH_W = G_TH_V + 5
+#: Floats in one identifier's block.
+G_SIZE = G_TH_W + 5
+
+_N_TRI = N_PARAMS * (N_PARAMS + 1) // 2
+
+
+@compiled("void(float64[::1], int64, int64, int64, int64, float64, float64, float64, "
+          "float64, float64, float64, float64, float64)")
+def channel_tick(s: Any, o: int, r0: int, t0: int, info: int, z0: float, z1: float,
+                 z2: float, z3: float, z4: float, y: float, h: float, lam: float) -> None:
+    """One block of one channel's least squares (the RLS update of the module docstring)
+    with zetabar = (z0..z4), ybar = y, the block's duration h s and lambda = exp(-h/T):
+    R <- lam R + h z z^T + (1 - lam) RIDGE I, theta_hat += R^-1 (h z eps + (1 - lam) RIDGE
+    (theta0 - theta_hat)) through the Cholesky factor R = L L^T, and I_beta = the last
+    pivot squared. ``r0``, ``t0``, ``info``: the positions of this channel's R (packed
+    lower triangle), theta_hat and I_beta in the block at ``o`` of ``s``. Unrolled, with
+    L (l0..l14, packed) and the step (d0..d4) in locals: the loops' operations in their
+    order."""
+    r = o + r0
+    t = o + t0
+    th0, th1, th2, th3, th4 = s[t], s[t + 1], s[t + 2], s[t + 3], s[t + 4]
+    eps = y - (z0 * th0 + z1 * th1 + z2 * th2 + z3 * th3 + z4 * th4)
+    prior = (1.0 - lam) * RIDGE
+    he = h * eps
+    # R <- lam R + h z z^T + prior I, row by row of the lower triangle
+    a0 = s[r] = lam * s[r] + h * z0 * z0 + prior
+    a1 = s[r + 1] = lam * s[r + 1] + h * z1 * z0
+    a2 = s[r + 2] = lam * s[r + 2] + h * z1 * z1 + prior
+    a3 = s[r + 3] = lam * s[r + 3] + h * z2 * z0
+    a4 = s[r + 4] = lam * s[r + 4] + h * z2 * z1
+    a5 = s[r + 5] = lam * s[r + 5] + h * z2 * z2 + prior
+    a6 = s[r + 6] = lam * s[r + 6] + h * z3 * z0
+    a7 = s[r + 7] = lam * s[r + 7] + h * z3 * z1
+    a8 = s[r + 8] = lam * s[r + 8] + h * z3 * z2
+    a9 = s[r + 9] = lam * s[r + 9] + h * z3 * z3 + prior
+    a10 = s[r + 10] = lam * s[r + 10] + h * z4 * z0
+    a11 = s[r + 11] = lam * s[r + 11] + h * z4 * z1
+    a12 = s[r + 12] = lam * s[r + 12] + h * z4 * z2
+    a13 = s[r + 13] = lam * s[r + 13] + h * z4 * z3
+    a14 = s[r + 14] = lam * s[r + 14] + h * z4 * z4 + prior
+    # g = h z eps + prior (theta0 - theta_hat)
+    d0 = he * z0 - prior * th0
+    d1 = he * z1 - prior * th1
+    d2 = he * z2 - prior * th2
+    d3 = he * z3 - prior * th3
+    d4 = he * z4 + prior * (1.0 - th4)
+    # Cholesky R = L L^T, packed: L_ij = l[i (i + 1)/2 + j]
+    c = a0
+    if c <= 0.0:  # cannot happen with R >= RIDGE I; keep theta_hat
+        return
+    l0 = math.sqrt(c)
+    l1 = a1 / l0
+    c = a2 - l1 * l1
+    if c <= 0.0:  # cannot happen with R >= RIDGE I; keep theta_hat
+        return
+    l2 = math.sqrt(c)
+    l3 = a3 / l0
+    l4 = (a4 - l3 * l1) / l2
+    c = a5 - l3 * l3 - l4 * l4
+    if c <= 0.0:  # cannot happen with R >= RIDGE I; keep theta_hat
+        return
+    l5 = math.sqrt(c)
+    l6 = a6 / l0
+    l7 = (a7 - l6 * l1) / l2
+    l8 = (a8 - l6 * l3 - l7 * l4) / l5
+    c = a9 - l6 * l6 - l7 * l7 - l8 * l8
+    if c <= 0.0:  # cannot happen with R >= RIDGE I; keep theta_hat
+        return
+    l9 = math.sqrt(c)
+    l10 = a10 / l0
+    l11 = (a11 - l10 * l1) / l2
+    l12 = (a12 - l10 * l3 - l11 * l4) / l5
+    l13 = (a13 - l10 * l6 - l11 * l7 - l12 * l8) / l9
+    c = a14 - l10 * l10 - l11 * l11 - l12 * l12 - l13 * l13
+    if c <= 0.0:  # cannot happen with R >= RIDGE I; keep theta_hat
+        return
+    l14 = math.sqrt(c)
+    # forward L c = g, back L^T Delta = c (g in d0..d4)
+    d0 = d0 / l0
+    d1 = (d1 - l1 * d0) / l2
+    d2 = (d2 - l3 * d0 - l4 * d1) / l5
+    d3 = (d3 - l6 * d0 - l7 * d1 - l8 * d2) / l9
+    d4 = (d4 - l10 * d0 - l11 * d1 - l12 * d2 - l13 * d3) / l14
+    d4 = d4 / l14
+    d3 = (d3 - l13 * d4) / l9
+    d2 = (d2 - l8 * d3 - l12 * d4) / l5
+    d1 = (d1 - l4 * d2 - l7 * d3 - l11 * d4) / l2
+    d0 = (d0 - l1 * d1 - l3 * d2 - l6 * d3 - l10 * d4) / l0
+    s[t], s[t + 1], s[t + 2], s[t + 3], s[t + 4] = (th0 + d0, th1 + d1, th2 + d2,
+                                                    th3 + d3, th4 + d4)
+    s[o + info] = l14 * l14  # I_beta = 1 / (R^-1)_bb, the Schur complement
+
+
+@compiled("void(float64[::1], int64, float64, float64)")
+def identifier_applied(s: Any, o: int, tau_r: float, tau_l: float) -> None:
+    """:meth:`GainIdentifier.applied` on the block at ``o`` of ``s``: the torques (Nm),
+    saturated at G_LIM as by the guard (a non-finite one zeroes both), as u = Bu U in
+    the nominal units (m/s^2, rad/s^2)."""
+    lim = s[o + G_LIM]
+    if not (math.isfinite(tau_r) and math.isfinite(tau_l)):
+        tau_r = tau_l = 0.0
+    tau_r = lim if tau_r > lim else -lim if tau_r < -lim else tau_r
+    tau_l = lim if tau_l > lim else -lim if tau_l < -lim else tau_l
+    s[o + G_UV] = s[o + G_BV] * (tau_r + tau_l)
+    s[o + G_UW] = s[o + G_BW] * (tau_r - tau_l)
+
+
+@compiled("void(float64[::1], int64, float64, float64, float64, boolean)")
+def identifier_step(s: Any, o: int, v: float, w: float, dt_s: float,
+                    evidence: bool) -> None:
+    """:meth:`GainIdentifier.step` on the block at ``o`` of ``s``: with X = (v m/s,
+    w rad/s) after ``dt_s`` s, restart (``evidence`` False: only marks the filters
+    unprimed; the next evidence restarts them at zero state from its sample) or advance
+    the filters F and the block sums; at the end of a block (SOLVE_PERIOD_S), the pending
+    block's least squares (:func:`channel_tick` per channel) and rho_hat = 1/beta_hat,
+    projected, where I_beta >= excitation^2 T; then this block pending."""
+    if not evidence:
+        s[o + G_PRIMED] = 0.0
+        return
+    p = o + G_P
+    q = o + G_Q
+    u = o + G_SUM
+    if s[o + G_PRIMED] == 0.0:  # restart the filters at zero state from this sample
+        s[p], s[p + 1], s[p + 2] = v, w * w, math.tanh(v / COULOMB_V_M_S)
+        s[p + 3], s[p + 4], s[p + 5] = w, v * w, math.tanh(w / COULOMB_W_RAD_S)
+        for k in range(9):
+            s[q + k] = 0.0
+        for k in range(11):
+            s[u + k] = 0.0
+        s[o + G_XV], s[o + G_XW] = v, w
+        s[o + G_H] = 0.0
+        s[o + G_N] = 0.0
+        s[o + G_PEND_N] = 0.0  # the pending block is dropped: it may hold a push's onset
+        s[o + G_PRIMED] = 1.0
+        return
+    tau = s[o + G_TAU]
+    a = dt_s / (tau + dt_s)
+    inv = 1.0 / (tau + dt_s)
+    xv, xw = s[o + G_XV], s[o + G_XW]
+    yv = (v - xv) * inv  # F[s v] = (v - F[v]) / tau, discretely
+    yw = (w - xw) * inv
+    s[o + G_XV] = xv + a * (v - xv)
+    s[o + G_XW] = xw + a * (w - xw)
+    w2, tv, vw, tw = w * w, math.tanh(v / COULOMB_V_M_S), v * w, math.tanh(
+        w / COULOMB_W_RAD_S)
+    # F[psi], psi by the trapezoid; F[1]; F[u], the torque held over the last period;
+    # and each into the block sums
+    q0 = s[q]
+    q0 = s[q] = q0 + a * (0.5 * (s[p] + v) - q0)
+    q1 = s[q + 1]
+    q1 = s[q + 1] = q1 + a * (0.5 * (s[p + 1] + w2) - q1)
+    q2 = s[q + 2]
+    q2 = s[q + 2] = q2 + a * (0.5 * (s[p + 2] + tv) - q2)
+    q3 = s[q + 3]
+    q3 = s[q + 3] = q3 + a * (0.5 * (s[p + 3] + w) - q3)
+    q4 = s[q + 4]
+    q4 = s[q + 4] = q4 + a * (0.5 * (s[p + 4] + vw) - q4)
+    q5 = s[q + 5]
+    q5 = s[q + 5] = q5 + a * (0.5 * (s[p + 5] + tw) - q5)
+    q6 = s[q + 6]
+    q6 = s[q + 6] = q6 + a * (1.0 - q6)
+    q7 = s[q + 7]
+    q7 = s[q + 7] = q7 + a * (s[o + G_UV] - q7)
+    q8 = s[q + 8]
+    q8 = s[q + 8] = q8 + a * (s[o + G_UW] - q8)
+    s[p], s[p + 1], s[p + 2], s[p + 3], s[p + 4], s[p + 5] = v, w2, tv, w, vw, tw
+    s[u] += q0
+    s[u + 1] += q1
+    s[u + 2] += q2
+    s[u + 3] += q3
+    s[u + 4] += q4
+    s[u + 5] += q5
+    s[u + 6] += q6
+    s[u + 7] += q7
+    s[u + 8] += q8
+    s[u + 9] += yv
+    s[u + 10] += yw
+    s[o + G_N] += 1.0
+    h = s[o + G_H] = s[o + G_H] + dt_s
+    if h < SOLVE_PERIOD_S:
+        return
+    # end of a block: commit the pending one (the least squares, rho_hat), hold this
+    if s[o + G_PEND_N] != 0.0:
+        e = o + G_PEND
+        h = s[o + G_PEND_H]
+        m = 1.0 / s[o + G_PEND_N]
+        lam = math.exp(-h / s[o + G_FORGET])
+        c = s[e + 6] * m
+        channel_tick(s, o, G_R_V, G_TH_V, G_INFO_V, s[e] * m, s[e + 1] * m, c,
+                     s[e + 2] * m, s[e + 7] * m, s[e + 9] * m, h, lam)
+        channel_tick(s, o, G_R_W, G_TH_W, G_INFO_W, s[e + 3] * m, s[e + 4] * m, c,
+                     s[e + 5] * m, s[e + 8] * m, s[e + 10] * m, h, lam)
+        lo, hi = s[o + G_LO], s[o + G_HI]
+        b = s[o + G_TH_V + N_PARAMS - 1]
+        if s[o + G_INFO_V] >= s[o + G_MIN_V] and b > 0.0:
+            r = 1.0 / b
+            s[o + G_RHO_V] = lo if r < lo else (hi if r > hi else r)
+        b = s[o + G_TH_W + N_PARAMS - 1]
+        if s[o + G_INFO_W] >= s[o + G_MIN_W] and b > 0.0:
+            r = 1.0 / b
+            s[o + G_RHO_W] = lo if r < lo else (hi if r > hi else r)
+    e = o + G_PEND
+    for k in range(11):
+        s[e + k] = s[u + k]
+        s[u + k] = 0.0
+    s[o + G_PEND_H], s[o + G_PEND_N] = s[o + G_H], s[o + G_N]
+    s[o + G_H] = 0.0
+    s[o + G_N] = 0.0
+
+
 class _Channel:
-    """The least squares of one channel: R (packed lower triangle), theta_hat, and the
-    Cholesky factor L and the step Delta as preallocated work space."""
+    """A view of one channel's least squares in the identifier's block: R (packed lower
+    triangle, ``r``) and theta_hat (``theta``) as lists (fresh copies), I_beta
+    (``info``). The update itself is :func:`channel_tick`."""
 
-    __slots__ = ("r", "theta", "chol", "delta", "info")
+    __slots__ = ("_ident", "_r0", "_t0", "_info")
 
-    def __init__(self) -> None:
-        n = N_PARAMS
-        self.r = [0.0] * (n * (n + 1) // 2)
-        self.theta = [0.0] * n
-        self.chol = [0.0] * (n * (n + 1) // 2)
-        self.delta = [0.0] * n
-        self.info = 0.0
-        self.reset()
+    def __init__(self, ident: GainIdentifier, r0: int, t0: int, info: int) -> None:
+        self._ident, self._r0, self._t0, self._info = ident, r0, t0, info
 
-    def reset(self) -> None:
-        for k in range(len(self.r)):
-            self.r[k] = 0.0
-        for i in _DIAG:
-            self.r[i] = RIDGE
-        for i in range(N_PARAMS - 1):
-            self.theta[i] = 0.0
-        self.theta[N_PARAMS - 1] = 1.0  # theta0: beta = 1, the nominal robot
-        self.info = RIDGE
+    def _slice(self, a: int, n: int) -> list[float]:
+        s, o = self._ident._s, self._ident._o
+        return [float(x) for x in s[o + a:o + a + n]]
 
-    def tick(self, z0: float, z1: float, z2: float, z3: float, z4: float, y: float,
-             h: float, lam: float) -> None:
-        """One block: the RLS update above with zetabar = (z0..z4), ybar = y."""
-        r, th, L, d = self.r, self.theta, self.chol, self.delta
-        eps = y - (z0 * th[0] + z1 * th[1] + z2 * th[2] + z3 * th[3] + z4 * th[4])
-        prior = (1.0 - lam) * RIDGE
-        he = h * eps
-        # R <- lam R + h z z^T + prior I, row by row of the lower triangle
-        r[0] = lam * r[0] + h * z0 * z0 + prior
-        r[1] = lam * r[1] + h * z1 * z0
-        r[2] = lam * r[2] + h * z1 * z1 + prior
-        r[3] = lam * r[3] + h * z2 * z0
-        r[4] = lam * r[4] + h * z2 * z1
-        r[5] = lam * r[5] + h * z2 * z2 + prior
-        r[6] = lam * r[6] + h * z3 * z0
-        r[7] = lam * r[7] + h * z3 * z1
-        r[8] = lam * r[8] + h * z3 * z2
-        r[9] = lam * r[9] + h * z3 * z3 + prior
-        r[10] = lam * r[10] + h * z4 * z0
-        r[11] = lam * r[11] + h * z4 * z1
-        r[12] = lam * r[12] + h * z4 * z2
-        r[13] = lam * r[13] + h * z4 * z3
-        r[14] = lam * r[14] + h * z4 * z4 + prior
-        # g = h z eps + prior (theta0 - theta_hat), into d
-        d[0] = he * z0 - prior * th[0]
-        d[1] = he * z1 - prior * th[1]
-        d[2] = he * z2 - prior * th[2]
-        d[3] = he * z3 - prior * th[3]
-        d[4] = he * z4 + prior * (1.0 - th[4])
-        # Cholesky R = L L^T (packed), forward L c = g, back L^T Delta = c, in place in d
-        sqrt = math.sqrt
-        for i in range(N_PARAMS):
-            ti = _TRI[i]
-            for j in range(i + 1):
-                tj = _TRI[j]
-                s = r[ti[j]]
-                for k in range(j):
-                    s -= L[ti[k]] * L[tj[k]]
-                if j == i:
-                    if s <= 0.0:  # cannot happen with R >= RIDGE I; keep theta_hat
-                        return
-                    L[ti[i]] = sqrt(s)
-                else:
-                    L[ti[j]] = s / L[tj[j]]
-        for i in range(N_PARAMS):
-            ti = _TRI[i]
-            s = d[i]
-            for k in range(i):
-                s -= L[ti[k]] * d[k]
-            d[i] = s / L[ti[i]]
-        for i in range(N_PARAMS - 1, -1, -1):
-            s = d[i]
-            for k in range(i + 1, N_PARAMS):
-                s -= L[_TRI[k][i]] * d[k]
-            d[i] = s / L[_TRI[i][i]]
-        for i in range(N_PARAMS):
-            th[i] += d[i]
-        last = L[_DIAG[N_PARAMS - 1]]
-        self.info = last * last  # I_beta = 1 / (R^-1)_bb, the Schur complement
+    @property
+    def r(self) -> list[float]:
+        """R, the packed lower triangle of the 5 x 5 information matrix."""
+        return self._slice(self._r0, _N_TRI)
+
+    @property
+    def theta(self) -> list[float]:
+        """theta_hat = (k_1, k_2, k_3, k_4, beta)."""
+        return self._slice(self._t0, N_PARAMS)
+
+    @property
+    def info(self) -> float:
+        """I_beta, the information about beta after the nuisance terms."""
+        return float(self._ident._s[self._ident._o + self._info])
 
 
 class GainIdentifier:
@@ -180,158 +356,111 @@ class GainIdentifier:
     Per control period: :meth:`step` with the measured X and whether the data are
     evidence, then :meth:`applied` with the torque the law commands (saturated here as
     by the guard), which acts over the next period.
+
+    The state is one flat block (the ``G_`` positions) in ``_s`` from ``_o``: its own
+    container, or the RBF law's (:meth:`bind`), so that the law's compiled update runs the
+    identifier in the same call; :func:`identifier_step` and :func:`identifier_applied`
+    are the kernels, compiled with numba when installed (:mod:`firmware_py.core.jit`).
     """
 
-    __slots__ = ("_tau", "_forget", "_min_info", "_lo", "_hi", "_bv", "_bw", "_lim",
-                 "rho_v", "rho_w", "ch_v", "ch_w", "_primed", "_uv", "_uw", "_xv", "_xw",
-                 "_p", "_q", "_h", "_n", "_sum", "_pend", "_pend_h", "_pend_n")
+    __slots__ = ("_s", "_o", "ch_v", "ch_w")
 
     def __init__(self, tau_s: float, forget_s: float, excitation: tuple[float, float],
                  rho_bounds: tuple[float, float], bu_nominal: tuple[float, float],
                  torque_limit_nm: float) -> None:
-        self._tau = float(tau_s)
-        self._forget = float(forget_s)
-        self._min_info = (float(excitation[0]) ** 2 * self._forget,
-                          float(excitation[1]) ** 2 * self._forget)
-        self._lo, self._hi = float(rho_bounds[0]), float(rho_bounds[1])
-        self._bv, self._bw = float(bu_nominal[0]), float(bu_nominal[1])
-        self._lim = float(torque_limit_nm)
-        self.ch_v = _Channel()
-        self.ch_w = _Channel()
-        #: psi at the last step: (v, w^2, tanh_v, w, v w, tanh_w)
-        self._p = [0.0] * 6
-        #: filter states: F[psi] (the six of _p), F[1], F[u_v], F[u_w]
-        self._q = [0.0] * 9
-        #: block sums: the nine filter states, then y_v, y_w; and the block before (pending)
-        self._sum = [0.0] * 11
-        self._pend = [0.0] * 11
-        self._pend_h = 0.0
-        self._pend_n = 0
+        self._s: Any = jit.buffer_for(identifier_step, G_SIZE)
+        self._o = 0
+        s = self._s
+        s[G_TAU] = float(tau_s)
+        s[G_FORGET] = forget = float(forget_s)
+        s[G_MIN_V] = float(excitation[0]) ** 2 * forget
+        s[G_MIN_W] = float(excitation[1]) ** 2 * forget
+        s[G_LO], s[G_HI] = float(rho_bounds[0]), float(rho_bounds[1])
+        s[G_BV], s[G_BW] = float(bu_nominal[0]), float(bu_nominal[1])
+        s[G_LIM] = float(torque_limit_nm)
+        self.ch_v = _Channel(self, G_R_V, G_TH_V, G_INFO_V)
+        self.ch_w = _Channel(self, G_R_W, G_TH_W, G_INFO_W)
         self.reset()
+
+    def bind(self, s: Any, o: int) -> None:
+        """Move the state into ``s`` (a container of the same kind) at offset ``o``."""
+        s[o:o + G_SIZE] = self._s[self._o:self._o + G_SIZE]
+        self._s, self._o = s, o
+
+    def _get(self, k: int) -> float:
+        return float(self._s[self._o + k])
+
+    def _set(self, k: int, x: float) -> None:
+        self._s[self._o + k] = float(x)
+
+    @property
+    def rho_v(self) -> float:
+        """rho_hat_v: the effective mass over the nominal robot's."""
+        return self._get(G_RHO_V)
+
+    @rho_v.setter
+    def rho_v(self, x: float) -> None:
+        self._set(G_RHO_V, x)
+
+    @property
+    def rho_w(self) -> float:
+        """rho_hat_w: the effective yaw inertia over the nominal robot's."""
+        return self._get(G_RHO_W)
+
+    @rho_w.setter
+    def rho_w(self, x: float) -> None:
+        self._set(G_RHO_W, x)
+
+    @property
+    def _uv(self) -> float:
+        """u_v = b_v (tR + tL) of the torque recorded by :meth:`applied`, m/s^2."""
+        return self._get(G_UV)
+
+    @property
+    def _uw(self) -> float:
+        """u_w = b_w (tR - tL), rad/s^2."""
+        return self._get(G_UW)
 
     def reset(self) -> None:
         """Back to the nominal robot, no data (rho_hat = 1)."""
-        self.rho_v = self.rho_w = 1.0
-        self.ch_v.reset()
-        self.ch_w.reset()
-        self._primed = False
-        self._uv = self._uw = 0.0
-        self._xv = self._xw = 0.0
-        self._h = 0.0
-        self._n = 0
-        self._pend_n = 0
+        s, o = self._s, self._o
+        for k in (G_RHO_V, G_RHO_W):
+            s[o + k] = 1.0
+        for k in (G_PRIMED, G_UV, G_UW, G_XV, G_XW, G_H, G_N, G_PEND_N):
+            s[o + k] = 0.0
+        for r0, t0, info in ((G_R_V, G_TH_V, G_INFO_V), (G_R_W, G_TH_W, G_INFO_W)):
+            for k in range(_N_TRI):
+                s[o + r0 + k] = 0.0
+            for i in _DIAG:
+                s[o + r0 + i] = RIDGE
+            for i in range(N_PARAMS - 1):
+                s[o + t0 + i] = 0.0
+            s[o + t0 + N_PARAMS - 1] = 1.0  # theta0: beta = 1, the nominal robot
+            s[o + info] = RIDGE
 
     def interrupt(self) -> None:
         """The data stop being consecutive (the torque recorded by :meth:`applied` was not
         applied, or periods were skipped): the filters restart at the next :meth:`step`,
         which drops the pending block; rho_hat and the least squares are kept."""
-        self._primed = False
+        self._s[self._o + G_PRIMED] = 0.0
 
     @property
     def information(self) -> tuple[float, float]:
         """(I_beta_v, I_beta_w): the information about beta left after the nuisance terms
         ((m/s^2)^2 s, (rad/s^2)^2 s)."""
-        return self.ch_v.info, self.ch_w.info
+        return self._get(G_INFO_V), self._get(G_INFO_W)
 
     def applied(self, tau_r: float, tau_l: float) -> None:
         """The torques (Nm) commanded for the next period, saturated as by the guard
         (a non-finite one zeroes both), as u = Bu U in the nominal units."""
-        lim = self._lim
-        if not (math.isfinite(tau_r) and math.isfinite(tau_l)):
-            tau_r = tau_l = 0.0
-        tau_r = lim if tau_r > lim else -lim if tau_r < -lim else tau_r
-        tau_l = lim if tau_l > lim else -lim if tau_l < -lim else tau_l
-        self._uv = self._bv * (tau_r + tau_l)
-        self._uw = self._bw * (tau_r - tau_l)
-
-    def _prime(self, v: float, w: float) -> None:
-        """Restart the filters at zero state from the sample X = (v, w)."""
-        p, q, s = self._p, self._q, self._sum
-        p[0], p[1], p[2] = v, w * w, math.tanh(v / COULOMB_V_M_S)
-        p[3], p[4], p[5] = w, v * w, math.tanh(w / COULOMB_W_RAD_S)
-        for k in range(9):
-            q[k] = 0.0
-        for k in range(11):
-            s[k] = 0.0
-        self._xv, self._xw = v, w
-        self._h = 0.0
-        self._n = 0
-        self._pend_n = 0  # the pending block is dropped: it may hold the disturbance's onset
-        self._primed = True
+        identifier_applied(self._s, self._o, tau_r, tau_l)
 
     def step(self, v: float, w: float, dt_s: float, evidence: bool) -> None:
         """One control period with the measured X = (v m/s, w rad/s): filters, block sums
         and, at the end of a block, the least squares and rho_hat. ``evidence`` False
         (outside the gate, learning frozen) restarts the filters instead."""
-        if not evidence:
-            self._primed = False
-            return
-        if not self._primed:
-            self._prime(v, w)
-            return
-        tau = self._tau
-        a = dt_s / (tau + dt_s)
-        inv = 1.0 / (tau + dt_s)
-        p, q, s = self._p, self._q, self._sum
-        yv = (v - self._xv) * inv  # F[s v] = (v - F[v]) / tau, discretely
-        yw = (w - self._xw) * inv
-        self._xv += a * (v - self._xv)
-        self._xw += a * (w - self._xw)
-        w2, tv, vw, tw = w * w, math.tanh(v / COULOMB_V_M_S), v * w, math.tanh(
-            w / COULOMB_W_RAD_S)
-        # F[psi], psi by the trapezoid; F[1]; F[u], the torque held over the last period;
-        # and each into the block sums
-        q0 = q[0] = q[0] + a * (0.5 * (p[0] + v) - q[0])
-        q1 = q[1] = q[1] + a * (0.5 * (p[1] + w2) - q[1])
-        q2 = q[2] = q[2] + a * (0.5 * (p[2] + tv) - q[2])
-        q3 = q[3] = q[3] + a * (0.5 * (p[3] + w) - q[3])
-        q4 = q[4] = q[4] + a * (0.5 * (p[4] + vw) - q[4])
-        q5 = q[5] = q[5] + a * (0.5 * (p[5] + tw) - q[5])
-        q6 = q[6] = q[6] + a * (1.0 - q[6])
-        q7 = q[7] = q[7] + a * (self._uv - q[7])
-        q8 = q[8] = q[8] + a * (self._uw - q[8])
-        p[0], p[1], p[2], p[3], p[4], p[5] = v, w2, tv, w, vw, tw
-        s[0] += q0
-        s[1] += q1
-        s[2] += q2
-        s[3] += q3
-        s[4] += q4
-        s[5] += q5
-        s[6] += q6
-        s[7] += q7
-        s[8] += q8
-        s[9] += yv
-        s[10] += yw
-        self._n += 1
-        self._h += dt_s
-        if self._h >= SOLVE_PERIOD_S:  # end of a block: commit the pending one, hold this
-            if self._pend_n:
-                self._solve()
-            pend = self._pend
-            for k in range(11):
-                pend[k] = s[k]
-                s[k] = 0.0
-            self._pend_h, self._pend_n = self._h, self._n
-            self._h = 0.0
-            self._n = 0
+        identifier_step(self._s, self._o, v, w, dt_s, evidence)
 
-    def _solve(self) -> None:
-        """The least squares on the pending block, then rho_hat."""
-        s, h = self._pend, self._pend_h
-        m = 1.0 / self._pend_n
-        lam = math.exp(-h / self._forget)
-        c = s[6] * m
-        self.ch_v.tick(s[0] * m, s[1] * m, c, s[2] * m, s[7] * m, s[9] * m, h, lam)
-        self.ch_w.tick(s[3] * m, s[4] * m, c, s[5] * m, s[8] * m, s[10] * m, h, lam)
-        lo, hi = self._lo, self._hi
-        b = self.ch_v.theta[N_PARAMS - 1]
-        if self.ch_v.info >= self._min_info[0] and b > 0.0:
-            r = 1.0 / b
-            self.rho_v = lo if r < lo else (hi if r > hi else r)
-        b = self.ch_w.theta[N_PARAMS - 1]
-        if self.ch_w.info >= self._min_info[1] and b > 0.0:
-            r = 1.0 / b
-            self.rho_w = lo if r < lo else (hi if r > hi else r)
 
 
 class BatchGainIdentifier:

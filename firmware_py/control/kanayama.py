@@ -13,10 +13,13 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import Any
 
 from firmware_py.control.references import RefSample
+from firmware_py.core import jit
 from firmware_py.core.config import rng
-from firmware_py.core.robot import wrap_angle
+from firmware_py.core.jit import compiled
+from firmware_py.core.robot import wrap_angle_kernel
 
 
 @dataclass(frozen=True, slots=True)
@@ -26,16 +29,72 @@ class KanayamaGains:
     kth: float = field(default=3.0, metadata=rng(0.0, 100.0, doc="1/m"))
 
 
+# The law's state in a flat container from an offset (Kanayama._s, _o): the gains, then
+# the last update's errors (e_x m, e_y m, e_theta rad).
+K_KX, K_KY, K_KTH, K_EX, K_EY, K_ETH = range(6)
+#: Floats of the law's block.
+K_SIZE = 6
+
+
+@compiled("UniTuple(float64, 2)(float64[::1], int64, float64, float64, float64, float64, "
+          "float64, float64, float64, float64, float64, float64)")
+def kanayama_law(s: Any, o: int, x: float, y: float, theta: float, rx: float, ry: float,
+                 rdx: float, rdy: float, rddx: float, rddy: float, vr: float
+                 ) -> tuple[float, float]:
+    """The law above on the block at ``o`` of ``s`` (the ``K_`` positions; the errors are
+    stored there): (v_d m/s, w_d rad/s) for the pose (x m, y m, theta rad) and the
+    reference's point (rx, ry) m, velocity (rdx, rdy) m/s and acceleration (rddx, rddy)
+    m/s^2. ``vr`` = |r'| = math.hypot(rdx, rdy) comes in formed: CPython's hypot and the
+    libm one numba calls differ in the last bit now and then. theta_r = atan2(r'),
+    w_r = (r'_x r''_y - r'_y r''_x) / |r'|^2 (RefSample's heading and turn_rate).
+    Compiled with numba when installed, the same function as Python on a list
+    (:mod:`firmware_py.core.jit`)."""
+    dx, dy = rx - x, ry - y
+    c, sn = math.cos(theta), math.sin(theta)
+    ex, ey = c * dx + sn * dy, -sn * dx + c * dy
+    heading = math.atan2(rdy, rdx) if vr > 1e-9 else 0.0
+    v2 = rdx * rdx + rdy * rdy
+    turn = (rdx * rddy - rdy * rddx) / v2 if v2 > 1e-12 else 0.0
+    eth = wrap_angle_kernel(heading - theta)
+    s[o + K_EX], s[o + K_EY], s[o + K_ETH] = ex, ey, eth
+    vd = vr * math.cos(eth) + s[o + K_KX] * ex
+    return vd, turn + vr * (s[o + K_KY] * ey + s[o + K_KTH] * math.sin(eth))
+
+
 class Kanayama:
-    __slots__ = ("g", "e_x", "e_y", "e_theta", "_kx", "_ky", "_kth")
+    __slots__ = ("g", "_s", "_o")
 
     def __init__(self, gains: KanayamaGains) -> None:
         self.g = gains
-        self._kx, self._ky, self._kth = float(gains.kx), float(gains.ky), float(gains.kth)
-        self.e_x = self.e_y = self.e_theta = 0.0
+        self._s: Any = jit.buffer_for(kanayama_law, K_SIZE)
+        self._o = 0
+        s = self._s
+        s[K_KX], s[K_KY], s[K_KTH] = float(gains.kx), float(gains.ky), float(gains.kth)
+        self.reset()
+
+    def bind(self, s: Any, o: int) -> None:
+        """Move the state into ``s`` (a container of the same kind) at offset ``o``."""
+        s[o:o + K_SIZE] = self._s[self._o:self._o + K_SIZE]
+        self._s, self._o = s, o
 
     def reset(self) -> None:
-        self.e_x = self.e_y = self.e_theta = 0.0
+        s, o = self._s, self._o
+        s[o + K_EX] = s[o + K_EY] = s[o + K_ETH] = 0.0
+
+    @property
+    def e_x(self) -> float:
+        """Along-track error of the last update, m."""
+        return float(self._s[self._o + K_EX])
+
+    @property
+    def e_y(self) -> float:
+        """Cross-track error of the last update, m."""
+        return float(self._s[self._o + K_EY])
+
+    @property
+    def e_theta(self) -> float:
+        """Heading error of the last update, rad."""
+        return float(self._s[self._o + K_ETH])
 
     def tracking_errors(self) -> tuple[float, float]:
         """(e_x m, e_theta rad) of the last update."""
@@ -46,16 +105,8 @@ class Kanayama:
         """(v_d m/s, w_d rad/s); ``dt_s`` is unused (the law is static).
 
         v_r, theta_r and w_r are :class:`RefSample`'s ``speed``, ``heading`` and
-        ``turn_rate``, computed here once from the same terms (the hot path)."""
-        dx, dy = ref.x - x, ref.y - y
-        c, s = math.cos(theta), math.sin(theta)
-        ex, ey = c * dx + s * dy, -s * dx + c * dy
+        ``turn_rate``, computed in :func:`kanayama_law` once from the same terms (the hot
+        path)."""
         rdx, rdy = ref.dx, ref.dy
-        vr = math.hypot(rdx, rdy)
-        heading = math.atan2(rdy, rdx) if vr > 1e-9 else 0.0
-        v2 = rdx * rdx + rdy * rdy
-        turn = (rdx * ref.ddy - rdy * ref.ddx) / v2 if v2 > 1e-12 else 0.0
-        eth = wrap_angle(heading - theta)
-        self.e_x, self.e_y, self.e_theta = ex, ey, eth
-        vd = vr * math.cos(eth) + self._kx * ex
-        return vd, turn + vr * (self._ky * ey + self._kth * math.sin(eth))
+        return kanayama_law(self._s, self._o, x, y, theta, ref.x, ref.y, rdx, rdy, ref.ddx,
+                            ref.ddy, math.hypot(rdx, rdy))

@@ -36,18 +36,29 @@ docs/paper.md, "Learning the input gain", gives both arguments and the measureme
 With ``gain_adapt: false`` rho_hat stays 1 and U = Bu^-1 (-W^T phi + X_d' + K e) is
 eq. (12) exactly.
 
-The step runs in plain floats on preallocated buffers (see :class:`RbfTorqueController`).
+The step runs in plain floats on one preallocated flat block, :func:`rbf_update`, compiled
+with numba when installed (see :class:`RbfTorqueController`).
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
-from firmware_py.control.gain_identifier import GainIdentifier
+from firmware_py.control.gain_identifier import (
+    G_RHO_V,
+    G_RHO_W,
+    G_SIZE,
+    GainIdentifier,
+    identifier_applied,
+    identifier_step,
+)
+from firmware_py.core import jit
 from firmware_py.core.config import ConfigError, choice, rng
+from firmware_py.core.jit import compiled
 from firmware_py.core.robot import RobotParams
 
 
@@ -115,15 +126,139 @@ class RbfConfig:
         return len(self.centres)
 
 
+_exp = math.exp  # one global lookup per unit in the interpreter (numba sees math.exp)
+
+# --- the law's state: one flat container (RbfTorqueController._s from offset _o) --------
+# Positions relative to the block's start; a float64 array when the kernels are compiled,
+# a list of floats otherwise (firmware_py.core.jit.buffer_for).
+(R_IV, R_IW,                 # 1/s_1 s/m, 1/s_2 s/rad: the Gaussian widths' inverses
+ R_K0, R_K1,                 # K of eq. (12), 1/s
+ R_B00, R_B01, R_B10, R_B11,  # Bu^-1 of the nominal robot (eq. 10, 12)
+ R_GAIN,                     # -F (+F with the printed sign), so that -F dt = R_GAIN dt
+ R_DECAY,                    # F sigma, 1/s (sigma-modification); 0 = off
+ R_BOUND,                    # the projection's bound on |W|_F; 0 = off
+ R_GAIN_ON,                  # 1.0 when rho_hat is learnt (gain_adapt)
+ R_GV, R_GW,                 # the gradient law's gamma_v, gamma_w
+ R_LO, R_HI,                 # rho_hat's projection
+ R_GATE_V, R_GATE_W,         # the gradient law's gate on |e|, m/s, rad/s (inf = always)
+ R_ID_GATE_V, R_ID_GATE_W,   # the identifier's gate on |e|
+ R_RHO_V, R_RHO_W,           # rho_hat
+ R_N2,                       # |W|_F^2, kept with W
+ R_COUNT,                    # the number of updates of W
+ R_N_UNITS,                  # n, the number of units
+ R_ID,                       # 1.0: the identifier's block follows the units; 0 = none
+ ) = range(26)
+#: Unit i at R_UNITS + 4 i: its centre (c_i1 m/s, c_i2 rad/s), then W's row (W_i1, W_i2).
+R_UNITS = 26
+
+
+@compiled("UniTuple(float64, 2)(float64[::1], int64, float64, float64, float64, float64, "
+          "float64, float64, float64, boolean)")
+def rbf_update(s: Any, o: int, v: float, w: float, vd: float, wd: float, dvd: float,
+               dwd: float, dt_s: float, adapt: bool) -> tuple[float, float]:
+    """:meth:`RbfTorqueController.update` on the law's block at ``o`` of ``s`` (the
+    ``R_`` positions; the identifier's block, when there is one, follows it): returns
+    (tau_R Nm, tau_L Nm).
+
+    U = Bu^-1 (diag(rho_hat) (X_d' - W^T phi(X)) + K e), eq. (12) with e = X_d - X; when
+    ``adapt``, W <- W - F dt phi e^T, eq. (22) (W <- (1 - F sigma dt) W - F dt phi e^T
+    with the sigma-modification), then the projection onto |W|_F <= bound. One pass over
+    the units computes phi_i (Sec. V.A), adds its share to f^ = W^T phi with the weights
+    before the update and updates row i (eq. 22 at row i reads only row i). rho_hat: the
+    identifier takes X first (inside its gate) and the torque returned; or the gradient
+    law rho_hat_j <- clip(rho_hat_j + gamma_j dt e_j y_j), inside its gate, after the
+    torque. Compiled with numba when installed; the same function runs as Python on a
+    list (:mod:`firmware_py.core.jit`)."""
+    ev, ew = vd - v, wd - w
+    iv, iw = s[o + R_IV], s[o + R_IW]
+    u0 = o + R_UNITS
+    u1 = u0 + 4 * int(s[o + R_N_UNITS])  # the units' end, where the identifier's block is
+    f0 = f1 = 0.0
+    if not adapt:
+        for j in range(u0, u1, 4):
+            zv = (v - s[j]) * iv
+            zw = (w - s[j + 1]) * iw
+            p = _exp((zv * zv + zw * zw) * -0.5)
+            f0 += p * s[j + 2]
+            f1 += p * s[j + 3]
+    else:
+        g = s[o + R_GAIN] * dt_s  # -F dt (+F dt with the printed sign)
+        decay = s[o + R_DECAY]
+        n2 = 0.0
+        if decay > 0.0:  # sigma-modification: W' = -F (phi e^T + sigma W)
+            keep = 1.0 - decay * dt_s
+            for j in range(u0, u1, 4):
+                zv = (v - s[j]) * iv
+                zw = (w - s[j + 1]) * iw
+                p = _exp((zv * zv + zw * zw) * -0.5)
+                w0, w1 = s[j + 2], s[j + 3]
+                f0 += p * w0
+                f1 += p * w1
+                w0 = s[j + 2] = w0 * keep + p * ev * g
+                w1 = s[j + 3] = w1 * keep + p * ew * g
+                n2 += w0 * w0 + w1 * w1
+        else:
+            for j in range(u0, u1, 4):
+                zv = (v - s[j]) * iv
+                zw = (w - s[j + 1]) * iw
+                p = _exp((zv * zv + zw * zw) * -0.5)
+                w0, w1 = s[j + 2], s[j + 3]
+                f0 += p * w0
+                f1 += p * w1
+                w0 = s[j + 2] = w0 + p * ev * g
+                w1 = s[j + 3] = w1 + p * ew * g
+                n2 += w0 * w0 + w1 * w1
+        bound = s[o + R_BOUND]
+        if bound > 0.0 and math.sqrt(n2) > bound:  # projection onto |W|_F <= bound
+            k = bound / math.sqrt(n2)
+            n2 = 0.0
+            for j in range(u0, u1, 4):
+                w0 = s[j + 2] = s[j + 2] * k
+                w1 = s[j + 3] = s[j + 3] * k
+                n2 += w0 * w0 + w1 * w1
+        s[o + R_N2] = n2
+        s[o + R_COUNT] += 1.0
+    # y = X_d' - f^, a = diag(rho_hat) y + K e, then U = Bu^-1 a
+    y0 = dvd - f0
+    y1 = dwd - f1
+    k0, k1 = s[o + R_K0], s[o + R_K1]
+    b00, b01, b10, b11 = s[o + R_B00], s[o + R_B01], s[o + R_B10], s[o + R_B11]
+    if s[o + R_ID] != 0.0:  # least squares on the filtered plant, inside the gate
+        gi = u1
+        identifier_step(s, gi, v, w, dt_s, adapt and abs(ev) < s[o + R_ID_GATE_V]
+                        and abs(ew) < s[o + R_ID_GATE_W])
+        rv = s[o + R_RHO_V] = s[gi + G_RHO_V]
+        rw = s[o + R_RHO_W] = s[gi + G_RHO_W]
+        a0 = rv * y0 + k0 * ev
+        a1 = rw * y1 + k1 * ew
+        tr, tl = b00 * a0 + b01 * a1, b10 * a0 + b11 * a1
+        identifier_applied(s, gi, tr, tl)  # acts over the next period
+        return tr, tl
+    rv, rw = s[o + R_RHO_V], s[o + R_RHO_W]
+    a0 = rv * y0 + k0 * ev
+    a1 = rw * y1 + k1 * ew
+    if (adapt and s[o + R_GAIN_ON] != 0.0 and abs(ev) < s[o + R_GATE_V]
+            and abs(ew) < s[o + R_GATE_W]):
+        lo, hi = s[o + R_LO], s[o + R_HI]
+        rv += s[o + R_GV] * dt_s * ev * y0  # rho_hat' = Gamma e y, then the projection
+        rw += s[o + R_GW] * dt_s * ew * y1
+        s[o + R_RHO_V] = lo if rv < lo else (hi if rv > hi else rv)
+        s[o + R_RHO_W] = lo if rw < lo else (hi if rw > hi else rw)
+    return b00 * a0 + b01 * a1, b10 * a0 + b11 * a1
+
+
 class RbfTorqueController:
     """Adaptive torque law; ``weights`` (n_units x 2, W of eq. 12) is the learnt state.
 
-    The step is the lean hot path of the control loop: plain floats, one pass over the
-    units, no numpy call and no allocation but a few floats per step. W lives in one
-    two-float list per unit (``_rows``); ``weights`` gives it as a numpy array, a fresh
-    read-only copy on each access (so it is always in sync, and an in-place write to it
-    fails loudly instead of being lost): change W with :meth:`load_weights` or
-    :meth:`reset_weights`. ``phi`` holds phi(X) of the last :meth:`features` call.
+    The step is the lean hot path of the control loop: :func:`rbf_update`, plain floats,
+    one pass over the units, no numpy call and no allocation but a few floats per step,
+    compiled with numba when installed. The state (constants, W, rho_hat, |W|_F^2 and the
+    identifier's) is one flat block (the ``R_`` positions) in ``_s`` from ``_o``: its own
+    container or the control stack's (:meth:`bind`), so that the stack's whole step is one
+    compiled call. ``weights`` gives W as a numpy array, a fresh read-only copy on each
+    access (so it is always in sync, and an in-place write to it fails loudly instead of
+    being lost): change W with :meth:`load_weights` or :meth:`reset_weights`. ``phi``
+    holds phi(X) of the last :meth:`features` call.
     """
 
     N_IN = 2
@@ -137,30 +272,9 @@ class RbfTorqueController:
         bu = np.array(nominal.bu, dtype=float)
         self.bu_inv = np.linalg.inv(bu)
         self.k = np.array(cfg.gain_k, dtype=float)
-        #: Row i of W as [W_i1, W_i2], one list per unit, updated in place.
-        self._rows = [[float(cfg.initial_weight)] * self.N_OUT for _ in range(n)]
-        #: |W|_F^2, kept with the rows (summed row by row in the update's own pass).
-        self._n2 = self._norm2()
         self.phi = np.zeros(n)
-        self.update_count = 0
-        self._sign = 1.0 if cfg.paper_sign else -1.0
-        # Constants of the step as floats: the centres (c_i1, c_i2), 1/s_j, K, Bu^-1.
-        self._units = tuple((float(c[0]), float(c[1])) for c in self.centres)
-        self._iv, self._iw = float(self.inv_widths[0]), float(self.inv_widths[1])
-        self._k0, self._k1 = float(self.k[0]), float(self.k[1])
-        bi = self.bu_inv
-        self._bi = (float(bi[0, 0]), float(bi[0, 1]), float(bi[1, 0]), float(bi[1, 1]))
-        self._rate = float(cfg.learning_rate)
-        self._decay_rate = float(cfg.learning_rate * cfg.sigma)
-        self._bound = float(cfg.weight_bound)
-        #: rho_hat = (rho_v, rho_w), the input-gain estimate: effective mass and yaw inertia
-        #: over the nominal robot's (1, 1 = the nominal robot; beyond the paper).
-        self.rho_v = self.rho_w = 1.0
+        self._n = n
         self._gain_on = bool(cfg.gain_adapt)
-        self._gv, self._gw = float(cfg.gain_rate_v), float(cfg.gain_rate_w)
-        self._rho_lo, self._rho_hi = float(cfg.gain_min), float(cfg.gain_max)
-        self._gate_v = float(cfg.gain_gate_v_m_s) or math.inf
-        self._gate_w = float(cfg.gain_gate_w_rad_s) or math.inf
         #: The least-squares identifier of rho (``gain_law: identifier``), else None.
         self.identifier: GainIdentifier | None = None
         if self._gain_on and cfg.gain_law == "identifier":
@@ -169,21 +283,99 @@ class RbfTorqueController:
                 (cfg.gain_id_excitation_v_m_s2, cfg.gain_id_excitation_w_rad_s2),
                 (cfg.gain_min, cfg.gain_max), (float(bu[0, 0]), float(bu[1, 0])),
                 nominal.torque_limit_nm)
-        self._id_gate_v = float(cfg.gain_id_gate_v_m_s) or math.inf
-        self._id_gate_w = float(cfg.gain_id_gate_w_rad_s) or math.inf
+        own = R_UNITS + 4 * n
+        #: Floats of the block: the law's, then the identifier's.
+        self.size = own + (G_SIZE if self.identifier is not None else 0)
+        self._s: Any = jit.buffer_for(rbf_update, self.size)
+        self._o = 0
+        s = self._s
+        # Constants of the step as floats: the centres (c_i1, c_i2), 1/s_j, K, Bu^-1.
+        self._units = tuple((float(c[0]), float(c[1])) for c in self.centres)
+        self._iv, self._iw = float(self.inv_widths[0]), float(self.inv_widths[1])
+        s[R_IV], s[R_IW] = self._iv, self._iw
+        s[R_K0], s[R_K1] = float(self.k[0]), float(self.k[1])
+        bi = self.bu_inv
+        s[R_B00], s[R_B01] = float(bi[0, 0]), float(bi[0, 1])
+        s[R_B10], s[R_B11] = float(bi[1, 0]), float(bi[1, 1])
+        s[R_GAIN] = (1.0 if cfg.paper_sign else -1.0) * float(cfg.learning_rate)
+        s[R_DECAY] = float(cfg.learning_rate * cfg.sigma)
+        s[R_BOUND] = float(cfg.weight_bound)
+        s[R_GAIN_ON] = 1.0 if self._gain_on else 0.0
+        s[R_GV], s[R_GW] = float(cfg.gain_rate_v), float(cfg.gain_rate_w)
+        self._rho_lo, self._rho_hi = float(cfg.gain_min), float(cfg.gain_max)
+        s[R_LO], s[R_HI] = self._rho_lo, self._rho_hi
+        s[R_GATE_V] = float(cfg.gain_gate_v_m_s) or math.inf
+        s[R_GATE_W] = float(cfg.gain_gate_w_rad_s) or math.inf
+        s[R_ID_GATE_V] = float(cfg.gain_id_gate_v_m_s) or math.inf
+        s[R_ID_GATE_W] = float(cfg.gain_id_gate_w_rad_s) or math.inf
+        s[R_N_UNITS] = float(n)
+        s[R_ID] = 1.0 if self.identifier is not None else 0.0
+        for i, (cv, cw) in enumerate(self._units):
+            s[R_UNITS + 4 * i], s[R_UNITS + 4 * i + 1] = cv, cw
+        if self.identifier is not None:
+            self.identifier.bind(s, own)
+        self._fill(float(cfg.initial_weight))
+        #: rho_hat = (rho_v, rho_w), the input-gain estimate: effective mass and yaw inertia
+        #: over the nominal robot's (1, 1 = the nominal robot; beyond the paper).
+        self.rho_v = self.rho_w = 1.0
+        self.update_count = 0
+
+    def bind(self, s: Any, o: int) -> None:
+        """Move the state (the identifier's with it) into ``s``, a container of the same
+        kind, at offset ``o``: the control stack's, for its one-call step."""
+        s[o:o + self.size] = self._s[self._o:self._o + self.size]
+        self._s, self._o = s, o
+        if self.identifier is not None:
+            self.identifier._s, self.identifier._o = s, o + R_UNITS + 4 * self._n
+
+    def _fill(self, w0: float) -> None:
+        """Every weight = ``w0``, and |W|_F^2 from them."""
+        s, j = self._s, self._o + R_UNITS
+        for _ in range(self._n):
+            s[j + 2] = s[j + 3] = w0
+            j += 4
+        s[self._o + R_N2] = self._norm2()
+
+    def _row(self, i: int) -> tuple[float, float]:
+        j = self._o + R_UNITS + 4 * i
+        return float(self._s[j + 2]), float(self._s[j + 3])
+
+    @property
+    def rho_v(self) -> float:
+        """rho_hat_v: the effective mass over the nominal robot's (1 = nominal)."""
+        return float(self._s[self._o + R_RHO_V])
+
+    @rho_v.setter
+    def rho_v(self, x: float) -> None:
+        self._s[self._o + R_RHO_V] = float(x)
+
+    @property
+    def rho_w(self) -> float:
+        """rho_hat_w: the effective yaw inertia over the nominal robot's (1 = nominal)."""
+        return float(self._s[self._o + R_RHO_W])
+
+    @rho_w.setter
+    def rho_w(self, x: float) -> None:
+        self._s[self._o + R_RHO_W] = float(x)
+
+    @property
+    def update_count(self) -> int:
+        """How many updates of W (eq. 22) the weights have had."""
+        return int(self._s[self._o + R_COUNT])
+
+    @update_count.setter
+    def update_count(self, n: int) -> None:
+        self._s[self._o + R_COUNT] = float(n)
 
     @property
     def weights(self) -> np.ndarray:
         """W (n_units x 2), a read-only copy of the current weights."""
-        a = np.array(self._rows, dtype=float)
+        a = np.array([self._row(i) for i in range(self._n)], dtype=float).reshape(self._n, 2)
         a.setflags(write=False)
         return a
 
     def reset_weights(self) -> None:
-        w0 = float(self.cfg.initial_weight)
-        for row in self._rows:
-            row[0] = row[1] = w0
-        self._n2 = self._norm2()
+        self._fill(float(self.cfg.initial_weight))
         self.rho_v = self.rho_w = 1.0
         if self.identifier is not None:
             self.identifier.reset()
@@ -222,12 +414,14 @@ class RbfTorqueController:
         return True
 
     def load_weights(self, w: np.ndarray, update_count: int = 0) -> None:
-        shape = (len(self._rows), self.N_OUT)
+        shape = (self._n, self.N_OUT)
         if w.shape != shape:
             raise ValueError(f"weights shape {w.shape} does not fit {shape}")
-        for row, src in zip(self._rows, np.asarray(w, dtype=float).tolist()):
-            row[0], row[1] = src
-        self._n2 = self._norm2()
+        s, j = self._s, self._o + R_UNITS
+        for w0, w1 in np.asarray(w, dtype=float).tolist():
+            s[j + 2], s[j + 3] = w0, w1
+            j += 4
+        s[self._o + R_N2] = self._norm2()
         self.update_count = update_count
 
     def features(self, v: float, w: float) -> np.ndarray:
@@ -250,98 +444,18 @@ class RbfTorqueController:
         ``gain_law: identifier`` the identifier takes this X first (inside its gate) and
         the torque returned, for the next period; with ``gradient``
         rho_hat_j <- clip(rho_hat_j + gamma_j dt e_j y_j) with y = X_d' - W^T phi, inside
-        the gate, after the torque.
-
-        One pass over the units computes phi_i, adds its share to f^ = W^T phi with the
-        weights before the update, and updates row i (eq. 22 at row i reads only row i).
-        """
-        ev, ew = vd - v, wd - w
-        iv, iw, ex = self._iv, self._iw, math.exp
-        f0 = f1 = 0.0
-        if not adapt:
-            for (cv, cw), row in zip(self._units, self._rows):
-                zv = (v - cv) * iv
-                zw = (w - cw) * iw
-                p = ex((zv * zv + zw * zw) * -0.5)
-                f0 += p * row[0]
-                f1 += p * row[1]
-        elif self._decay_rate > 0.0:  # sigma-modification: W' = -F (phi e^T + sigma W)
-            g = self._sign * self._rate * dt_s  # -F dt (+F dt with the printed sign)
-            keep = 1.0 - self._decay_rate * dt_s
-            n2 = 0.0
-            for (cv, cw), row in zip(self._units, self._rows):
-                zv = (v - cv) * iv
-                zw = (w - cw) * iw
-                p = ex((zv * zv + zw * zw) * -0.5)
-                w0, w1 = row
-                f0 += p * w0
-                f1 += p * w1
-                w0 = row[0] = w0 * keep + p * ev * g
-                w1 = row[1] = w1 * keep + p * ew * g
-                n2 += w0 * w0 + w1 * w1
-            self._n2 = n2
-        else:
-            g = self._sign * self._rate * dt_s
-            n2 = 0.0
-            for (cv, cw), row in zip(self._units, self._rows):
-                zv = (v - cv) * iv
-                zw = (w - cw) * iw
-                p = ex((zv * zv + zw * zw) * -0.5)
-                w0, w1 = row
-                f0 += p * w0
-                f1 += p * w1
-                w0 = row[0] = w0 + p * ev * g
-                w1 = row[1] = w1 + p * ew * g
-                n2 += w0 * w0 + w1 * w1
-            self._n2 = n2
-        if adapt:
-            if self._bound > 0.0 and math.sqrt(self._n2) > self._bound:
-                self._project()
-            self.update_count += 1
-        # y = X_d' - f^, a = diag(rho_hat) y + K e, then U = Bu^-1 a
-        y0 = dvd - f0
-        y1 = dwd - f1
-        ident = self.identifier
-        if ident is not None:  # least squares on the filtered plant, inside the gate
-            ident.step(v, w, dt_s,
-                       adapt and abs(ev) < self._id_gate_v and abs(ew) < self._id_gate_w)
-            self.rho_v, self.rho_w = ident.rho_v, ident.rho_w
-            a0 = ident.rho_v * y0 + self._k0 * ev
-            a1 = ident.rho_w * y1 + self._k1 * ew
-            b00, b01, b10, b11 = self._bi
-            tr, tl = b00 * a0 + b01 * a1, b10 * a0 + b11 * a1
-            ident.applied(tr, tl)  # acts over the next period
-            return tr, tl
-        rv, rw = self.rho_v, self.rho_w
-        a0 = rv * y0 + self._k0 * ev
-        a1 = rw * y1 + self._k1 * ew
-        if adapt and self._gain_on and abs(ev) < self._gate_v and abs(ew) < self._gate_w:
-            lo, hi = self._rho_lo, self._rho_hi
-            rv += self._gv * dt_s * ev * y0  # rho_hat' = Gamma e y, then the projection
-            rw += self._gw * dt_s * ew * y1
-            self.rho_v = lo if rv < lo else (hi if rv > hi else rv)
-            self.rho_w = lo if rw < lo else (hi if rw > hi else rw)
-        b00, b01, b10, b11 = self._bi
-        return b00 * a0 + b01 * a1, b10 * a0 + b11 * a1
-
-    def _project(self) -> None:
-        """Projection of W onto |W|_F <= weight_bound (an option beyond the paper)."""
-        n = self.weight_norm
-        if n > self._bound:
-            k = self._bound / n
-            for row in self._rows:
-                row[0] *= k
-                row[1] *= k
-            self._n2 = self._norm2()
+        the gate, after the torque. The kernel :func:`rbf_update`."""
+        return rbf_update(self._s, self._o, v, w, vd, wd, dvd, dwd, dt_s, adapt)
 
     @property
     def weight_norm(self) -> float:
         """|W|_F, the Frobenius norm of the weights (kept by every change of W)."""
-        return math.sqrt(self._n2)
+        return math.sqrt(self._s[self._o + R_N2])
 
     def _norm2(self) -> float:
         """|W|_F^2 from the rows, summed row by row (as the update's pass does)."""
         n2 = 0.0
-        for w0, w1 in self._rows:
+        for i in range(self._n):
+            w0, w1 = self._row(i)
             n2 += w0 * w0 + w1 * w1
         return n2

@@ -3,6 +3,11 @@
 One :meth:`ControlStack.step` is one control period. It is pure computation on its
 explicit state: no clock (dt comes in), no I/O. The same step runs in the scenario runner,
 the SIL loop and the daemon.
+
+With Kanayama's law and the RBF law (the default controller) the whole period is one call
+of :func:`stack_step` on one flat block of state (the limits, the X_d' filter, the laws',
+the identifier's), compiled with numba when installed (:mod:`firmware_py.core.jit`); the
+laws keep their objects, which read and write their parts of that block.
 """
 
 from __future__ import annotations
@@ -12,8 +17,10 @@ import math
 from dataclasses import dataclass, field
 from typing import Any
 
-from firmware_py.control.filters import FilteredDerivativePair
+from firmware_py.control.filters import D_SIZE, FilteredDerivativePair, derivative_pair
+from firmware_py.control.kanayama import K_SIZE, Kanayama, kanayama_law
 from firmware_py.control.laws import AdaptiveTorqueLaw, KinematicLaw, TorqueLaw
+from firmware_py.control.rbf_torque import RbfTorqueController, rbf_update
 from firmware_py.control.references import RefSample
 from firmware_py.control.registry import (
     KINEMATIC_LAWS,
@@ -22,8 +29,10 @@ from firmware_py.control.registry import (
     make_kinematic,
     make_torque,
 )
-from firmware_py.control.torque_guard import guard_torques
+from firmware_py.control.torque_guard import guard_kernel, guard_torques
+from firmware_py.core import jit
 from firmware_py.core.config import choice, rng
+from firmware_py.core.jit import compiled
 from firmware_py.core.robot import RobotParams
 
 __all__ = ["ControlStack", "ControllerConfig", "LimitsConfig", "StepOut"]
@@ -76,6 +85,59 @@ class StepOut:
     ok: bool = True
 
 
+# The stack's block of state (ControlStack._s): the limits' constants and state, then the
+# X_d' filter's block (filters.D_ positions), Kanayama's (kanayama.K_), the RBF law's
+# (rbf_torque.R_, the identifier's after it).
+S_R, S_BIG_R, S_WHEEL_MAX, S_ACCEL, S_VD_PREV, S_TORQUE_LIM = range(6)
+S_FILT = 6
+S_KAN = S_FILT + D_SIZE
+S_RBF = S_KAN + K_SIZE
+
+
+@compiled("UniTuple(float64, 2)(float64[::1], float64, float64, float64)")
+def limit_xd(s: Any, vd: float, wd: float, dt_s: float) -> tuple[float, float]:
+    """(v_d, w_d) scaled together so that neither wheel's speed (|v_d +- R w_d| / r) exceeds
+    the limit S_WHEEL_MAX rad/s, then v_d rate-limited to S_ACCEL m/s^2 (0 = off) against
+    the last v_d (S_VD_PREV, updated)."""
+    rw = s[S_BIG_R] * wd
+    a, b = abs(vd + rw), abs(vd - rw)
+    wmax = (a if a > b else b) / s[S_R]
+    wheel_max = s[S_WHEEL_MAX]
+    if wmax > wheel_max:
+        k = wheel_max / wmax
+        vd, wd = vd * k, wd * k
+    accel = s[S_ACCEL]
+    if accel > 0.0 and dt_s > 0.0:
+        dv = accel * dt_s
+        lo, hi = s[S_VD_PREV] - dv, s[S_VD_PREV] + dv
+        vd = lo if lo > vd else vd  # max(vd, lo), then min(., hi), as Python's builtins
+        vd = hi if hi < vd else vd
+    s[S_VD_PREV] = vd
+    return vd, wd
+
+
+@compiled("Tuple((float64, float64, float64, float64, float64, float64, boolean))("
+          "float64[::1], float64, float64, float64, float64, float64, float64, float64, "
+          "float64, float64, float64, float64, float64, float64, boolean)")
+def stack_step(s: Any, x: float, y: float, theta: float, v: float, w: float, rx: float,
+               ry: float, rdx: float, rdy: float, rddx: float, rddy: float, vr: float,
+               dt_s: float, adapt: bool
+               ) -> tuple[float, float, float, float, float, float, bool]:
+    """One period of Kanayama + limits + X_d' filter + RBF law + guard on the stack's block
+    ``s``: (v_d m/s, w_d rad/s, v_d' m/s^2, w_d' rad/s^2, tau_R Nm, tau_L Nm, ok) for the
+    pose (m, rad), the body speeds (v m/s, w rad/s), the reference's point, velocity and
+    acceleration and vr = hypot(rdx, rdy) (see :func:`~firmware_py.control.kanayama.
+    kanayama_law`). Each stage is its law's kernel, the same the laws' objects run;
+    compiled with numba when installed, one call per period."""
+    vd, wd = kanayama_law(s, S_KAN, x, y, theta, rx, ry, rdx, rdy, rddx, rddy, vr)
+    vd, wd = limit_xd(s, vd, wd, dt_s)
+    dvd, dwd = derivative_pair(s, S_FILT, vd, wd, dt_s)
+    tr, tl = rbf_update(s, S_RBF, v, w, vd, wd, dvd, dwd, dt_s,
+                        adapt and math.isfinite(v + w))
+    tr, tl, ok = guard_kernel(tr, tl, s[S_TORQUE_LIM])
+    return vd, wd, dvd, dwd, tr, tl, ok
+
+
 class ControlStack:
     """Kinematic controller + torque controller for one robot.
 
@@ -95,30 +157,35 @@ class ControlStack:
         self.rbf: AdaptiveTorqueLaw | None = (
             self.torque if isinstance(self.torque, AdaptiveTorqueLaw) else None)
         self.torque_limit_nm = cfg.limits.torque_nm or nominal.torque_limit_nm
-        r, big_r = nominal.wheel_radius_m, nominal.half_track_m
-        self._r, self._big_r = r, big_r
-        self._dxd = FilteredDerivativePair(cfg.xd_dot_tau_s)
-        self._vd_prev = 0.0
         lim = cfg.limits
-        # The limits as plain floats for the hot path (the config is frozen).
-        self._wheel_max = float(lim.wheel_speed_rad_s)
-        self._accel = float(lim.accel_m_s2)
+        # One block for the whole step: the limits (as plain floats: the config is
+        # frozen), the X_d' filter, and Kanayama's law and the RBF law when they are used.
+        kin = self.kinematic if isinstance(self.kinematic, Kanayama) else None
+        rbf = self.torque if isinstance(self.torque, RbfTorqueController) else None
+        self._s: Any = jit.buffer_for(stack_step, S_RBF + (rbf.size if rbf else 0))
+        s = self._s
+        s[S_R], s[S_BIG_R] = float(nominal.wheel_radius_m), float(nominal.half_track_m)
+        s[S_WHEEL_MAX] = float(lim.wheel_speed_rad_s)
+        s[S_ACCEL] = float(lim.accel_m_s2)
+        s[S_TORQUE_LIM] = float(self.torque_limit_nm)
+        self._dxd = FilteredDerivativePair(cfg.xd_dot_tau_s)
+        self._dxd.bind(s, S_FILT)
+        if kin is not None:
+            kin.bind(s, S_KAN)
+        if rbf is not None:
+            rbf.bind(s, S_RBF)
+        #: The Kanayama law whose state is in the block (the kinematic law can be
+        #: swapped, by the daemon), and whether the torque law's is: both make the step one
+        #: call of :func:`stack_step`.
+        self._kan = kin
+        self._fused = rbf is not None
         self.out = StepOut()
 
     def _limit(self, vd: float, wd: float, dt_s: float) -> tuple[float, float]:
         """(v_d, w_d) scaled together so that neither wheel's speed exceeds
-        ``limits.wheel_speed_rad_s``, then v_d rate-limited to ``limits.accel_m_s2``."""
-        rw = self._big_r * wd
-        a, b = abs(vd + rw), abs(vd - rw)
-        wmax = (a if a > b else b) / self._r
-        if wmax > self._wheel_max:
-            k = self._wheel_max / wmax
-            vd, wd = vd * k, wd * k
-        if self._accel > 0.0 and dt_s > 0.0:
-            dv = self._accel * dt_s
-            vd = min(max(vd, self._vd_prev - dv), self._vd_prev + dv)
-        self._vd_prev = vd
-        return vd, wd
+        ``limits.wheel_speed_rad_s``, then v_d rate-limited to ``limits.accel_m_s2``
+        (:func:`limit_xd`)."""
+        return limit_xd(self._s, vd, wd, dt_s)
 
     def interrupt(self) -> None:
         """The loop did not apply the last step's torques (a fault, a stop, or the safety
@@ -131,9 +198,21 @@ class ControlStack:
              dt_s: float, adapt: bool = True) -> StepOut:
         """One control period from the estimated pose (m, rad) and body speeds (m/s, rad/s)."""
         o = self.out
-        vd, wd = self.kinematic.update(x, y, theta, ref, dt_s)
-        vd, wd = self._limit(vd, wd, dt_s)
-        dvd, dwd = self._dxd.update(vd, wd, dt_s)
+        if self._fused and self.kinematic is self._kan:  # one call: stack_step
+            rdx, rdy = ref.dx, ref.dy
+            (o.vd, o.wd, o.dvd, o.dwd, o.tau_r, o.tau_l, o.ok) = stack_step(
+                self._s, x, y, theta, v, w, ref.x, ref.y, rdx, rdy, ref.ddx, ref.ddy,
+                math.hypot(rdx, rdy), dt_s, adapt)
+            return o
+        s = self._s
+        if self.kinematic is self._kan:  # Kanayama.update's kernel, on the block
+            rdx, rdy = ref.dx, ref.dy
+            vd, wd = kanayama_law(s, S_KAN, x, y, theta, ref.x, ref.y, rdx, rdy, ref.ddx,
+                                  ref.ddy, math.hypot(rdx, rdy))
+        else:
+            vd, wd = self.kinematic.update(x, y, theta, ref, dt_s)
+        vd, wd = limit_xd(s, vd, wd, dt_s)
+        dvd, dwd = derivative_pair(s, S_FILT, vd, wd, dt_s)  # self._dxd's
         tr, tl = self.torque.update(v, w, vd, wd, dvd, dwd, dt_s, adapt and math.isfinite(v + w))
         o.vd, o.wd, o.dvd, o.dwd = vd, wd, dvd, dwd
         o.tau_r, o.tau_l, o.ok = guard_torques(tr, tl, self.torque_limit_nm)

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import math
 
+from firmware_py.core.jit import compiled
+
 
 def guard_torques(tau_r: float, tau_l: float, limit_nm: float) -> tuple[float, float, bool]:
     """(tau_R, tau_L, ok): both clipped to +-limit_nm; a non-finite value zeroes BOTH
@@ -14,3 +16,9 @@ def guard_torques(tau_r: float, tau_l: float, limit_nm: float) -> tuple[float, f
     tau_r = lim if tau_r > lim else -lim if tau_r < -lim else tau_r
     tau_l = lim if tau_l > lim else -lim if tau_l < -lim else tau_l
     return tau_r, tau_l, True
+
+
+#: :func:`guard_torques` compiled for the control step's kernel
+#: (:func:`firmware_py.control.stack.stack_step`); the same function without numba.
+guard_kernel = compiled("Tuple((float64, float64, boolean))(float64, float64, float64)")(
+    guard_torques)

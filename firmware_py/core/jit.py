@@ -19,7 +19,7 @@ import os
 from collections.abc import Callable
 from typing import Any, TypeVar
 
-__all__ = ["ENABLED", "compiled", "is_compiled", "python_of"]
+__all__ = ["ENABLED", "buffer_for", "compiled", "is_compiled", "python_of"]
 
 F = TypeVar("F", bound=Callable[..., Any])
 
@@ -62,3 +62,15 @@ def is_compiled(fn: Callable[..., Any]) -> bool:
 def python_of(fn: Callable[..., Any]) -> Callable[..., Any]:
     """The Python source function behind ``fn`` (``fn`` itself when not compiled)."""
     return getattr(fn, "py_func", fn)
+
+
+def buffer_for(kernel: Callable[..., Any], n: int) -> Any:
+    """A flat state container of ``n`` zeros for ``kernel``'s state argument: a float64
+    numpy array when the kernel is compiled (numba takes arrays), a list of floats when it
+    is the Python function (indexing a list is what runs fast in the interpreter; a numpy
+    element would also come back as ``np.float64``). Kernels written with indexing only
+    run on either."""
+    if is_compiled(kernel):
+        import numpy as np
+        return np.zeros(n)
+    return [0.0] * n

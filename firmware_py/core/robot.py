@@ -18,6 +18,7 @@ import math
 from dataclasses import dataclass, field
 
 from firmware_py.core.config import ConfigError, rng
+from firmware_py.core.jit import compiled
 
 
 @dataclass(frozen=True, slots=True)
@@ -102,6 +103,11 @@ def wrap_angle(a: float) -> float:
     """Wrap an angle in rad into [-pi, pi)."""
     w = (a + math.pi) % (2.0 * math.pi) - math.pi
     return -math.pi if w >= math.pi else w  # the modulo can round up to exactly 2 pi
+
+
+#: :func:`wrap_angle` compiled for the kernels of the hot path (the same function without
+#: numba or with RBFBOT_JIT=0; :mod:`firmware_py.core.jit`).
+wrap_angle_kernel = compiled("float64(float64)")(wrap_angle)
 
 
 def load_robot(name_or_path: str) -> RobotParams:

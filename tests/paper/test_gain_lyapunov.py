@@ -32,6 +32,7 @@ from typing import Any
 
 import numpy as np
 import pytest
+from python_kernels import use_python_kernels
 from rk4_held import rk4_held
 
 from firmware_py.control import gain_identifier as gi
@@ -77,31 +78,34 @@ class IdRun:
 
     def __init__(self, monkeypatch: pytest.MonkeyPatch, t_end: float = 30.0,
                  dt: float = 1e-3, mode: str = "ls") -> None:
+        use_python_kernels(monkeypatch)  # so that the wrapped channel_tick is what runs
         ctrl = RbfTorqueController(_cfg(), NOMINAL)
         ident = ctrl.identifier
         assert ident is not None
         self.blocks: dict[str, list[tuple[float, float]]] = {"v": [], "w": []}
-        orig = gi._Channel.tick
-        truth = {id(ident.ch_v): ("v", THETA_V), id(ident.ch_w): ("w", THETA_W)}
+        orig = gi.channel_tick
+        truth = {gi.G_R_V: ("v", THETA_V), gi.G_R_W: ("w", THETA_W)}
         clock = [0.0]
+        npar = gi.N_PARAMS
 
-        def tick(ch: Any, *args: float) -> None:
-            before = list(ch.theta)
-            orig(ch, *args)
+        def tick(s: Any, o: int, r0: int, t0: int, info: int, *args: float) -> None:
+            th = o + t0  # theta_hat of this channel in the identifier's block
+            before = s[th:th + npar]
+            orig(s, o, r0, t0, info, *args)
             if mode == "flipped":  # the correction with the wrong sign
-                for i in range(gi.N_PARAMS):
-                    ch.theta[i] = before[i] - (ch.theta[i] - before[i])
+                for i in range(npar):
+                    s[th + i] = before[i] - (s[th + i] - before[i])
             elif mode == "held":  # no update of the estimate at all
-                for i in range(gi.N_PARAMS):
-                    ch.theta[i] = before[i]
+                for i in range(npar):
+                    s[th + i] = before[i]
             if clock[0] < T_CHECK:  # the filtered data may still mix both plants
                 return
-            name, star = truth[id(ch)]
-            r = _unpack(ch.r)
-            s_data = r @ (np.array(ch.theta) - star) - gi.RIDGE * (THETA0 - star)
+            name, star = truth[r0]
+            r = _unpack(s[o + r0:o + r0 + npar * (npar + 1) // 2])
+            s_data = r @ (np.array(s[th:th + npar]) - star) - gi.RIDGE * (THETA0 - star)
             self.blocks[name].append((float(s_data @ np.linalg.solve(r, s_data)), args[-1]))
 
-        monkeypatch.setattr(gi._Channel, "tick", tick)
+        monkeypatch.setattr(gi, "channel_tick", tick)
         before_v, before_w = THETA_V.copy(), THETA_W.copy()
         before_v[4] = before_w[4] = 1.0  # the nominal robot
 

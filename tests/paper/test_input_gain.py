@@ -14,6 +14,7 @@ import dataclasses
 from typing import Any
 
 import pytest
+from python_kernels import use_python_kernels
 
 from firmware_py.control import gain_identifier as gi
 from firmware_py.experiments import paper
@@ -72,15 +73,17 @@ def test_on_the_nominal_robot_the_estimate_stays_1(gain: dict[str, Any]) -> None
 def test_the_wrong_sign_misses_the_estimate(monkeypatch: pytest.MonkeyPatch) -> None:
     """theta_hat <- theta_hat - R^-1 g (the least squares' correction flipped): the estimate
     ends far from the truth."""
-    orig = gi._Channel.tick
+    use_python_kernels(monkeypatch)  # so that the wrapped channel_tick is what runs
+    orig = gi.channel_tick
 
-    def flipped(ch: Any, *args: float) -> None:
-        before = list(ch.theta)
-        orig(ch, *args)
+    def flipped(s: Any, o: int, r0: int, t0: int, info: int, *args: float) -> None:
+        th = o + t0  # theta_hat of this channel in the identifier's block
+        before = s[th:th + gi.N_PARAMS]
+        orig(s, o, r0, t0, info, *args)
         for i in range(gi.N_PARAMS):
-            ch.theta[i] = before[i] - (ch.theta[i] - before[i])
+            s[th + i] = before[i] - (s[th + i] - before[i])
 
-    monkeypatch.setattr(gi._Channel, "tick", flipped)
+    monkeypatch.setattr(gi, "channel_tick", flipped)
     res = load_sim_scenario("payload100")
     c = res.controller
     res = dataclasses.replace(res, controller=dataclasses.replace(
