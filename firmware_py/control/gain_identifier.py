@@ -62,10 +62,67 @@ from typing import Any
 
 import numpy as np
 
+from firmware_py.control.layout import (
+    G_BV,
+    G_BW,
+    G_END,
+    G_FORGET,
+    G_H,
+    G_HI,
+    G_INFO_V,
+    G_INFO_W,
+    G_LIM,
+    G_LO,
+    G_MIN_V,
+    G_MIN_W,
+    G_N,
+    G_P0,
+    G_P1,
+    G_P2,
+    G_P3,
+    G_P4,
+    G_P5,
+    G_PEND,
+    G_PEND_H,
+    G_PEND_N,
+    G_PRIMED,
+    G_Q0,
+    G_Q1,
+    G_Q2,
+    G_Q3,
+    G_Q4,
+    G_Q5,
+    G_Q6,
+    G_Q7,
+    G_Q8,
+    G_R_V,
+    G_R_W,
+    G_RHO_V,
+    G_RHO_W,
+    G_S0,
+    G_S1,
+    G_S2,
+    G_S3,
+    G_S4,
+    G_S5,
+    G_S6,
+    G_S7,
+    G_S8,
+    G_S9,
+    G_S10,
+    G_TAU,
+    G_TH_V,
+    G_TH_W,
+    G_UV,
+    G_UW,
+    G_XV,
+    G_XW,
+    R_END,
+)
 from firmware_py.core import jit
 from firmware_py.core.jit import compiled
 
-__all__ = ["COULOMB_V_M_S", "COULOMB_W_RAD_S", "G_SIZE", "N_PARAMS", "RIDGE",
+__all__ = ["COULOMB_V_M_S", "COULOMB_W_RAD_S", "N_PARAMS", "RIDGE",
            "SOLVE_PERIOD_S", "BatchGainIdentifier", "GainIdentifier", "channel_tick",
            "identifier_applied", "identifier_step"]
 
@@ -84,44 +141,21 @@ N_PARAMS = 5
 _TRI = tuple(tuple((max(i, j) * (max(i, j) + 1)) // 2 + min(i, j) for j in range(N_PARAMS))
              for i in range(N_PARAMS))
 _DIAG = tuple(_TRI[i][i] for i in range(N_PARAMS))
-
-
-# --- the single form's state: one flat container (GainIdentifier._s from offset _o) -----
-# Positions relative to the block's start. A float64 array when the kernels are compiled,
-# a list of floats otherwise (firmware_py.core.jit.buffer_for); the kernels index it only.
-(G_RHO_V, G_RHO_W, G_PRIMED, G_UV, G_UW, G_XV, G_XW, G_H, G_N, G_PEND_H, G_PEND_N,
- G_INFO_V, G_INFO_W,
- # constants: tau s, T s, the gate's information excitation^2 T, rho's projection,
- # (b_v, b_w) of the nominal Bu, the torque limit Nm
- G_TAU, G_FORGET, G_MIN_V, G_MIN_W, G_LO, G_HI, G_BV, G_BW, G_LIM) = range(22)
-G_P = 22              # psi at the last step (6): v, w^2, tanh_v, w, v w, tanh_w
-G_Q = G_P + 6         # filter states (9): F[psi] (6), F[1], F[u_v], F[u_w]
-G_SUM = G_Q + 9       # block sums (11): the nine filter states, y_v, y_w
-G_PEND = G_SUM + 11   # the block before (11), pending
-G_R_V = G_PEND + 11   # R of each channel, packed lower triangle (15)
-G_R_W = G_R_V + 15
-G_TH_V = G_R_W + 15   # theta_hat of each channel (5)
-G_TH_W = G_TH_V + 5
-#: Floats in one identifier's block.
-G_SIZE = G_TH_W + 5
-
 _N_TRI = N_PARAMS * (N_PARAMS + 1) // 2
 
 
-@compiled("void(float64[::1], int64, int64, int64, int64, float64, float64, float64, "
-          "float64, float64, float64, float64, float64)")
-def channel_tick(s: Any, o: int, r0: int, t0: int, info: int, z0: float, z1: float,
-                 z2: float, z3: float, z4: float, y: float, h: float, lam: float) -> None:
+@compiled("void(float64[::1], int64, int64, int64, float64, float64, float64, float64, "
+          "float64, float64, float64, float64)")
+def channel_tick(s: Any, r: int, t: int, info: int, z0: float, z1: float, z2: float,
+                 z3: float, z4: float, y: float, h: float, lam: float) -> None:
     """One block of one channel's least squares (the RLS update of the module docstring)
     with zetabar = (z0..z4), ybar = y, the block's duration h s and lambda = exp(-h/T):
     R <- lam R + h z z^T + (1 - lam) RIDGE I, theta_hat += R^-1 (h z eps + (1 - lam) RIDGE
     (theta0 - theta_hat)) through the Cholesky factor R = L L^T, and I_beta = the last
-    pivot squared. ``r0``, ``t0``, ``info``: the positions of this channel's R (packed
-    lower triangle), theta_hat and I_beta in the block at ``o`` of ``s``. Unrolled, with
-    L (l0..l14, packed) and the step (d0..d4) in locals: the loops' operations in their
-    order."""
-    r = o + r0
-    t = o + t0
+    pivot squared. ``r``, ``t``, ``info``: the positions of this channel's R (packed
+    lower triangle), theta_hat and I_beta in ``s`` (:mod:`~firmware_py.control.layout`).
+    Unrolled, with L (l0..l14, packed) and the step (d0..d4) in locals: the loops'
+    operations in their order."""
     th0, th1, th2, th3, th4 = s[t], s[t + 1], s[t + 2], s[t + 3], s[t + 4]
     eps = y - (z0 * th0 + z1 * th1 + z2 * th2 + z3 * th3 + z4 * th4)
     prior = (1.0 - lam) * RIDGE
@@ -192,124 +226,122 @@ def channel_tick(s: Any, o: int, r0: int, t0: int, info: int, z0: float, z1: flo
     d0 = (d0 - l1 * d1 - l3 * d2 - l6 * d3 - l10 * d4) / l0
     s[t], s[t + 1], s[t + 2], s[t + 3], s[t + 4] = (th0 + d0, th1 + d1, th2 + d2,
                                                     th3 + d3, th4 + d4)
-    s[o + info] = l14 * l14  # I_beta = 1 / (R^-1)_bb, the Schur complement
+    s[info] = l14 * l14  # I_beta = 1 / (R^-1)_bb, the Schur complement
 
 
-@compiled("void(float64[::1], int64, float64, float64)")
-def identifier_applied(s: Any, o: int, tau_r: float, tau_l: float) -> None:
-    """:meth:`GainIdentifier.applied` on the block at ``o`` of ``s``: the torques (Nm),
-    saturated at G_LIM as by the guard (a non-finite one zeroes both), as u = Bu U in
-    the nominal units (m/s^2, rad/s^2)."""
-    lim = s[o + G_LIM]
+
+
+@compiled("void(float64[::1], float64, float64)")
+def identifier_applied(s: Any, tau_r: float, tau_l: float) -> None:
+    """:meth:`GainIdentifier.applied` on the identifier's block of ``s`` (the ``G_``
+    positions of :mod:`~firmware_py.control.layout`): the torques (Nm), saturated at
+    G_LIM as by the guard (a non-finite one zeroes both), as u = Bu U in the nominal units
+    (m/s^2, rad/s^2)."""
+    lim = s[G_LIM]
     if not (math.isfinite(tau_r) and math.isfinite(tau_l)):
         tau_r = tau_l = 0.0
     tau_r = lim if tau_r > lim else -lim if tau_r < -lim else tau_r
     tau_l = lim if tau_l > lim else -lim if tau_l < -lim else tau_l
-    s[o + G_UV] = s[o + G_BV] * (tau_r + tau_l)
-    s[o + G_UW] = s[o + G_BW] * (tau_r - tau_l)
+    s[G_UV] = s[G_BV] * (tau_r + tau_l)
+    s[G_UW] = s[G_BW] * (tau_r - tau_l)
 
 
-@compiled("void(float64[::1], int64, float64, float64, float64, boolean)")
-def identifier_step(s: Any, o: int, v: float, w: float, dt_s: float,
-                    evidence: bool) -> None:
-    """:meth:`GainIdentifier.step` on the block at ``o`` of ``s``: with X = (v m/s,
-    w rad/s) after ``dt_s`` s, restart (``evidence`` False: only marks the filters
-    unprimed; the next evidence restarts them at zero state from its sample) or advance
-    the filters F and the block sums; at the end of a block (SOLVE_PERIOD_S), the pending
-    block's least squares (:func:`channel_tick` per channel) and rho_hat = 1/beta_hat,
-    projected, where I_beta >= excitation^2 T; then this block pending."""
+@compiled("void(float64[::1], float64, float64, float64, boolean)")
+def identifier_step(s: Any, v: float, w: float, dt_s: float, evidence: bool) -> None:
+    """:meth:`GainIdentifier.step` on the identifier's block of ``s`` (the ``G_``
+    positions): with X = (v m/s, w rad/s) after ``dt_s`` s, restart (``evidence`` False:
+    only marks the filters unprimed; the next evidence restarts them at zero state from
+    its sample) or advance the filters F and the block sums; at the end of a block
+    (SOLVE_PERIOD_S), the pending block's least squares (:func:`channel_tick` per channel)
+    and rho_hat = 1/beta_hat, projected, where I_beta >= excitation^2 T; then this block
+    pending. Compiled with numba when installed, the same function as Python on a list
+    (:mod:`firmware_py.core.jit`)."""
     if not evidence:
-        s[o + G_PRIMED] = 0.0
+        s[G_PRIMED] = 0.0
         return
-    p = o + G_P
-    q = o + G_Q
-    u = o + G_SUM
-    if s[o + G_PRIMED] == 0.0:  # restart the filters at zero state from this sample
-        s[p], s[p + 1], s[p + 2] = v, w * w, math.tanh(v / COULOMB_V_M_S)
-        s[p + 3], s[p + 4], s[p + 5] = w, v * w, math.tanh(w / COULOMB_W_RAD_S)
-        for k in range(9):
-            s[q + k] = 0.0
-        for k in range(11):
-            s[u + k] = 0.0
-        s[o + G_XV], s[o + G_XW] = v, w
-        s[o + G_H] = 0.0
-        s[o + G_N] = 0.0
-        s[o + G_PEND_N] = 0.0  # the pending block is dropped: it may hold a push's onset
-        s[o + G_PRIMED] = 1.0
+    if s[G_PRIMED] == 0.0:  # restart the filters at zero state from this sample
+        s[G_P0], s[G_P1], s[G_P2] = v, w * w, math.tanh(v / COULOMB_V_M_S)
+        s[G_P3], s[G_P4], s[G_P5] = w, v * w, math.tanh(w / COULOMB_W_RAD_S)
+        for k in range(G_Q0, G_S10 + 1):  # the filter states and the block sums
+            s[k] = 0.0
+        s[G_XV], s[G_XW] = v, w
+        s[G_H] = 0.0
+        s[G_N] = 0.0
+        s[G_PEND_N] = 0.0  # the pending block is dropped: it may hold a push's onset
+        s[G_PRIMED] = 1.0
         return
-    tau = s[o + G_TAU]
+    tau = s[G_TAU]
     a = dt_s / (tau + dt_s)
     inv = 1.0 / (tau + dt_s)
-    xv, xw = s[o + G_XV], s[o + G_XW]
+    xv, xw = s[G_XV], s[G_XW]
     yv = (v - xv) * inv  # F[s v] = (v - F[v]) / tau, discretely
     yw = (w - xw) * inv
-    s[o + G_XV] = xv + a * (v - xv)
-    s[o + G_XW] = xw + a * (w - xw)
+    s[G_XV] = xv + a * (v - xv)
+    s[G_XW] = xw + a * (w - xw)
     w2, tv, vw, tw = w * w, math.tanh(v / COULOMB_V_M_S), v * w, math.tanh(
         w / COULOMB_W_RAD_S)
     # F[psi], psi by the trapezoid; F[1]; F[u], the torque held over the last period;
     # and each into the block sums
-    q0 = s[q]
-    q0 = s[q] = q0 + a * (0.5 * (s[p] + v) - q0)
-    q1 = s[q + 1]
-    q1 = s[q + 1] = q1 + a * (0.5 * (s[p + 1] + w2) - q1)
-    q2 = s[q + 2]
-    q2 = s[q + 2] = q2 + a * (0.5 * (s[p + 2] + tv) - q2)
-    q3 = s[q + 3]
-    q3 = s[q + 3] = q3 + a * (0.5 * (s[p + 3] + w) - q3)
-    q4 = s[q + 4]
-    q4 = s[q + 4] = q4 + a * (0.5 * (s[p + 4] + vw) - q4)
-    q5 = s[q + 5]
-    q5 = s[q + 5] = q5 + a * (0.5 * (s[p + 5] + tw) - q5)
-    q6 = s[q + 6]
-    q6 = s[q + 6] = q6 + a * (1.0 - q6)
-    q7 = s[q + 7]
-    q7 = s[q + 7] = q7 + a * (s[o + G_UV] - q7)
-    q8 = s[q + 8]
-    q8 = s[q + 8] = q8 + a * (s[o + G_UW] - q8)
-    s[p], s[p + 1], s[p + 2], s[p + 3], s[p + 4], s[p + 5] = v, w2, tv, w, vw, tw
-    s[u] += q0
-    s[u + 1] += q1
-    s[u + 2] += q2
-    s[u + 3] += q3
-    s[u + 4] += q4
-    s[u + 5] += q5
-    s[u + 6] += q6
-    s[u + 7] += q7
-    s[u + 8] += q8
-    s[u + 9] += yv
-    s[u + 10] += yw
-    s[o + G_N] += 1.0
-    h = s[o + G_H] = s[o + G_H] + dt_s
+    q = s[G_Q0]
+    q = s[G_Q0] = q + a * (0.5 * (s[G_P0] + v) - q)
+    s[G_S0] += q
+    q = s[G_Q1]
+    q = s[G_Q1] = q + a * (0.5 * (s[G_P1] + w2) - q)
+    s[G_S1] += q
+    q = s[G_Q2]
+    q = s[G_Q2] = q + a * (0.5 * (s[G_P2] + tv) - q)
+    s[G_S2] += q
+    q = s[G_Q3]
+    q = s[G_Q3] = q + a * (0.5 * (s[G_P3] + w) - q)
+    s[G_S3] += q
+    q = s[G_Q4]
+    q = s[G_Q4] = q + a * (0.5 * (s[G_P4] + vw) - q)
+    s[G_S4] += q
+    q = s[G_Q5]
+    q = s[G_Q5] = q + a * (0.5 * (s[G_P5] + tw) - q)
+    s[G_S5] += q
+    q = s[G_Q6]
+    q = s[G_Q6] = q + a * (1.0 - q)
+    s[G_S6] += q
+    q = s[G_Q7]
+    q = s[G_Q7] = q + a * (s[G_UV] - q)
+    s[G_S7] += q
+    q = s[G_Q8]
+    q = s[G_Q8] = q + a * (s[G_UW] - q)
+    s[G_S8] += q
+    s[G_S9] += yv
+    s[G_S10] += yw
+    s[G_P0], s[G_P1], s[G_P2], s[G_P3], s[G_P4], s[G_P5] = v, w2, tv, w, vw, tw
+    s[G_N] += 1.0
+    h = s[G_H] = s[G_H] + dt_s
     if h < SOLVE_PERIOD_S:
         return
     # end of a block: commit the pending one (the least squares, rho_hat), hold this
-    if s[o + G_PEND_N] != 0.0:
-        e = o + G_PEND
-        h = s[o + G_PEND_H]
-        m = 1.0 / s[o + G_PEND_N]
-        lam = math.exp(-h / s[o + G_FORGET])
+    if s[G_PEND_N] != 0.0:
+        e = G_PEND
+        h = s[G_PEND_H]
+        m = 1.0 / s[G_PEND_N]
+        lam = math.exp(-h / s[G_FORGET])
         c = s[e + 6] * m
-        channel_tick(s, o, G_R_V, G_TH_V, G_INFO_V, s[e] * m, s[e + 1] * m, c,
-                     s[e + 2] * m, s[e + 7] * m, s[e + 9] * m, h, lam)
-        channel_tick(s, o, G_R_W, G_TH_W, G_INFO_W, s[e + 3] * m, s[e + 4] * m, c,
+        channel_tick(s, G_R_V, G_TH_V, G_INFO_V, s[e] * m, s[e + 1] * m, c, s[e + 2] * m,
+                     s[e + 7] * m, s[e + 9] * m, h, lam)
+        channel_tick(s, G_R_W, G_TH_W, G_INFO_W, s[e + 3] * m, s[e + 4] * m, c,
                      s[e + 5] * m, s[e + 8] * m, s[e + 10] * m, h, lam)
-        lo, hi = s[o + G_LO], s[o + G_HI]
-        b = s[o + G_TH_V + N_PARAMS - 1]
-        if s[o + G_INFO_V] >= s[o + G_MIN_V] and b > 0.0:
+        lo, hi = s[G_LO], s[G_HI]
+        b = s[G_TH_V + N_PARAMS - 1]
+        if s[G_INFO_V] >= s[G_MIN_V] and b > 0.0:
             r = 1.0 / b
-            s[o + G_RHO_V] = lo if r < lo else (hi if r > hi else r)
-        b = s[o + G_TH_W + N_PARAMS - 1]
-        if s[o + G_INFO_W] >= s[o + G_MIN_W] and b > 0.0:
+            s[G_RHO_V] = lo if r < lo else (hi if r > hi else r)
+        b = s[G_TH_W + N_PARAMS - 1]
+        if s[G_INFO_W] >= s[G_MIN_W] and b > 0.0:
             r = 1.0 / b
-            s[o + G_RHO_W] = lo if r < lo else (hi if r > hi else r)
-    e = o + G_PEND
+            s[G_RHO_W] = lo if r < lo else (hi if r > hi else r)
     for k in range(11):
-        s[e + k] = s[u + k]
-        s[u + k] = 0.0
-    s[o + G_PEND_H], s[o + G_PEND_N] = s[o + G_H], s[o + G_N]
-    s[o + G_H] = 0.0
-    s[o + G_N] = 0.0
+        s[G_PEND + k] = s[G_S0 + k]
+        s[G_S0 + k] = 0.0
+    s[G_PEND_H], s[G_PEND_N] = s[G_H], s[G_N]
+    s[G_H] = 0.0
+    s[G_N] = 0.0
 
 
 class _Channel:
@@ -323,8 +355,7 @@ class _Channel:
         self._ident, self._r0, self._t0, self._info = ident, r0, t0, info
 
     def _slice(self, a: int, n: int) -> list[float]:
-        s, o = self._ident._s, self._ident._o
-        return [float(x) for x in s[o + a:o + a + n]]
+        return [float(x) for x in self._ident._s[a:a + n]]
 
     @property
     def r(self) -> list[float]:
@@ -339,7 +370,7 @@ class _Channel:
     @property
     def info(self) -> float:
         """I_beta, the information about beta after the nuisance terms."""
-        return float(self._ident._s[self._ident._o + self._info])
+        return float(self._ident._s[self._info])
 
 
 class GainIdentifier:
@@ -357,19 +388,19 @@ class GainIdentifier:
     evidence, then :meth:`applied` with the torque the law commands (saturated here as
     by the guard), which acts over the next period.
 
-    The state is one flat block (the ``G_`` positions) in ``_s`` from ``_o``: its own
-    container, or the RBF law's (:meth:`bind`), so that the law's compiled update runs the
-    identifier in the same call; :func:`identifier_step` and :func:`identifier_applied`
-    are the kernels, compiled with numba when installed (:mod:`firmware_py.core.jit`).
+    The state is the ``G_`` block of a flat container ``_s``
+    (:mod:`~firmware_py.control.layout`): its own, or the RBF law's and the control
+    stack's (:meth:`bind`), so that the stack's compiled step runs the identifier in the
+    same call; :func:`identifier_step` and :func:`identifier_applied` are the kernels,
+    compiled with numba when installed (:mod:`firmware_py.core.jit`).
     """
 
-    __slots__ = ("_s", "_o", "ch_v", "ch_w")
+    __slots__ = ("_s", "ch_v", "ch_w")
 
     def __init__(self, tau_s: float, forget_s: float, excitation: tuple[float, float],
                  rho_bounds: tuple[float, float], bu_nominal: tuple[float, float],
                  torque_limit_nm: float) -> None:
-        self._s: Any = jit.buffer_for(identifier_step, G_SIZE)
-        self._o = 0
+        self._s: Any = jit.buffer_for(identifier_step, G_END)
         s = self._s
         s[G_TAU] = float(tau_s)
         s[G_FORGET] = forget = float(forget_s)
@@ -382,85 +413,78 @@ class GainIdentifier:
         self.ch_w = _Channel(self, G_R_W, G_TH_W, G_INFO_W)
         self.reset()
 
-    def bind(self, s: Any, o: int) -> None:
-        """Move the state into ``s`` (a container of the same kind) at offset ``o``."""
-        s[o:o + G_SIZE] = self._s[self._o:self._o + G_SIZE]
-        self._s, self._o = s, o
-
-    def _get(self, k: int) -> float:
-        return float(self._s[self._o + k])
-
-    def _set(self, k: int, x: float) -> None:
-        self._s[self._o + k] = float(x)
+    def bind(self, s: Any) -> None:
+        """Move the state into ``s``, a container of the same kind (at the same
+        positions)."""
+        s[R_END:G_END] = self._s[R_END:G_END]
+        self._s = s
 
     @property
     def rho_v(self) -> float:
         """rho_hat_v: the effective mass over the nominal robot's."""
-        return self._get(G_RHO_V)
+        return float(self._s[G_RHO_V])
 
     @rho_v.setter
     def rho_v(self, x: float) -> None:
-        self._set(G_RHO_V, x)
+        self._s[G_RHO_V] = float(x)
 
     @property
     def rho_w(self) -> float:
         """rho_hat_w: the effective yaw inertia over the nominal robot's."""
-        return self._get(G_RHO_W)
+        return float(self._s[G_RHO_W])
 
     @rho_w.setter
     def rho_w(self, x: float) -> None:
-        self._set(G_RHO_W, x)
+        self._s[G_RHO_W] = float(x)
 
     @property
     def _uv(self) -> float:
         """u_v = b_v (tR + tL) of the torque recorded by :meth:`applied`, m/s^2."""
-        return self._get(G_UV)
+        return float(self._s[G_UV])
 
     @property
     def _uw(self) -> float:
         """u_w = b_w (tR - tL), rad/s^2."""
-        return self._get(G_UW)
+        return float(self._s[G_UW])
 
     def reset(self) -> None:
         """Back to the nominal robot, no data (rho_hat = 1)."""
-        s, o = self._s, self._o
-        for k in (G_RHO_V, G_RHO_W):
-            s[o + k] = 1.0
+        s = self._s
+        s[G_RHO_V] = s[G_RHO_W] = 1.0
         for k in (G_PRIMED, G_UV, G_UW, G_XV, G_XW, G_H, G_N, G_PEND_N):
-            s[o + k] = 0.0
+            s[k] = 0.0
         for r0, t0, info in ((G_R_V, G_TH_V, G_INFO_V), (G_R_W, G_TH_W, G_INFO_W)):
             for k in range(_N_TRI):
-                s[o + r0 + k] = 0.0
+                s[r0 + k] = 0.0
             for i in _DIAG:
-                s[o + r0 + i] = RIDGE
+                s[r0 + i] = RIDGE
             for i in range(N_PARAMS - 1):
-                s[o + t0 + i] = 0.0
-            s[o + t0 + N_PARAMS - 1] = 1.0  # theta0: beta = 1, the nominal robot
-            s[o + info] = RIDGE
+                s[t0 + i] = 0.0
+            s[t0 + N_PARAMS - 1] = 1.0  # theta0: beta = 1, the nominal robot
+            s[info] = RIDGE
 
     def interrupt(self) -> None:
         """The data stop being consecutive (the torque recorded by :meth:`applied` was not
         applied, or periods were skipped): the filters restart at the next :meth:`step`,
         which drops the pending block; rho_hat and the least squares are kept."""
-        self._s[self._o + G_PRIMED] = 0.0
+        self._s[G_PRIMED] = 0.0
 
     @property
     def information(self) -> tuple[float, float]:
         """(I_beta_v, I_beta_w): the information about beta left after the nuisance terms
         ((m/s^2)^2 s, (rad/s^2)^2 s)."""
-        return self._get(G_INFO_V), self._get(G_INFO_W)
+        return float(self._s[G_INFO_V]), float(self._s[G_INFO_W])
 
     def applied(self, tau_r: float, tau_l: float) -> None:
         """The torques (Nm) commanded for the next period, saturated as by the guard
         (a non-finite one zeroes both), as u = Bu U in the nominal units."""
-        identifier_applied(self._s, self._o, tau_r, tau_l)
+        identifier_applied(self._s, tau_r, tau_l)
 
     def step(self, v: float, w: float, dt_s: float, evidence: bool) -> None:
         """One control period with the measured X = (v m/s, w rad/s): filters, block sums
         and, at the end of a block, the least squares and rho_hat. ``evidence`` False
         (outside the gate, learning frozen) restarts the filters instead."""
-        identifier_step(self._s, self._o, v, w, dt_s, evidence)
-
+        identifier_step(self._s, v, w, dt_s, evidence)
 
 
 class BatchGainIdentifier:

@@ -15,6 +15,7 @@ import math
 from dataclasses import dataclass, field
 from typing import Any
 
+from firmware_py.control.layout import K_END, K_ETH, K_EX, K_EY, K_KTH, K_KX, K_KY
 from firmware_py.control.references import RefSample
 from firmware_py.core import jit
 from firmware_py.core.config import rng
@@ -29,23 +30,17 @@ class KanayamaGains:
     kth: float = field(default=3.0, metadata=rng(0.0, 100.0, doc="1/m"))
 
 
-# The law's state in a flat container from an offset (Kanayama._s, _o): the gains, then
-# the last update's errors (e_x m, e_y m, e_theta rad).
-K_KX, K_KY, K_KTH, K_EX, K_EY, K_ETH = range(6)
-#: Floats of the law's block.
-K_SIZE = 6
-
-
-@compiled("UniTuple(float64, 2)(float64[::1], int64, float64, float64, float64, float64, "
+@compiled("UniTuple(float64, 2)(float64[::1], float64, float64, float64, float64, "
           "float64, float64, float64, float64, float64, float64)")
-def kanayama_law(s: Any, o: int, x: float, y: float, theta: float, rx: float, ry: float,
+def kanayama_law(s: Any, x: float, y: float, theta: float, rx: float, ry: float,
                  rdx: float, rdy: float, rddx: float, rddy: float, vr: float
                  ) -> tuple[float, float]:
-    """The law above on the block at ``o`` of ``s`` (the ``K_`` positions; the errors are
-    stored there): (v_d m/s, w_d rad/s) for the pose (x m, y m, theta rad) and the
-    reference's point (rx, ry) m, velocity (rdx, rdy) m/s and acceleration (rddx, rddy)
-    m/s^2. ``vr`` = |r'| = math.hypot(rdx, rdy) comes in formed: CPython's hypot and the
-    libm one numba calls differ in the last bit now and then. theta_r = atan2(r'),
+    """The law above on the law's block of ``s`` (the ``K_`` positions of
+    :mod:`~firmware_py.control.layout`; the errors are stored there): (v_d m/s,
+    w_d rad/s) for the pose (x m, y m, theta rad) and the reference's point (rx, ry) m,
+    velocity (rdx, rdy) m/s and acceleration (rddx, rddy) m/s^2. ``vr`` = |r'| =
+    math.hypot(rdx, rdy) comes in formed: CPython's hypot and the libm one numba calls
+    differ in the last bit now and then. theta_r = atan2(r'),
     w_r = (r'_x r''_y - r'_y r''_x) / |r'|^2 (RefSample's heading and turn_rate).
     Compiled with numba when installed, the same function as Python on a list
     (:mod:`firmware_py.core.jit`)."""
@@ -56,45 +51,45 @@ def kanayama_law(s: Any, o: int, x: float, y: float, theta: float, rx: float, ry
     v2 = rdx * rdx + rdy * rdy
     turn = (rdx * rddy - rdy * rddx) / v2 if v2 > 1e-12 else 0.0
     eth = wrap_angle_kernel(heading - theta)
-    s[o + K_EX], s[o + K_EY], s[o + K_ETH] = ex, ey, eth
-    vd = vr * math.cos(eth) + s[o + K_KX] * ex
-    return vd, turn + vr * (s[o + K_KY] * ey + s[o + K_KTH] * math.sin(eth))
+    s[K_EX], s[K_EY], s[K_ETH] = ex, ey, eth
+    vd = vr * math.cos(eth) + s[K_KX] * ex
+    return vd, turn + vr * (s[K_KY] * ey + s[K_KTH] * math.sin(eth))
 
 
 class Kanayama:
-    __slots__ = ("g", "_s", "_o")
+    __slots__ = ("g", "_s")
 
     def __init__(self, gains: KanayamaGains) -> None:
         self.g = gains
-        self._s: Any = jit.buffer_for(kanayama_law, K_SIZE)
-        self._o = 0
+        self._s: Any = jit.buffer_for(kanayama_law, K_END)
         s = self._s
         s[K_KX], s[K_KY], s[K_KTH] = float(gains.kx), float(gains.ky), float(gains.kth)
         self.reset()
 
-    def bind(self, s: Any, o: int) -> None:
-        """Move the state into ``s`` (a container of the same kind) at offset ``o``."""
-        s[o:o + K_SIZE] = self._s[self._o:self._o + K_SIZE]
-        self._s, self._o = s, o
+    def bind(self, s: Any) -> None:
+        """Move the state into ``s``, a container of the same kind (at the same
+        positions): the control stack's."""
+        s[K_KX:K_END] = self._s[K_KX:K_END]
+        self._s = s
 
     def reset(self) -> None:
-        s, o = self._s, self._o
-        s[o + K_EX] = s[o + K_EY] = s[o + K_ETH] = 0.0
+        s = self._s
+        s[K_EX] = s[K_EY] = s[K_ETH] = 0.0
 
     @property
     def e_x(self) -> float:
         """Along-track error of the last update, m."""
-        return float(self._s[self._o + K_EX])
+        return float(self._s[K_EX])
 
     @property
     def e_y(self) -> float:
         """Cross-track error of the last update, m."""
-        return float(self._s[self._o + K_EY])
+        return float(self._s[K_EY])
 
     @property
     def e_theta(self) -> float:
         """Heading error of the last update, rad."""
-        return float(self._s[self._o + K_ETH])
+        return float(self._s[K_ETH])
 
     def tracking_errors(self) -> tuple[float, float]:
         """(e_x m, e_theta rad) of the last update."""
@@ -108,5 +103,5 @@ class Kanayama:
         ``turn_rate``, computed in :func:`kanayama_law` once from the same terms (the hot
         path)."""
         rdx, rdy = ref.dx, ref.dy
-        return kanayama_law(self._s, self._o, x, y, theta, ref.x, ref.y, rdx, rdy, ref.ddx,
+        return kanayama_law(self._s, x, y, theta, ref.x, ref.y, rdx, rdy, ref.ddx,
                             ref.ddy, math.hypot(rdx, rdy))

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-from firmware_py.control.filters import FilteredDerivativePair
+from firmware_py.control.filters import FilteredDerivativePair, derivative_pair
 from firmware_py.core.config import choice, rng
 
 
@@ -40,7 +40,7 @@ class PdTorqueController:
                dt_s: float, adapt: bool = True) -> tuple[float, float]:
         """(tau_R, tau_L) in Nm; X_d' and ``adapt`` are unused (same signature as RBF)."""
         ev, ew = vd - v, wd - w
-        dev, dew = self._de.update(ev, ew, dt_s)
+        dev, dew = derivative_pair(self._de.state, ev, ew, dt_s)  # self._de.update's kernel
         tv = self._kv * ev + self._kvd * dev
         tw = self._kw * ew + self._kwd * dew
         if self._literal:

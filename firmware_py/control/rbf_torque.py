@@ -51,10 +51,38 @@ import numpy as np
 from firmware_py.control.gain_identifier import (
     G_RHO_V,
     G_RHO_W,
-    G_SIZE,
     GainIdentifier,
     identifier_applied,
     identifier_step,
+)
+from firmware_py.control.layout import (
+    R_B00,
+    R_B01,
+    R_B10,
+    R_B11,
+    R_BOUND,
+    R_COUNT,
+    R_DECAY,
+    R_GAIN,
+    R_GAIN_ON,
+    R_GATE_V,
+    R_GATE_W,
+    R_GV,
+    R_GW,
+    R_HI,
+    R_ID,
+    R_ID_GATE_V,
+    R_ID_GATE_W,
+    R_IV,
+    R_IW,
+    R_K0,
+    R_K1,
+    R_LO,
+    R_N2,
+    R_N_UNITS,
+    R_RHO_V,
+    R_RHO_W,
+    U_0,
 )
 from firmware_py.core import jit
 from firmware_py.core.config import ConfigError, choice, rng
@@ -128,37 +156,13 @@ class RbfConfig:
 
 _exp = math.exp  # one global lookup per unit in the interpreter (numba sees math.exp)
 
-# --- the law's state: one flat container (RbfTorqueController._s from offset _o) --------
-# Positions relative to the block's start; a float64 array when the kernels are compiled,
-# a list of floats otherwise (firmware_py.core.jit.buffer_for).
-(R_IV, R_IW,                 # 1/s_1 s/m, 1/s_2 s/rad: the Gaussian widths' inverses
- R_K0, R_K1,                 # K of eq. (12), 1/s
- R_B00, R_B01, R_B10, R_B11,  # Bu^-1 of the nominal robot (eq. 10, 12)
- R_GAIN,                     # -F (+F with the printed sign), so that -F dt = R_GAIN dt
- R_DECAY,                    # F sigma, 1/s (sigma-modification); 0 = off
- R_BOUND,                    # the projection's bound on |W|_F; 0 = off
- R_GAIN_ON,                  # 1.0 when rho_hat is learnt (gain_adapt)
- R_GV, R_GW,                 # the gradient law's gamma_v, gamma_w
- R_LO, R_HI,                 # rho_hat's projection
- R_GATE_V, R_GATE_W,         # the gradient law's gate on |e|, m/s, rad/s (inf = always)
- R_ID_GATE_V, R_ID_GATE_W,   # the identifier's gate on |e|
- R_RHO_V, R_RHO_W,           # rho_hat
- R_N2,                       # |W|_F^2, kept with W
- R_COUNT,                    # the number of updates of W
- R_N_UNITS,                  # n, the number of units
- R_ID,                       # 1.0: the identifier's block follows the units; 0 = none
- ) = range(26)
-#: Unit i at R_UNITS + 4 i: its centre (c_i1 m/s, c_i2 rad/s), then W's row (W_i1, W_i2).
-R_UNITS = 26
-
-
-@compiled("UniTuple(float64, 2)(float64[::1], int64, float64, float64, float64, float64, "
+@compiled("UniTuple(float64, 2)(float64[::1], float64, float64, float64, float64, "
           "float64, float64, float64, boolean)")
-def rbf_update(s: Any, o: int, v: float, w: float, vd: float, wd: float, dvd: float,
-               dwd: float, dt_s: float, adapt: bool) -> tuple[float, float]:
-    """:meth:`RbfTorqueController.update` on the law's block at ``o`` of ``s`` (the
-    ``R_`` positions; the identifier's block, when there is one, follows it): returns
-    (tau_R Nm, tau_L Nm).
+def rbf_update(s: Any, v: float, w: float, vd: float, wd: float, dvd: float, dwd: float,
+               dt_s: float, adapt: bool) -> tuple[float, float]:
+    """:meth:`RbfTorqueController.update` on the law's blocks of ``s`` (the ``R_``
+    positions, the identifier's ``G_`` and the units from ``U_0``,
+    :mod:`~firmware_py.control.layout`): returns (tau_R Nm, tau_L Nm).
 
     U = Bu^-1 (diag(rho_hat) (X_d' - W^T phi(X)) + K e), eq. (12) with e = X_d - X; when
     ``adapt``, W <- W - F dt phi e^T, eq. (22) (W <- (1 - F sigma dt) W - F dt phi e^T
@@ -170,80 +174,80 @@ def rbf_update(s: Any, o: int, v: float, w: float, vd: float, wd: float, dvd: fl
     torque. Compiled with numba when installed; the same function runs as Python on a
     list (:mod:`firmware_py.core.jit`)."""
     ev, ew = vd - v, wd - w
-    iv, iw = s[o + R_IV], s[o + R_IW]
-    u0 = o + R_UNITS
-    u1 = u0 + 4 * int(s[o + R_N_UNITS])  # the units' end, where the identifier's block is
+    iv, iw = s[R_IV], s[R_IW]
+    u1 = len(s)  # the units run from U_0 to the container's end
     f0 = f1 = 0.0
     if not adapt:
-        for j in range(u0, u1, 4):
+        for j in range(U_0, u1, 4):
             zv = (v - s[j]) * iv
             zw = (w - s[j + 1]) * iw
             p = _exp((zv * zv + zw * zw) * -0.5)
             f0 += p * s[j + 2]
             f1 += p * s[j + 3]
     else:
-        g = s[o + R_GAIN] * dt_s  # -F dt (+F dt with the printed sign)
-        decay = s[o + R_DECAY]
+        g = s[R_GAIN] * dt_s  # -F dt (+F dt with the printed sign)
+        decay = s[R_DECAY]
         n2 = 0.0
         if decay > 0.0:  # sigma-modification: W' = -F (phi e^T + sigma W)
             keep = 1.0 - decay * dt_s
-            for j in range(u0, u1, 4):
+            for j in range(U_0, u1, 4):
+                j1, j2, j3 = j + 1, j + 2, j + 3
                 zv = (v - s[j]) * iv
-                zw = (w - s[j + 1]) * iw
+                zw = (w - s[j1]) * iw
                 p = _exp((zv * zv + zw * zw) * -0.5)
-                w0, w1 = s[j + 2], s[j + 3]
+                w0, w1 = s[j2], s[j3]
                 f0 += p * w0
                 f1 += p * w1
-                w0 = s[j + 2] = w0 * keep + p * ev * g
-                w1 = s[j + 3] = w1 * keep + p * ew * g
+                w0 = s[j2] = w0 * keep + p * ev * g
+                w1 = s[j3] = w1 * keep + p * ew * g
                 n2 += w0 * w0 + w1 * w1
         else:
-            for j in range(u0, u1, 4):
+            for j in range(U_0, u1, 4):
+                j1, j2, j3 = j + 1, j + 2, j + 3
                 zv = (v - s[j]) * iv
-                zw = (w - s[j + 1]) * iw
+                zw = (w - s[j1]) * iw
                 p = _exp((zv * zv + zw * zw) * -0.5)
-                w0, w1 = s[j + 2], s[j + 3]
+                w0, w1 = s[j2], s[j3]
                 f0 += p * w0
                 f1 += p * w1
-                w0 = s[j + 2] = w0 + p * ev * g
-                w1 = s[j + 3] = w1 + p * ew * g
+                w0 = s[j2] = w0 + p * ev * g
+                w1 = s[j3] = w1 + p * ew * g
                 n2 += w0 * w0 + w1 * w1
-        bound = s[o + R_BOUND]
+        bound = s[R_BOUND]
         if bound > 0.0 and math.sqrt(n2) > bound:  # projection onto |W|_F <= bound
             k = bound / math.sqrt(n2)
             n2 = 0.0
-            for j in range(u0, u1, 4):
+            for j in range(U_0, u1, 4):
                 w0 = s[j + 2] = s[j + 2] * k
                 w1 = s[j + 3] = s[j + 3] * k
                 n2 += w0 * w0 + w1 * w1
-        s[o + R_N2] = n2
-        s[o + R_COUNT] += 1.0
+        s[R_N2] = n2
+        s[R_COUNT] += 1.0
     # y = X_d' - f^, a = diag(rho_hat) y + K e, then U = Bu^-1 a
     y0 = dvd - f0
     y1 = dwd - f1
-    k0, k1 = s[o + R_K0], s[o + R_K1]
-    b00, b01, b10, b11 = s[o + R_B00], s[o + R_B01], s[o + R_B10], s[o + R_B11]
-    if s[o + R_ID] != 0.0:  # least squares on the filtered plant, inside the gate
-        gi = u1
-        identifier_step(s, gi, v, w, dt_s, adapt and abs(ev) < s[o + R_ID_GATE_V]
-                        and abs(ew) < s[o + R_ID_GATE_W])
-        rv = s[o + R_RHO_V] = s[gi + G_RHO_V]
-        rw = s[o + R_RHO_W] = s[gi + G_RHO_W]
+    k0, k1 = s[R_K0], s[R_K1]
+    b00, b01, b10, b11 = s[R_B00], s[R_B01], s[R_B10], s[R_B11]
+    if s[R_ID] != 0.0:  # least squares on the filtered plant, inside the gate
+        identifier_step(s, v, w, dt_s, adapt and abs(ev) < s[R_ID_GATE_V]
+                        and abs(ew) < s[R_ID_GATE_W])
+        rv = s[R_RHO_V] = s[G_RHO_V]
+        rw = s[R_RHO_W] = s[G_RHO_W]
         a0 = rv * y0 + k0 * ev
         a1 = rw * y1 + k1 * ew
         tr, tl = b00 * a0 + b01 * a1, b10 * a0 + b11 * a1
-        identifier_applied(s, gi, tr, tl)  # acts over the next period
+        identifier_applied(s, tr, tl)  # acts over the next period
         return tr, tl
-    rv, rw = s[o + R_RHO_V], s[o + R_RHO_W]
+    rv, rw = s[R_RHO_V], s[R_RHO_W]
     a0 = rv * y0 + k0 * ev
     a1 = rw * y1 + k1 * ew
-    if (adapt and s[o + R_GAIN_ON] != 0.0 and abs(ev) < s[o + R_GATE_V]
-            and abs(ew) < s[o + R_GATE_W]):
-        lo, hi = s[o + R_LO], s[o + R_HI]
-        rv += s[o + R_GV] * dt_s * ev * y0  # rho_hat' = Gamma e y, then the projection
-        rw += s[o + R_GW] * dt_s * ew * y1
-        s[o + R_RHO_V] = lo if rv < lo else (hi if rv > hi else rv)
-        s[o + R_RHO_W] = lo if rw < lo else (hi if rw > hi else rw)
+    if (adapt and s[R_GAIN_ON] != 0.0 and abs(ev) < s[R_GATE_V]
+            and abs(ew) < s[R_GATE_W]):
+        lo, hi = s[R_LO], s[R_HI]
+        rv += s[R_GV] * dt_s * ev * y0  # rho_hat' = Gamma e y, then the projection
+        rw += s[R_GW] * dt_s * ew * y1
+        s[R_RHO_V] = lo if rv < lo else (hi if rv > hi else rv)
+        s[R_RHO_W] = lo if rw < lo else (hi if rw > hi else rw)
     return b00 * a0 + b01 * a1, b10 * a0 + b11 * a1
 
 
@@ -253,7 +257,8 @@ class RbfTorqueController:
     The step is the lean hot path of the control loop: :func:`rbf_update`, plain floats,
     one pass over the units, no numpy call and no allocation but a few floats per step,
     compiled with numba when installed. The state (constants, W, rho_hat, |W|_F^2 and the
-    identifier's) is one flat block (the ``R_`` positions) in ``_s`` from ``_o``: its own
+    identifier's) is in the flat container ``_s`` (the ``R_`` and ``G_`` positions and
+    the units from ``U_0``, :mod:`~firmware_py.control.layout`): its own
     container or the control stack's (:meth:`bind`), so that the stack's whole step is one
     compiled call. ``weights`` gives W as a numpy array, a fresh read-only copy on each
     access (so it is always in sync, and an in-place write to it fails loudly instead of
@@ -283,11 +288,9 @@ class RbfTorqueController:
                 (cfg.gain_id_excitation_v_m_s2, cfg.gain_id_excitation_w_rad_s2),
                 (cfg.gain_min, cfg.gain_max), (float(bu[0, 0]), float(bu[1, 0])),
                 nominal.torque_limit_nm)
-        own = R_UNITS + 4 * n
-        #: Floats of the block: the law's, then the identifier's.
-        self.size = own + (G_SIZE if self.identifier is not None else 0)
+        #: The end of the law's state in its container.
+        self.size = U_0 + 4 * n
         self._s: Any = jit.buffer_for(rbf_update, self.size)
-        self._o = 0
         s = self._s
         # Constants of the step as floats: the centres (c_i1, c_i2), 1/s_j, K, Bu^-1.
         self._units = tuple((float(c[0]), float(c[1])) for c in self.centres)
@@ -311,61 +314,61 @@ class RbfTorqueController:
         s[R_N_UNITS] = float(n)
         s[R_ID] = 1.0 if self.identifier is not None else 0.0
         for i, (cv, cw) in enumerate(self._units):
-            s[R_UNITS + 4 * i], s[R_UNITS + 4 * i + 1] = cv, cw
+            s[U_0 + 4 * i], s[U_0 + 4 * i + 1] = cv, cw
         if self.identifier is not None:
-            self.identifier.bind(s, own)
+            self.identifier.bind(s)
         self._fill(float(cfg.initial_weight))
         #: rho_hat = (rho_v, rho_w), the input-gain estimate: effective mass and yaw inertia
         #: over the nominal robot's (1, 1 = the nominal robot; beyond the paper).
         self.rho_v = self.rho_w = 1.0
         self.update_count = 0
 
-    def bind(self, s: Any, o: int) -> None:
+    def bind(self, s: Any) -> None:
         """Move the state (the identifier's with it) into ``s``, a container of the same
-        kind, at offset ``o``: the control stack's, for its one-call step."""
-        s[o:o + self.size] = self._s[self._o:self._o + self.size]
-        self._s, self._o = s, o
+        kind (at the same positions): the control stack's, for its one-call step."""
+        s[R_IV:self.size] = self._s[R_IV:self.size]
+        self._s = s
         if self.identifier is not None:
-            self.identifier._s, self.identifier._o = s, o + R_UNITS + 4 * self._n
+            self.identifier._s = s
 
     def _fill(self, w0: float) -> None:
         """Every weight = ``w0``, and |W|_F^2 from them."""
-        s, j = self._s, self._o + R_UNITS
+        s, j = self._s, U_0
         for _ in range(self._n):
             s[j + 2] = s[j + 3] = w0
             j += 4
-        s[self._o + R_N2] = self._norm2()
+        s[R_N2] = self._norm2()
 
     def _row(self, i: int) -> tuple[float, float]:
-        j = self._o + R_UNITS + 4 * i
+        j = U_0 + 4 * i
         return float(self._s[j + 2]), float(self._s[j + 3])
 
     @property
     def rho_v(self) -> float:
         """rho_hat_v: the effective mass over the nominal robot's (1 = nominal)."""
-        return float(self._s[self._o + R_RHO_V])
+        return float(self._s[R_RHO_V])
 
     @rho_v.setter
     def rho_v(self, x: float) -> None:
-        self._s[self._o + R_RHO_V] = float(x)
+        self._s[R_RHO_V] = float(x)
 
     @property
     def rho_w(self) -> float:
         """rho_hat_w: the effective yaw inertia over the nominal robot's (1 = nominal)."""
-        return float(self._s[self._o + R_RHO_W])
+        return float(self._s[R_RHO_W])
 
     @rho_w.setter
     def rho_w(self, x: float) -> None:
-        self._s[self._o + R_RHO_W] = float(x)
+        self._s[R_RHO_W] = float(x)
 
     @property
     def update_count(self) -> int:
         """How many updates of W (eq. 22) the weights have had."""
-        return int(self._s[self._o + R_COUNT])
+        return int(self._s[R_COUNT])
 
     @update_count.setter
     def update_count(self, n: int) -> None:
-        self._s[self._o + R_COUNT] = float(n)
+        self._s[R_COUNT] = float(n)
 
     @property
     def weights(self) -> np.ndarray:
@@ -417,11 +420,11 @@ class RbfTorqueController:
         shape = (self._n, self.N_OUT)
         if w.shape != shape:
             raise ValueError(f"weights shape {w.shape} does not fit {shape}")
-        s, j = self._s, self._o + R_UNITS
+        s, j = self._s, U_0
         for w0, w1 in np.asarray(w, dtype=float).tolist():
             s[j + 2], s[j + 3] = w0, w1
             j += 4
-        s[self._o + R_N2] = self._norm2()
+        s[R_N2] = self._norm2()
         self.update_count = update_count
 
     def features(self, v: float, w: float) -> np.ndarray:
@@ -445,12 +448,12 @@ class RbfTorqueController:
         the torque returned, for the next period; with ``gradient``
         rho_hat_j <- clip(rho_hat_j + gamma_j dt e_j y_j) with y = X_d' - W^T phi, inside
         the gate, after the torque. The kernel :func:`rbf_update`."""
-        return rbf_update(self._s, self._o, v, w, vd, wd, dvd, dwd, dt_s, adapt)
+        return rbf_update(self._s, v, w, vd, wd, dvd, dwd, dt_s, adapt)
 
     @property
     def weight_norm(self) -> float:
         """|W|_F, the Frobenius norm of the weights (kept by every change of W)."""
-        return math.sqrt(self._s[self._o + R_N2])
+        return math.sqrt(self._s[R_N2])
 
     def _norm2(self) -> float:
         """|W|_F^2 from the rows, summed row by row (as the update's pass does)."""

@@ -17,9 +17,18 @@ import math
 from dataclasses import dataclass, field
 from typing import Any
 
-from firmware_py.control.filters import D_SIZE, FilteredDerivativePair, derivative_pair
-from firmware_py.control.kanayama import K_SIZE, Kanayama, kanayama_law
+from firmware_py.control.filters import FilteredDerivativePair, derivative_pair
+from firmware_py.control.kanayama import Kanayama, kanayama_law
 from firmware_py.control.laws import AdaptiveTorqueLaw, KinematicLaw, TorqueLaw
+from firmware_py.control.layout import (
+    K_END,
+    S_ACCEL,
+    S_BIG_R,
+    S_R,
+    S_TORQUE_LIM,
+    S_VD_PREV,
+    S_WHEEL_MAX,
+)
 from firmware_py.control.rbf_torque import RbfTorqueController, rbf_update
 from firmware_py.control.references import RefSample
 from firmware_py.control.registry import (
@@ -85,15 +94,6 @@ class StepOut:
     ok: bool = True
 
 
-# The stack's block of state (ControlStack._s): the limits' constants and state, then the
-# X_d' filter's block (filters.D_ positions), Kanayama's (kanayama.K_), the RBF law's
-# (rbf_torque.R_, the identifier's after it).
-S_R, S_BIG_R, S_WHEEL_MAX, S_ACCEL, S_VD_PREV, S_TORQUE_LIM = range(6)
-S_FILT = 6
-S_KAN = S_FILT + D_SIZE
-S_RBF = S_KAN + K_SIZE
-
-
 @compiled("UniTuple(float64, 2)(float64[::1], float64, float64, float64)")
 def limit_xd(s: Any, vd: float, wd: float, dt_s: float) -> tuple[float, float]:
     """(v_d, w_d) scaled together so that neither wheel's speed (|v_d +- R w_d| / r) exceeds
@@ -129,10 +129,10 @@ def stack_step(s: Any, x: float, y: float, theta: float, v: float, w: float, rx:
     acceleration and vr = hypot(rdx, rdy) (see :func:`~firmware_py.control.kanayama.
     kanayama_law`). Each stage is its law's kernel, the same the laws' objects run;
     compiled with numba when installed, one call per period."""
-    vd, wd = kanayama_law(s, S_KAN, x, y, theta, rx, ry, rdx, rdy, rddx, rddy, vr)
+    vd, wd = kanayama_law(s, x, y, theta, rx, ry, rdx, rdy, rddx, rddy, vr)
     vd, wd = limit_xd(s, vd, wd, dt_s)
-    dvd, dwd = derivative_pair(s, S_FILT, vd, wd, dt_s)
-    tr, tl = rbf_update(s, S_RBF, v, w, vd, wd, dvd, dwd, dt_s,
+    dvd, dwd = derivative_pair(s, vd, wd, dt_s)
+    tr, tl = rbf_update(s, v, w, vd, wd, dvd, dwd, dt_s,
                         adapt and math.isfinite(v + w))
     tr, tl, ok = guard_kernel(tr, tl, s[S_TORQUE_LIM])
     return vd, wd, dvd, dwd, tr, tl, ok
@@ -162,18 +162,18 @@ class ControlStack:
         # frozen), the X_d' filter, and Kanayama's law and the RBF law when they are used.
         kin = self.kinematic if isinstance(self.kinematic, Kanayama) else None
         rbf = self.torque if isinstance(self.torque, RbfTorqueController) else None
-        self._s: Any = jit.buffer_for(stack_step, S_RBF + (rbf.size if rbf else 0))
+        self._s: Any = jit.buffer_for(stack_step, rbf.size if rbf else K_END)
         s = self._s
         s[S_R], s[S_BIG_R] = float(nominal.wheel_radius_m), float(nominal.half_track_m)
         s[S_WHEEL_MAX] = float(lim.wheel_speed_rad_s)
         s[S_ACCEL] = float(lim.accel_m_s2)
         s[S_TORQUE_LIM] = float(self.torque_limit_nm)
         self._dxd = FilteredDerivativePair(cfg.xd_dot_tau_s)
-        self._dxd.bind(s, S_FILT)
+        self._dxd.bind(s)
         if kin is not None:
-            kin.bind(s, S_KAN)
+            kin.bind(s)
         if rbf is not None:
-            rbf.bind(s, S_RBF)
+            rbf.bind(s)
         #: The Kanayama law whose state is in the block (the kinematic law can be
         #: swapped, by the daemon), and whether the torque law's is: both make the step one
         #: call of :func:`stack_step`.
@@ -207,12 +207,12 @@ class ControlStack:
         s = self._s
         if self.kinematic is self._kan:  # Kanayama.update's kernel, on the block
             rdx, rdy = ref.dx, ref.dy
-            vd, wd = kanayama_law(s, S_KAN, x, y, theta, ref.x, ref.y, rdx, rdy, ref.ddx,
+            vd, wd = kanayama_law(s, x, y, theta, ref.x, ref.y, rdx, rdy, ref.ddx,
                                   ref.ddy, math.hypot(rdx, rdy))
         else:
             vd, wd = self.kinematic.update(x, y, theta, ref, dt_s)
         vd, wd = limit_xd(s, vd, wd, dt_s)
-        dvd, dwd = derivative_pair(s, S_FILT, vd, wd, dt_s)  # self._dxd's
+        dvd, dwd = derivative_pair(s, vd, wd, dt_s)  # self._dxd's
         tr, tl = self.torque.update(v, w, vd, wd, dvd, dwd, dt_s, adapt and math.isfinite(v + w))
         o.vd, o.wd, o.dvd, o.dwd = vd, wd, dvd, dwd
         o.tau_r, o.tau_l, o.ok = guard_torques(tr, tl, self.torque_limit_nm)

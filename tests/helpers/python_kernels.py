@@ -12,8 +12,7 @@ from __future__ import annotations
 
 import pytest
 
-from firmware_py.control import filters, gain_identifier, kanayama, rbf_torque, stack
-from firmware_py.control import torque_guard
+from firmware_py.control import filters, gain_identifier, kanayama, rbf_torque, stack, torque_guard
 from firmware_py.core import jit, robot
 
 MODULES = (filters, gain_identifier, kanayama, rbf_torque, stack, torque_guard, robot)

@@ -36,6 +36,7 @@ from python_kernels import use_python_kernels
 from rk4_held import rk4_held
 
 from firmware_py.control import gain_identifier as gi
+from firmware_py.control import layout
 from firmware_py.control.rbf_torque import RbfConfig, RbfTorqueController
 from firmware_py.core.robot import RobotParams
 
@@ -84,14 +85,13 @@ class IdRun:
         assert ident is not None
         self.blocks: dict[str, list[tuple[float, float]]] = {"v": [], "w": []}
         orig = gi.channel_tick
-        truth = {gi.G_R_V: ("v", THETA_V), gi.G_R_W: ("w", THETA_W)}
+        truth = {layout.G_R_V: ("v", THETA_V), layout.G_R_W: ("w", THETA_W)}
         clock = [0.0]
         npar = gi.N_PARAMS
 
-        def tick(s: Any, o: int, r0: int, t0: int, info: int, *args: float) -> None:
-            th = o + t0  # theta_hat of this channel in the identifier's block
-            before = s[th:th + npar]
-            orig(s, o, r0, t0, info, *args)
+        def tick(s: Any, r0: int, th: int, info: int, *args: float) -> None:
+            before = s[th:th + npar]  # R at r0 and theta_hat at th of this channel, in s
+            orig(s, r0, th, info, *args)
             if mode == "flipped":  # the correction with the wrong sign
                 for i in range(npar):
                     s[th + i] = before[i] - (s[th + i] - before[i])
@@ -101,7 +101,7 @@ class IdRun:
             if clock[0] < T_CHECK:  # the filtered data may still mix both plants
                 return
             name, star = truth[r0]
-            r = _unpack(s[o + r0:o + r0 + npar * (npar + 1) // 2])
+            r = _unpack(s[r0:r0 + npar * (npar + 1) // 2])
             s_data = r @ (np.array(s[th:th + npar]) - star) - gi.RIDGE * (THETA0 - star)
             self.blocks[name].append((float(s_data @ np.linalg.solve(r, s_data)), args[-1]))
 

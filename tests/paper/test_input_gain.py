@@ -76,10 +76,9 @@ def test_the_wrong_sign_misses_the_estimate(monkeypatch: pytest.MonkeyPatch) -> 
     use_python_kernels(monkeypatch)  # so that the wrapped channel_tick is what runs
     orig = gi.channel_tick
 
-    def flipped(s: Any, o: int, r0: int, t0: int, info: int, *args: float) -> None:
-        th = o + t0  # theta_hat of this channel in the identifier's block
-        before = s[th:th + gi.N_PARAMS]
-        orig(s, o, r0, t0, info, *args)
+    def flipped(s: Any, r0: int, th: int, info: int, *args: float) -> None:
+        before = s[th:th + gi.N_PARAMS]  # theta_hat of this channel, at th in s
+        orig(s, r0, th, info, *args)
         for i in range(gi.N_PARAMS):
             s[th + i] = before[i] - (s[th + i] - before[i])
 
