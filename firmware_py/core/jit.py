@@ -1,14 +1,17 @@
 """Compile a pure float function with numba when it is installed, else run it as Python.
 
-:func:`compiled` is for plain-float kernels of the hot path (today one: the plant's RK4,
-:func:`firmware_py.core.dynamics.rk4_body_steps`): functions of floats and float arrays
-only, written so that the same source is valid Python and valid numba. With the ``fast`` extra
+:func:`compiled` is for plain-float kernels of the hot path (the plant's RK4,
+:func:`firmware_py.core.dynamics.rk4_body_steps`, and the control step,
+:func:`firmware_py.control.stack.stack_step` with the laws' kernels it calls): functions of
+floats and float arrays only (state in one flat container, :func:`buffer_for`), written
+so that the same source is valid Python and valid numba. With the ``fast`` extra
 (``pip install -e '.[fast]'``) they are compiled with ``numba.njit`` (no ``fastmath``,
 so the operations, their order and the libm functions are the interpreter's: the results
 are the same to the last bit, ``tests/unit/test_jit_kernels.py``); without it, or with
 ``RBFBOT_JIT=0`` in the environment, the Python function itself is used.
 
-Compiling costs about a second per kernel, at import; numba's cache (``cache=True``,
+Compiling costs about a second per kernel, at import (about 7 s for all of them after an
+edit); numba's cache (``cache=True``,
 files in the module's ``__pycache__``) makes later processes load it in milliseconds.
 Each kernel has one explicit signature, so nothing is compiled inside a loop.
 """
