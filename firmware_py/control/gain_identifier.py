@@ -118,6 +118,7 @@ from firmware_py.control.layout import (
     G_XV,
     G_XW,
     R_END,
+    Slot,
 )
 from firmware_py.core import jit
 from firmware_py.core.jit import compiled
@@ -419,33 +420,11 @@ class GainIdentifier:
         s[R_END:G_END] = self._s[R_END:G_END]
         self._s = s
 
-    @property
-    def rho_v(self) -> float:
-        """rho_hat_v: the effective mass over the nominal robot's."""
-        return float(self._s[G_RHO_V])
-
-    @rho_v.setter
-    def rho_v(self, x: float) -> None:
-        self._s[G_RHO_V] = float(x)
-
-    @property
-    def rho_w(self) -> float:
-        """rho_hat_w: the effective yaw inertia over the nominal robot's."""
-        return float(self._s[G_RHO_W])
-
-    @rho_w.setter
-    def rho_w(self, x: float) -> None:
-        self._s[G_RHO_W] = float(x)
-
-    @property
-    def _uv(self) -> float:
-        """u_v = b_v (tR + tL) of the torque recorded by :meth:`applied`, m/s^2."""
-        return float(self._s[G_UV])
-
-    @property
-    def _uw(self) -> float:
-        """u_w = b_w (tR - tL), rad/s^2."""
-        return float(self._s[G_UW])
+    rho_v = Slot(G_RHO_V, "rho_hat_v: the effective mass over the nominal robot's.")
+    rho_w = Slot(G_RHO_W, "rho_hat_w: the effective yaw inertia over the nominal robot's.")
+    _uv = Slot(G_UV, "u_v = b_v (tR + tL) of the torque recorded by :meth:`applied`, m/s^2.",
+               writable=False)
+    _uw = Slot(G_UW, "u_w = b_w (tR - tL), rad/s^2.", writable=False)
 
     def reset(self) -> None:
         """Back to the nominal robot, no data (rho_hat = 1)."""

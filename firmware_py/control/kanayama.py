@@ -15,7 +15,7 @@ import math
 from dataclasses import dataclass, field
 from typing import Any
 
-from firmware_py.control.layout import K_END, K_ETH, K_EX, K_EY, K_KTH, K_KX, K_KY
+from firmware_py.control.layout import K_END, K_ETH, K_EX, K_EY, K_KTH, K_KX, K_KY, Slot
 from firmware_py.control.references import RefSample
 from firmware_py.core import jit
 from firmware_py.core.config import rng
@@ -76,20 +76,9 @@ class Kanayama:
         s = self._s
         s[K_EX] = s[K_EY] = s[K_ETH] = 0.0
 
-    @property
-    def e_x(self) -> float:
-        """Along-track error of the last update, m."""
-        return float(self._s[K_EX])
-
-    @property
-    def e_y(self) -> float:
-        """Cross-track error of the last update, m."""
-        return float(self._s[K_EY])
-
-    @property
-    def e_theta(self) -> float:
-        """Heading error of the last update, rad."""
-        return float(self._s[K_ETH])
+    e_x = Slot(K_EX, "Along-track error of the last update, m.", writable=False)
+    e_y = Slot(K_EY, "Cross-track error of the last update, m.", writable=False)
+    e_theta = Slot(K_ETH, "Heading error of the last update, rad.", writable=False)
 
     def tracking_errors(self) -> tuple[float, float]:
         """(e_x m, e_theta rad) of the last update."""

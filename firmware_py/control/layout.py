@@ -15,6 +15,37 @@ about a tenth of a microsecond per ten accesses).
 
 from __future__ import annotations
 
+from typing import Any
+
+
+class Slot:
+    """An attribute that is one number of its object's state block (``obj._s``) at a fixed
+    position: read as ``cast`` (float, or int for a count), written as a float; read-only
+    unless ``writable``. What the laws' objects show of the block the kernels work on."""
+
+    __slots__ = ("index", "cast", "writable", "doc")
+
+    def __init__(self, index: int, doc: str, *, cast: type = float,
+                 writable: bool = True) -> None:
+        self.index = index
+        self.cast = cast
+        self.writable = writable
+        self.doc = doc
+
+    @property
+    def __doc__(self) -> str:  # type: ignore[override]  # help() and Sphinx read it
+        return self.doc
+
+    def __get__(self, obj: Any, owner: type | None = None) -> Any:
+        if obj is None:
+            return self
+        return self.cast(obj._s[self.index])
+
+    def __set__(self, obj: Any, value: float) -> None:
+        if not self.writable:
+            raise AttributeError("read-only: the kernels write it")
+        obj._s[self.index] = float(value)
+
 # --- the stack: wheel radius r m, half track R m, the wheel-speed limit rad/s, the
 # acceleration limit m/s^2 (0 = off), the last v_d m/s, the torque limit Nm -------------
 S_R, S_BIG_R, S_WHEEL_MAX, S_ACCEL, S_VD_PREV, S_TORQUE_LIM = range(6)

@@ -83,6 +83,7 @@ from firmware_py.control.layout import (
     R_RHO_V,
     R_RHO_W,
     U_0,
+    Slot,
 )
 from firmware_py.core import jit
 from firmware_py.core.config import ConfigError, choice, rng
@@ -188,31 +189,20 @@ def rbf_update(s: Any, v: float, w: float, vd: float, wd: float, dvd: float, dwd
         g = s[R_GAIN] * dt_s  # -F dt (+F dt with the printed sign)
         decay = s[R_DECAY]
         n2 = 0.0
-        if decay > 0.0:  # sigma-modification: W' = -F (phi e^T + sigma W)
-            keep = 1.0 - decay * dt_s
-            for j in range(U_0, u1, 4):
-                j1, j2, j3 = j + 1, j + 2, j + 3
-                zv = (v - s[j]) * iv
-                zw = (w - s[j1]) * iw
-                p = _exp((zv * zv + zw * zw) * -0.5)
-                w0, w1 = s[j2], s[j3]
-                f0 += p * w0
-                f1 += p * w1
-                w0 = s[j2] = w0 * keep + p * ev * g
-                w1 = s[j3] = w1 * keep + p * ew * g
-                n2 += w0 * w0 + w1 * w1
-        else:
-            for j in range(U_0, u1, 4):
-                j1, j2, j3 = j + 1, j + 2, j + 3
-                zv = (v - s[j]) * iv
-                zw = (w - s[j1]) * iw
-                p = _exp((zv * zv + zw * zw) * -0.5)
-                w0, w1 = s[j2], s[j3]
-                f0 += p * w0
-                f1 += p * w1
-                w0 = s[j2] = w0 + p * ev * g
-                w1 = s[j3] = w1 + p * ew * g
-                n2 += w0 * w0 + w1 * w1
+        # sigma-modification W' = -F (phi e^T + sigma W); without it keep = 1 (x * 1.0 is x,
+        # bit for bit)
+        keep = 1.0 - decay * dt_s if decay > 0.0 else 1.0
+        for j in range(U_0, u1, 4):
+            j1, j2, j3 = j + 1, j + 2, j + 3
+            zv = (v - s[j]) * iv
+            zw = (w - s[j1]) * iw
+            p = _exp((zv * zv + zw * zw) * -0.5)
+            w0, w1 = s[j2], s[j3]
+            f0 += p * w0
+            f1 += p * w1
+            w0 = s[j2] = w0 * keep + p * ev * g
+            w1 = s[j3] = w1 * keep + p * ew * g
+            n2 += w0 * w0 + w1 * w1
         bound = s[R_BOUND]
         if bound > 0.0 and math.sqrt(n2) > bound:  # projection onto |W|_F <= bound
             k = bound / math.sqrt(n2)
@@ -343,32 +333,12 @@ class RbfTorqueController:
         j = U_0 + 4 * i
         return float(self._s[j + 2]), float(self._s[j + 3])
 
-    @property
-    def rho_v(self) -> float:
-        """rho_hat_v: the effective mass over the nominal robot's (1 = nominal)."""
-        return float(self._s[R_RHO_V])
-
-    @rho_v.setter
-    def rho_v(self, x: float) -> None:
-        self._s[R_RHO_V] = float(x)
-
-    @property
-    def rho_w(self) -> float:
-        """rho_hat_w: the effective yaw inertia over the nominal robot's (1 = nominal)."""
-        return float(self._s[R_RHO_W])
-
-    @rho_w.setter
-    def rho_w(self, x: float) -> None:
-        self._s[R_RHO_W] = float(x)
-
-    @property
-    def update_count(self) -> int:
-        """How many updates of W (eq. 22) the weights have had."""
-        return int(self._s[R_COUNT])
-
-    @update_count.setter
-    def update_count(self, n: int) -> None:
-        self._s[R_COUNT] = float(n)
+    rho_v = Slot(R_RHO_V, "rho_hat_v: the effective mass over the nominal robot's "
+                          "(1 = nominal).")
+    rho_w = Slot(R_RHO_W, "rho_hat_w: the effective yaw inertia over the nominal robot's "
+                          "(1 = nominal).")
+    update_count = Slot(R_COUNT, "How many updates of W (eq. 22) the weights have had.",
+                        cast=int)
 
     @property
     def weights(self) -> np.ndarray:
