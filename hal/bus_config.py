@@ -59,7 +59,8 @@ class SerialSpec:
 @dataclass(frozen=True, slots=True)
 class DriveLimits:
     """Limits the host sets on both drives when it arms them (CAN: Set_Limits; ASCII:
-    ``controller.config.vel_limit`` and ``motor.config.current_lim``). 0 and 0 = leave the
+    ``controller.config.vel_limit`` and the current limit, ``motor.config.current_lim`` on
+    0.5, ``config.motor.current_soft_max`` on 0.6). 0 and 0 = leave the
     drives' own settings alone; CAN Simple sets the two together, so both or neither.
 
     Why: in torque control a drive still limits the torque near its velocity limit
@@ -71,7 +72,8 @@ class DriveLimits:
 
     #: ``controller.config.vel_limit`` [turns/s]; 0 = leave it.
     vel_limit_turns_s: float = field(default=0.0, metadata=rng(0.0, 1000.0))
-    #: ``motor.config.current_lim`` [A]; 0 = leave it. Check the motor's rating.
+    #: The motor's current limit [A] (0.5 ``motor.config.current_lim``, 0.6
+    #: ``config.motor.current_soft_max``); 0 = leave it. Check the motor's rating.
     current_limit_a: float = field(default=0.0, metadata=rng(0.0, 1000.0))
 
     @property

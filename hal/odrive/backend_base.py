@@ -244,8 +244,9 @@ class OdriveDrives(WheelDrives):
 
     @abstractmethod
     def _tx_limits(self, i: int, vel_limit_turns_s: float, current_limit_a: float) -> None:
-        """Set drive ``i``'s ``controller.config.vel_limit`` [turns/s] and
-        ``motor.config.current_lim`` [A] (CAN: Set_Limits)."""
+        """Set drive ``i``'s ``controller.config.vel_limit`` [turns/s] and current limit
+        [A] (0.5 ``motor.config.current_lim``, 0.6 ``config.motor.current_soft_max``; CAN:
+        Set_Limits)."""
 
     @abstractmethod
     def _tx_state(self, i: int, state: int) -> None:

@@ -118,6 +118,9 @@ class OdriveSerialDrives(OdriveDrives):
         spec = config.serial
         self.fw = config.odrive_fw
         self._error_property = "error" if self.fw == "0.5" else "active_errors"
+        #: The motor's current limit [A]: 0.6 moved it under the axis' config.
+        self._current_limit_property = ("motor.config.current_lim" if self.fw == "0.5"
+                                        else "config.motor.current_soft_max")
         self.port = port if port is not None else spec.port
         if not self.port:
             raise BusError("no serial port configured (config.serial.port is empty)")
@@ -179,7 +182,7 @@ class OdriveSerialDrives(OdriveDrives):
         self._write_lines([
             ascii_codec.format_write(f"axis{a}.controller.config.vel_limit",
                                      float(vel_limit_turns_s)),
-            ascii_codec.format_write(f"axis{a}.motor.config.current_lim",
+            ascii_codec.format_write(f"axis{a}.{self._current_limit_property}",
                                      float(current_limit_a)),
         ])
 

@@ -1276,6 +1276,13 @@ class OdriveAxis:
             self._cfg.current_limit_a = _require_finite("current_lim", v, minimum=0.0,
                                                         strictly=True)
 
+        current_lim = _Property(
+            lambda: self._fmt(self._cfg.current_limit_a
+                              if self._cfg.current_limit_a is not None
+                              else self._cfg.torque_limit_nm
+                              / self._cfg.torque_constant_nm_per_a),
+            write_current_lim)
+
         def write_input_pos(text: str, now: float) -> None:
             try:
                 v = _parse_float("input_pos", text)
@@ -1329,12 +1336,10 @@ class OdriveAxis:
             "motor.config.torque_constant": float_cfg(
                 "torque_constant_nm_per_a", minimum=0.0, strictly=True),
             "motor.config.torque_lim": float_cfg("torque_limit_nm", minimum=0.0, strictly=True),
-            "motor.config.current_lim": _Property(
-                lambda: self._fmt(self._cfg.current_limit_a
-                                   if self._cfg.current_limit_a is not None
-                                   else self._cfg.torque_limit_nm
-                                   / self._cfg.torque_constant_nm_per_a),
-                write_current_lim),
+            # the motor's current limit by the line's name (0.6 moved the motor's config
+            # under axis.config); the other line's name is an invalid property
+            ("motor.config.current_lim" if self._saved.fw == "0.5"
+             else "config.motor.current_soft_max"): current_lim,
             "controller.config.pos_gain": float_cfg("pos_gain", minimum=0.0, strictly=False),
             "controller.config.vel_integrator_limit": float_cfg(
                 "vel_integrator_limit_nm", minimum=0.0, strictly=False),

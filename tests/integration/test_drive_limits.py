@@ -43,15 +43,16 @@ def stack() -> Iterator[ExitStack]:
         yield s
 
 
-def factory_target_and_drives(stack: ExitStack, bus_name: str,
-                              limits: DriveLimits | None) -> tuple[TargetCore, WheelDrives]:
-    """A SIL target with factory drives serving in a thread, and the HAL on the shipped
-    bus file ``bus_name`` (its ``drive_limits`` replaced by ``limits`` when given)."""
+def factory_target_and_drives(stack: ExitStack, bus_name: str, limits: DriveLimits | None,
+                              fw: str = "0.6") -> tuple[TargetCore, WheelDrives]:
+    """A SIL target with factory drives of firmware line ``fw`` serving in a thread, and the
+    HAL on the shipped bus file ``bus_name`` (its ``drive_limits`` replaced by ``limits``
+    when given)."""
     scenario = load_plant_scenario("setpoint")  # starts at rest
-    cfg = load_bus(bus_name)
+    cfg = dataclasses.replace(load_bus(bus_name), odrive_fw=fw)
     if limits is not None:
         cfg = dataclasses.replace(cfg, drive_limits=limits)
-    core = TargetCore(scenario, TargetSpec(), cfg.node_ids, cfg.directions)
+    core = TargetCore(scenario, TargetSpec(), cfg.node_ids, cfg.directions, fw=fw)
     target: CanTarget | SerialTarget
     if cfg.transport == "can":
         channel = f"limits-{uuid.uuid4().hex}"
@@ -86,10 +87,13 @@ def drive_at(drives: WheelDrives, torque_nm: float, cycles: int) -> None:
         assert drives.wait_feedback(0.0, seq, 5.0)
 
 
+@pytest.mark.parametrize("fw", ["0.6", "0.5"])
 @pytest.mark.parametrize("bus_name", ["can_remote", "serial_pty"])
 def test_arming_sets_the_limits_and_the_factory_drive_delivers_the_torque(
-        stack: ExitStack, bus_name: str) -> None:
-    core, drives = factory_target_and_drives(stack, bus_name, None)
+        stack: ExitStack, bus_name: str, fw: str) -> None:
+    """Each firmware line by its own names (serial: the current limit is
+    ``motor.config.current_lim`` on 0.5, ``config.motor.current_soft_max`` on 0.6)."""
+    core, drives = factory_target_and_drives(stack, bus_name, None, fw)
     assert core.axes[0].config.vel_limit_turns_s == 2.0  # factory
     drives.connect(5.0)
     drives.arm(5.0)
