@@ -181,12 +181,6 @@ class ControlStack:
         self._fused = rbf is not None
         self.out = StepOut()
 
-    def _limit(self, vd: float, wd: float, dt_s: float) -> tuple[float, float]:
-        """(v_d, w_d) scaled together so that neither wheel's speed exceeds
-        ``limits.wheel_speed_rad_s``, then v_d rate-limited to ``limits.accel_m_s2``
-        (:func:`limit_xd`)."""
-        return limit_xd(self._s, vd, wd, dt_s)
-
     def interrupt(self) -> None:
         """The loop did not apply the last step's torques (a fault, a stop, or the safety
         gate changed them): learning that needs consecutive periods restarts
