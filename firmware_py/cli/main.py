@@ -1,4 +1,8 @@
-"""The `rbfbot` command line. Configuration errors exit with status 2."""
+"""The `rbfbot` command line. Configuration errors exit with status 2.
+
+Building the parser imports no law, kernel, plant or daemon (each command imports what it
+runs), so ``rbfbot --version``, ``rbfbot ctl`` and ``rbfbot monitor`` start in a fraction
+of the time the simulation commands take (``tests/unit/test_cli_startup.py``)."""
 
 from __future__ import annotations
 
@@ -8,22 +12,19 @@ import sys
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from rich.console import Console
-
 from firmware_py import __version__
+from firmware_py.cli.batch import add_batch_subparser
 from firmware_py.cli.daemon import add_daemon_subparsers
 from firmware_py.cli.errors import UsageError, require_module
-from firmware_py.cli.report import check_plot, run_label, scenario_table, write_overview
 from firmware_py.cli.sil import add_sil_subparser
 from firmware_py.cli.sweep import add_sweep_subparser
 from firmware_py.cli.weights import add_weights_subparser
-from firmware_py.control.registry import KINEMATIC_LAWS, TORQUE_LAWS
+from firmware_py.control import law_names
 from firmware_py.core.config import ConfigError, set_config_dir
 from firmware_py.core.logs import LEVELS, setup_logging
-from firmware_py.experiments.batch import add_batch_subparser
-from firmware_py.persistence.weights_file import WeightsError
+from firmware_py.persistence.weights_errors import WeightsError
 from hal.errors import HalError
-from sim_target.main import add_sim_subparser
+from sim_target.options import add_sim_subparser
 
 if TYPE_CHECKING:
     from firmware_py.persistence.weights_file import RbfWeights
@@ -39,6 +40,9 @@ def _load_weights(path: Path) -> RbfWeights:
 
 
 def cmd_scenario(args: argparse.Namespace) -> int:
+    from rich.console import Console
+
+    from firmware_py.cli.report import check_plot, run_label, scenario_table, write_overview
     from firmware_py.experiments.runner import run_scenario
     from firmware_py.experiments.scenario import load_sim_scenario
     from firmware_py.persistence import weights_file
@@ -72,6 +76,7 @@ def cmd_scenario(args: argparse.Namespace) -> int:
 
 
 def cmd_paper(args: argparse.Namespace) -> int:
+    from firmware_py.cli.report import check_plot
     from firmware_py.experiments.paper import run_paper
 
     if not args.no_plot:
@@ -92,12 +97,12 @@ def build_parser() -> argparse.ArgumentParser:
 
     s = sub.add_parser("scenario", help="run one scenario in-process (deterministic)")
     s.add_argument("name", help="scenario name (config/scenario/NAME.yaml) or a YAML path")
-    s.add_argument("--controller", choices=sorted(TORQUE_LAWS), default=None,
-                   help="torque law (default: the scenario's): " + ", ".join(
-                       f"{k} = {v.summary}" for k, v in TORQUE_LAWS.items()))
-    s.add_argument("--kinematic", choices=sorted(KINEMATIC_LAWS), default=None,
-                   help="kinematic law (default: the scenario's): " + ", ".join(
-                       f"{k} = {v.summary}" for k, v in KINEMATIC_LAWS.items()))
+    s.add_argument("--controller", choices=sorted(law_names.TORQUE), default=None,
+                   help="torque law (default: the scenario's): "
+                        + law_names.help_list(law_names.TORQUE))
+    s.add_argument("--kinematic", choices=sorted(law_names.KINEMATIC), default=None,
+                   help="kinematic law (default: the scenario's): "
+                        + law_names.help_list(law_names.KINEMATIC))
     s.add_argument("--out", default=None,
                    help="output folder (default out/SCENARIO/KINEMATIC-TORQUE)")
     s.add_argument("--format", choices=("csv", "parquet"), default="csv",

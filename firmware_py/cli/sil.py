@@ -1,5 +1,5 @@
 """``rbfbot sil``: a scenario over CAN or serial against a SIL target process (the
-orchestration is :mod:`firmware_py.experiments.sil`)."""
+orchestration is :mod:`firmware_py.experiments.sil`, imported when the command runs)."""
 
 from __future__ import annotations
 
@@ -8,15 +8,7 @@ import dataclasses
 from pathlib import Path
 from typing import Any
 
-from rich.console import Console
-
-from firmware_py.cli.report import check_plot, run_label, scenario_table, write_overview
-from firmware_py.control.registry import KINEMATIC_LAWS, TORQUE_LAWS
-from firmware_py.core.config import check_path, resolve
-from firmware_py.experiments.fault_link import load_link_faults
-from firmware_py.experiments.scenario import load_sim_scenario
-from firmware_py.experiments.sil import run_sil
-from hal.bus_config import load_bus
+from firmware_py.control import law_names
 
 __all__ = ["add_sil_subparser", "cmd_sil"]
 
@@ -29,9 +21,9 @@ def add_sil_subparser(sub: Any) -> None:
                    help="bus YAML (default config/bus/can_remote.yaml or serial_pty.yaml)")
     p.add_argument("--scenario", default="lemniscate_short",
                    help="scenario name or path (default lemniscate_short)")
-    p.add_argument("--controller", choices=sorted(TORQUE_LAWS), default=None,
+    p.add_argument("--controller", choices=sorted(law_names.TORQUE), default=None,
                    help="torque law (default: the scenario's)")
-    p.add_argument("--kinematic", choices=sorted(KINEMATIC_LAWS), default=None,
+    p.add_argument("--kinematic", choices=sorted(law_names.KINEMATIC), default=None,
                    help="kinematic law (default: the scenario's)")
     p.add_argument("--realtime", action="store_true", help="wall-clock time instead of lockstep")
     p.add_argument("--out", default=None,
@@ -50,6 +42,15 @@ def add_sil_subparser(sub: Any) -> None:
 
 
 def cmd_sil(args: argparse.Namespace) -> int:
+    from rich.console import Console
+
+    from firmware_py.cli.report import check_plot, run_label, scenario_table, write_overview
+    from firmware_py.core.config import check_path, resolve
+    from firmware_py.experiments.fault_link import load_link_faults
+    from firmware_py.experiments.scenario import load_sim_scenario
+    from firmware_py.experiments.sil import run_sil
+    from hal.bus_config import load_bus
+
     if args.plot:
         check_plot()
     bus_path = str(resolve(args.bus_config or ("can_remote" if args.bus == "can"

@@ -7,8 +7,6 @@ from pathlib import Path
 from typing import Any
 
 from firmware_py.cli.errors import require_module
-from firmware_py.experiments.scenario import load_sim_scenario
-from firmware_py.experiments.sweep import load_spec, run_sweep
 
 __all__ = ["add_sweep_subparser", "cmd_sweep"]
 
@@ -30,6 +28,9 @@ def add_sweep_subparser(sub: Any) -> None:
 
 def cmd_sweep(args: argparse.Namespace) -> int:
     from rich.console import Console
+
+    from firmware_py.experiments.scenario import load_sim_scenario
+    from firmware_py.experiments.sweep import load_spec, run_sweep
 
     require_module("dask", "rbfbot sweep", "pip install 'rbfbot[sweep]'")
     if args.format == "parquet":

@@ -24,16 +24,17 @@ from __future__ import annotations
 import argparse
 from datetime import UTC, datetime
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from rich import box
 from rich.console import Console
 from rich.table import Table
 from rich.text import Text
 
-from firmware_py.persistence.checkpoint_store import CheckpointStore, GenerationInfo, inspect_file
-from firmware_py.persistence.health import HealthPolicy
-from firmware_py.persistence.weights_file import NetworkShape, RbfWeights, gain_estimate_of
+if TYPE_CHECKING:  # imported where used: building the parser needs none of them (numpy)
+    from firmware_py.persistence.checkpoint_store import GenerationInfo
+    from firmware_py.persistence.health import HealthPolicy
+    from firmware_py.persistence.weights_file import NetworkShape, RbfWeights
 
 __all__ = ["add_weights_subparser", "run_weights", "format_time"]
 
@@ -92,6 +93,8 @@ def format_time(unix_s: float | None) -> str:
 
 def _infos(path: Path, shape: NetworkShape | None = None,
            health: HealthPolicy | None = None) -> list[GenerationInfo]:
+    from firmware_py.persistence.checkpoint_store import CheckpointStore, inspect_file
+
     if path.is_dir():
         return CheckpointStore(path).verify(shape, health)
     return [inspect_file(path, shape, health)]
@@ -101,6 +104,7 @@ def _shape_and_dir(args: argparse.Namespace
                    ) -> tuple[NetworkShape | None, Path | None, HealthPolicy]:
     """The network to fit (from ``--config`` or ``--scenario``), the folder, and the
     health policy (the daemon file's ``checkpoint_health``, else the default)."""
+    from firmware_py.persistence.health import HealthPolicy
     from firmware_py.scenario.spec import load_scenario
 
     folder = Path(args.dir) if getattr(args, "dir", None) else None
@@ -119,6 +123,8 @@ def _shape_and_dir(args: argparse.Namespace
 
 
 def _rho_text(w: RbfWeights | None) -> str:
+    from firmware_py.persistence.weights_file import gain_estimate_of
+
     rho = None if w is None else gain_estimate_of(w)
     return "-" if rho is None else f"{rho[0]:.2f}/{rho[1]:.2f}"
 
@@ -171,6 +177,8 @@ def _show(path: Path, console: Console, shape: NetworkShape | None = None,
     for info in problems:
         console.print(Text(f"{info.path.name}: {info.reason}", style="red"))
     if path.is_dir():
+        from firmware_py.persistence.checkpoint_store import CheckpointStore
+
         store = CheckpointStore(path)
         notes = []
         for folder in (store.rejected_dir, store.archive_dir):
@@ -210,6 +218,8 @@ def _reset(path: Path, console: Console) -> int:
     if not path.is_dir():
         console.print(Text(f"error: {path} is not a checkpoint folder", style="bold red"))
         return 2
+    from firmware_py.persistence.checkpoint_store import CheckpointStore
+
     dest = CheckpointStore(path).reset()
     if dest is None:
         console.print(Text(f"nothing to archive in {path}; the next start is cold"))

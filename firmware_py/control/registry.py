@@ -4,7 +4,8 @@ file, and how to build it.
 The controller file's schema (:data:`firmware_py.control.stack.ControllerConfig`), the
 scenario files' law overrides, the CLI's ``--kinematic`` and ``--controller`` choices and
 the daemon's set of kinematic laws are all read from these two tables, so adding a law is
-one module plus one line here.
+one module plus one line here and its name and summary in
+:mod:`firmware_py.control.law_names`.
 """
 
 from __future__ import annotations
@@ -13,6 +14,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
+from firmware_py.control import law_names
 from firmware_py.control.computed_torque import ComputedTorqueController, CtConfig
 from firmware_py.control.kanayama import Kanayama, KanayamaGains
 from firmware_py.control.laws import KinematicLaw, TorqueLaw
@@ -46,28 +48,29 @@ class LawEntry:
     settings: type
     #: ``make(settings, context)`` builds the law.
     make: Callable[[Any, LawContext], Any]
-    #: One line for ``--help``.
+    #: One line for ``--help`` (:mod:`firmware_py.control.law_names`).
     summary: str
 
 
+_K, _T = law_names.KINEMATIC, law_names.TORQUE
+
 KINEMATIC_LAWS: dict[str, LawEntry] = {
-    "kanayama": LawEntry("kanayama", KanayamaGains, lambda s, _c: Kanayama(s),
-                         "Kanayama's tracking law with reference feedforward"),
+    "kanayama": LawEntry("kanayama", KanayamaGains, lambda s, _c: Kanayama(s), _K["kanayama"]),
     "positioning_pd": LawEntry("positioning_pd", PositioningPdGains,
-                               lambda s, _c: PositioningPd(s),
-                               "the paper's positioning PD, eq. (4)-(5)"),
+                               lambda s, _c: PositioningPd(s), _K["positioning_pd"]),
 }
 
 TORQUE_LAWS: dict[str, LawEntry] = {
     "rbf": LawEntry("rbf", RbfConfig, lambda s, c: RbfTorqueController(s, c.nominal),
-                    "adaptive RBF network, eq. (12)-(22)"),
-    "pd": LawEntry("pd", PdConfig, lambda s, _c: PdTorqueController(s),
-                   "stable reading of the paper's dynamic PD"),
+                    _T["rbf"]),
+    "pd": LawEntry("pd", PdConfig, lambda s, _c: PdTorqueController(s), _T["pd"]),
     "ct": LawEntry("ct", CtConfig,
                    lambda s, c: ComputedTorqueController(s, c.truth or c.nominal,
-                                                         c.offset_terms),
-                   "computed torque with the true model (the oracle)"),
+                                                         c.offset_terms), _T["ct"]),
 }
+
+if list(KINEMATIC_LAWS) != list(_K) or list(TORQUE_LAWS) != list(_T):  # one list of names
+    raise ImportError("control.registry and control.law_names list different laws")
 
 
 def make_kinematic(name: str, controller_cfg: Any) -> KinematicLaw:

@@ -23,15 +23,11 @@ numpy otherwise; :attr:`BatchResult.engine` says which ran and, after a fall-bac
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
-import json
 import logging
-import sys
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass
-from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -42,13 +38,13 @@ from firmware_py.core.scenario_base import StartSpec
 from firmware_py.experiments import batch_jit
 from firmware_py.experiments.metrics import summarise
 from firmware_py.experiments.runner import COLUMNS
-from firmware_py.experiments.scenario import SimScenario, load_sim_scenario
+from firmware_py.experiments.scenario import SimScenario
 from sim_target.physics.batch_plant import BatchPlant
 from sim_target.physics.encoder import EncoderSpec
 from sim_target.physics.events import EventSpec
 from sim_target.physics.plant import PlantOptions
 
-__all__ = ["ENGINES", "BatchResult", "add_batch_subparser", "run_batch", "variant"]
+__all__ = ["ENGINES", "BatchResult", "run_batch", "spread", "variant"]
 
 log = logging.getLogger(__name__)
 
@@ -296,50 +292,3 @@ def spread(res: SimScenario, n: int, seed: int = 0) -> list[SimScenario]:
             start=dataclasses.replace(res.scenario.start, pose=(x0 + dx, y0 + dy, th0)),
             encoder=dataclasses.replace(res.plant.config.encoder, seed=i + 1)))
     return out
-
-
-def add_batch_subparser(sub: Any) -> None:
-    """``rbfbot batch SCENARIO -n N``: N robots spread around one scenario (see
-    :func:`spread`), in one batch; prints throughput and the spread of the figures."""
-    p = sub.add_parser("batch", help="run N robots of one scenario at once (numpy or the "
-                       "compiled kernel)")
-    p.add_argument("scenario", help="scenario name or path")
-    p.add_argument("-n", "--robots", type=int, default=100, help="number of robots")
-    p.add_argument("--seed", type=int, default=0, help="seed of the parameter spread")
-    p.add_argument("--duration", type=float, default=0.0,
-                   help="override the scenario's duration_s (s)")
-    p.add_argument("--json", type=Path, default=None, help="write the summaries here")
-    p.add_argument("--engine", choices=ENGINES, default="auto",
-                   help="jit = the compiled kernel (numba, the fast extra: pip install -e "
-                        "'.[fast]'), numpy = arrays over the robots, auto = jit when numba "
-                        "is installed and the kernel implements the scenario (default)")
-    p.set_defaults(func=run_batch_command)
-
-
-def run_batch_command(args: argparse.Namespace) -> int:
-    """The ``rbfbot batch`` command."""
-    res = load_sim_scenario(args.scenario)
-    if args.duration > 0.0:
-        res = dataclasses.replace(
-            res, scenario=dataclasses.replace(res.scenario, duration_s=args.duration),
-            plant=dataclasses.replace(res.plant, config=dataclasses.replace(
-                res.plant.config, duration_s=args.duration)))
-    try:
-        out = run_batch(spread(res, args.robots, args.seed), engine=args.engine)
-    except (batch_jit.NumbaMissing, batch_jit.KernelUnsupported) as exc:
-        print(f"rbfbot batch: {exc}", file=sys.stderr)
-        return 2
-    rms = np.array([s["rms_pos_err_after_settle_m"] for s in out.summaries])
-    how = out.engine if out.fallback_reason is None else f"numpy: {out.fallback_reason}"
-    print(f"{out.n} robots x {res.scenario.duration_s:g} s in {out.wall_s:.2f} s wall: "
-          f"{out.robot_seconds_per_s:.3g} robot-s/s ({how})")
-    if np.isnan(rms).all():
-        print(f"the run is shorter than settle_s ({res.scenario.metrics.settle_s:g} s): no "
-              f"RMS position error after settling")
-    else:
-        print(f"RMS position error after settling: median {np.median(rms) * 1e3:.2f} mm, "
-              f"max {np.max(rms) * 1e3:.2f} mm")
-    if args.json is not None:
-        args.json.parent.mkdir(parents=True, exist_ok=True)
-        args.json.write_text(json.dumps(out.summaries, indent=2) + "\n")
-    return 0

@@ -54,6 +54,7 @@ import numpy as np
 import numpy.typing as npt
 
 from firmware_py.core.files import atomic_write, fsync_dir, read_bounded
+from firmware_py.persistence.weights_errors import WeightsCorrupt, WeightsError, WeightsMismatch
 
 __all__ = [
     "FORMAT_NAME",
@@ -149,45 +150,6 @@ class NetworkShape:
                           created_unix_s=now if created_unix_s is None else created_unix_s,
                           saved_unix_s=now, meta=meta)
 _CHECKSUM_RE = re.compile(r"^sha256:[0-9a-f]{64}$")
-
-
-# --------------------------------------------------------------------------- errors
-
-
-class WeightsError(Exception):
-    """Base class of every error about a weights file.
-
-    The message starts with the source (``"<file>: what is wrong"``).
-
-    Attributes:
-        source: the file (or ``"<bytes>"``) the error is about.
-        code: a short machine-readable reason, usable in file names (for example
-            ``"checksum"``, ``"parse"``, ``"shape"``).
-        detail: the message without the leading ``"<source>: "``.
-    """
-
-    def __init__(self, message: str, *, source: str = "<bytes>", code: str = "error") -> None:
-        super().__init__(message)
-        self.source = source
-        self.code = code
-        prefix = f"{source}: "
-        self.detail = message[len(prefix) :] if message.startswith(prefix) else message
-
-
-class WeightsCorrupt(WeightsError):
-    """The data is not a valid version-1 weights document.
-
-    Codes: ``parse`` (not UTF-8 / not JSON / truncated), ``format`` (not an rbfbot weights
-    document), ``version`` (unsupported version), ``checksum`` (missing, malformed or wrong
-    checksum), ``invalid`` (bad keys, types or shapes), ``nonfinite`` (NaN or infinity).
-    """
-
-
-class WeightsMismatch(WeightsError):
-    """The file is intact but does not fit the network it is meant for.
-
-    Codes: ``shape``, ``centres``, ``widths``, ``fingerprint``.
-    """
 
 
 # --------------------------------------------------------------------------- data

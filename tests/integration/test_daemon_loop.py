@@ -678,7 +678,7 @@ def test_cli_config_error_exit_2(tmp_path: Path, capsys: Any) -> None:
 
 def test_run_daemon_with_a_drives_factory(short_dir: Path) -> None:
     """CAN/serial drives come from the factory; a drive that never answers -> exit 1."""
-    from firmware_py.cli.daemon import open_drives, run_daemon
+    from firmware_py.cli.daemon_run import open_drives, run_daemon
     from hal.errors import DriveConnectError
 
     class Silent(InProcessDrives):

@@ -18,9 +18,10 @@ import numpy as np
 import pytest
 from batch_checks import assert_matches_single_runs, assert_same_record, settle_at
 
+from firmware_py.cli.batch import add_batch_subparser
 from firmware_py.control.references import ReferenceSpec
 from firmware_py.core.scenario_base import StartSpec
-from firmware_py.experiments.batch import add_batch_subparser, run_batch, spread, variant
+from firmware_py.experiments.batch import run_batch, spread, variant
 from firmware_py.experiments.bench_sim import shortened
 from firmware_py.experiments.runner import COLUMNS, run_scenario
 from firmware_py.experiments.scenario import SimScenario, load_sim_scenario

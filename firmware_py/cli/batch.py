@@ -1,0 +1,71 @@
+"""``rbfbot batch SCENARIO -n N``: the command of :mod:`firmware_py.experiments.batch`
+(imported when the command runs, not when the parser is built)."""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import sys
+from pathlib import Path
+from typing import Any
+
+__all__ = ["add_batch_subparser", "run_batch_command"]
+
+#: ``--engine`` choices (:data:`firmware_py.experiments.batch.ENGINES`; a test checks they
+#: agree).
+ENGINES = ("auto", "numpy", "jit")
+
+
+def add_batch_subparser(sub: Any) -> None:
+    """``rbfbot batch SCENARIO -n N``: N robots spread around one scenario (see
+    :func:`~firmware_py.experiments.batch.spread`), in one batch; prints throughput and
+    the spread of the figures."""
+    p = sub.add_parser("batch", help="run N robots of one scenario at once (numpy or the "
+                       "compiled kernel)")
+    p.add_argument("scenario", help="scenario name or path")
+    p.add_argument("-n", "--robots", type=int, default=100, help="number of robots")
+    p.add_argument("--seed", type=int, default=0, help="seed of the parameter spread")
+    p.add_argument("--duration", type=float, default=0.0,
+                   help="override the scenario's duration_s (s)")
+    p.add_argument("--json", type=Path, default=None, help="write the summaries here")
+    p.add_argument("--engine", choices=ENGINES, default="auto",
+                   help="jit = the compiled kernel (numba, the fast extra: pip install -e "
+                        "'.[fast]'), numpy = arrays over the robots, auto = jit when numba "
+                        "is installed and the kernel implements the scenario (default)")
+    p.set_defaults(func=run_batch_command)
+
+
+def run_batch_command(args: argparse.Namespace) -> int:
+    """The ``rbfbot batch`` command."""
+    import numpy as np
+
+    from firmware_py.experiments import batch_jit
+    from firmware_py.experiments.batch import run_batch, spread
+    from firmware_py.experiments.scenario import load_sim_scenario
+
+    res = load_sim_scenario(args.scenario)
+    if args.duration > 0.0:
+        res = dataclasses.replace(
+            res, scenario=dataclasses.replace(res.scenario, duration_s=args.duration),
+            plant=dataclasses.replace(res.plant, config=dataclasses.replace(
+                res.plant.config, duration_s=args.duration)))
+    try:
+        out = run_batch(spread(res, args.robots, args.seed), engine=args.engine)
+    except (batch_jit.NumbaMissing, batch_jit.KernelUnsupported) as exc:
+        print(f"rbfbot batch: {exc}", file=sys.stderr)
+        return 2
+    rms = np.array([s["rms_pos_err_after_settle_m"] for s in out.summaries])
+    how = out.engine if out.fallback_reason is None else f"numpy: {out.fallback_reason}"
+    print(f"{out.n} robots x {res.scenario.duration_s:g} s in {out.wall_s:.2f} s wall: "
+          f"{out.robot_seconds_per_s:.3g} robot-s/s ({how})")
+    if np.isnan(rms).all():
+        print(f"the run is shorter than settle_s ({res.scenario.metrics.settle_s:g} s): no "
+              f"RMS position error after settling")
+    else:
+        print(f"RMS position error after settling: median {np.median(rms) * 1e3:.2f} mm, "
+              f"max {np.max(rms) * 1e3:.2f} mm")
+    if args.json is not None:
+        args.json.parent.mkdir(parents=True, exist_ok=True)
+        args.json.write_text(json.dumps(out.summaries, indent=2) + "\n")
+    return 0
