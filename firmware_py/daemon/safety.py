@@ -543,17 +543,22 @@ class SafetySupervisor:
             ok = self._conflict_faults(t_s, drives)
         t_prev, self._rate_t_prev = self._rate_t_prev, t_s
         hb, fb = drives.heartbeat_period_s, drives.feedback_period_s
-        rseq = self._rate_seq
-        if hb > 0.0:
-            if s0.seq != rseq[0]:
-                ok = self._take_tokens(0, s0.seq, hb, t_s, t_prev) and ok
-            if s1.seq != rseq[2]:
-                ok = self._take_tokens(2, s1.seq, hb, t_s, t_prev) and ok
-        if fb > 0.0:
-            if f0.seq != rseq[1]:
-                ok = self._take_tokens(1, f0.seq, fb, t_s, t_prev) and ok
-            if f1.seq != rseq[3]:
-                ok = self._take_tokens(3, f1.seq, fb, t_s, t_prev) and ok
+        rseq, tokens, full, times, periods = (self._rate_seq, self._rate_tokens,
+                                              self._rate_full, self._rate_t, self._rate_period)
+        refill = (t_s - t_prev) * self._refill  # tokens x period refilled since t_prev
+        for b, seq, period in ((0, s0.seq, hb), (2, s1.seq, hb), (1, f0.seq, fb),
+                               (3, f1.seq, fb)):
+            if period <= 0.0 or seq == rseq[b]:
+                continue
+            # The usual cycle: a full bucket, touched on the cycle before, refilled by at
+            # least as many tokens as messages came, stays full (what _take_tokens works
+            # out then, min(full, full + refill / period - new) = full, without the call).
+            if (tokens[b] == full[b] and times[b] == t_prev and period == periods[b]
+                    and refill / period - (seq - rseq[b]) >= 0.0):
+                rseq[b] = seq
+                times[b] = t_s
+                continue
+            ok = self._take_tokens(b, seq, period, t_s, t_prev) and ok
         return ok
 
     def _conflict_faults(self, t_s: float, drives: DriveSet) -> bool:
