@@ -264,6 +264,11 @@ def _jit(**kw: Any) -> Callable[[Callable[..., Any]], Callable[..., Any]]:
 _prange = numba.prange if numba is not None else range
 
 
+# 1/n! of the cos and sin series of :func:`_rotate`, rounded
+_C4, _C6, _C8 = 1.0 / 24.0, 1.0 / 720.0, 1.0 / 40320.0
+_S3, _S5, _S7, _S9 = 1.0 / 6.0, 1.0 / 120.0, 1.0 / 5040.0, 1.0 / 362880.0
+
+
 @_jit()
 def _rotate(c: float, s: float, d: float) -> tuple[float, float]:
     """(cos(a + d), sin(a + d)) from (c, s) = (cos a, sin a): the rotation by d rad.
@@ -271,12 +276,14 @@ def _rotate(c: float, s: float, d: float) -> tuple[float, float]:
     For |d| < ROTATE_TAYLOR_MAX = 1/64, cos d = 1 - d^2/2 + d^4/24 - d^6/720 + d^8/8!
     and sin d = d - d^3/6 + d^5/120 - d^7/7! + d^9/9!: the first omitted terms, d^10/10!
     < 1e-24 and d^11/11! < 1e-27 relative to d, are far below an ulp. Otherwise libm's.
+    The coefficients are rounded reciprocals, multiplied (d2 * (1/8!), not d2/8!: no
+    division on the heading's chain); they round differently only in terms below 1e-19
+    of the result.
     """
     if -ROTATE_TAYLOR_MAX < d < ROTATE_TAYLOR_MAX:
         d2 = d * d
-        cd = 1.0 - d2 * (0.5 - d2 * (1.0 / 24.0 - d2 * (1.0 / 720.0 - d2 / 40320.0)))
-        sd = d * (1.0 - d2 * (1.0 / 6.0 - d2 * (1.0 / 120.0 - d2 * (
-            1.0 / 5040.0 - d2 / 362880.0))))
+        cd = 1.0 - d2 * (0.5 - d2 * (_C4 - d2 * (_C6 - d2 * _C8)))
+        sd = d * (1.0 - d2 * (_S3 - d2 * (_S5 - d2 * (_S7 - d2 * _S9))))
     else:
         cd, sd = math.cos(d), math.sin(d)
     return c * cd - s * sd, s * cd + c * sd
