@@ -25,8 +25,10 @@ stage, each stage one function below and the module it mirrors:
 and the streamed figures of :func:`~firmware_py.experiments.batch.run_batch` (RMS
 position error after settling, maximum error, peak torque) or the full record.
 
-Where it departs from the single modules' arithmetic (each by a few ulp; the measured
-difference from the single runs is below 1e-14):
+Where it departs from the single modules' arithmetic (each by a few ulp per operation;
+the measured difference from the single runs, every column of the test batches of
+``tests/unit/test_batch_jit.py`` over 3 s, is below 2e-14, five orders under the 1e-9
+asked):
 
 - **Small rotations instead of cos and sin.** The RK4 stages' headings differ from the
   step's start heading theta by d = h/2 w, h/2 w_2, h w_3, and the next step's by
@@ -40,6 +42,23 @@ difference from the single runs is below 1e-14):
 - The wheel angles' RK4 slopes are summed before the division by r (as
   :mod:`sim_target.physics.batch_plant` does); e_theta itself (the wrapped angle) is
   formed only for the record.
+- **Multiplications by reciprocals** instead of the divisions by the run's constants on
+  the loop's chain: 1/r (wheel speeds, RK4 inputs and wheel angles), 1/D (odometry),
+  1/2pi (the encoders' velocity), 1/cpr (after the floor: exact for a power of two),
+  1/(tau + dt) (the filtered derivatives). x * (1/c) is within an ulp of x/c (two
+  roundings instead of one). The encoders' turns = sign phi/2pi is still divided: it
+  is floored to counts, where a changed ulp could move a count.
+- **Fused multiply-add**: the stages are compiled with numba's ``fastmath={'contract'}``
+  (LLVM may fuse a * b + c into one operation rounded once) and nothing else of
+  fastmath: NaN, inf and signed zeros keep their IEEE meaning, so the finite guards
+  (``math.isfinite``, ``isnan``) act as in the single modules. A fused operation
+  rounds once where the single modules round twice: a half-ulp per operation.
+
+Of these only an encoder count could make a difference beyond rounding: a floored
+position whose argument lies within a few ulp of a count boundary (about 1e-11 of the
+samples at 8192 counts per turn over metres of travel) could be counted one count off
+the single run's, as the wheel angle's few-ulp difference of the RK4's summed slopes
+already could; the tests would see it as a 1e-4 difference in a pose column.
 
 Layout for speed: each robot runs a whole block of periods with its state in locals
 (robot-major); the robots are split over the threads (``parallel``). The stage functions
@@ -49,10 +68,13 @@ which measured about a fifth of the time when every period made such calls. The 
 input gain's identifier (``gain_law: identifier``, :class:`~firmware_py.control.
 gain_identifier.GainIdentifier`) keeps its state in one row of floats per robot (the
 ``G_`` columns: filters, block sums, the pending block, R and theta_hat of both channels,
-the Cholesky work space) and does the single form's operations in its order; its
-constants (a = dt/(tau + dt), the gate's information excitation^2 T) are formed as the
-single form forms them. The gradient law (``gain_law: gradient``) is two lines in the
-period.
+the Cholesky work space) between calls; in the period loop its filters and block sums are
+locals too (a row written every period kept them in memory, each store a possible alias
+of every other array, so the loop reloaded what it had just stored), and the end of each
+block (the least squares) is a function of its own, :func:`_ident_solve`, on the row.
+It does the single form's operations in its order; its constants (a = dt/(tau + dt),
+the gate's information excitation^2 T) are formed as the single form forms them. The
+gradient law (``gain_law: gradient``) is two lines in the period.
 
 Not implemented (:class:`KernelUnsupported`; ``run_batch(engine="auto")`` then falls
 back to numpy): the positioning PD, computed torque, and any setting the kernel does not
@@ -252,12 +274,13 @@ def check_supported(scs: Sequence[SimScenario]) -> None:
 # The compiled stages
 # ------------------------------------------------------------------------------------------
 def _jit(**kw: Any) -> Callable[[Callable[..., Any]], Callable[..., Any]]:
-    """numba.njit with ``kw`` (no fastmath: the single modules' rounding is kept); the
-    plain function where numba is missing (never called then: see run_kernel)."""
+    """numba.njit with ``kw`` and ``fastmath={'contract'}`` only (fused multiply-add; no
+    flag that changes NaN, inf or signed zeros: see the module doc); the plain function
+    where numba is missing (never called then: see run_kernel)."""
     def wrap(f: Callable[..., Any]) -> Callable[..., Any]:
         if numba is None:
             return f
-        return numba.njit(cache=True, **kw)(f)
+        return numba.njit(cache=True, fastmath={"contract"}, **kw)(f)
     return wrap
 
 
@@ -290,43 +313,46 @@ def _rotate(c: float, s: float, d: float) -> tuple[float, float]:
 
 
 @_jit()
-def _encoder(phi: float, omega: float, sign: float, cpr: float, tau: float, dt: float,
-             vel_f: float, first: bool) -> tuple[float, float]:
+def _encoder(phi: float, omega: float, sign: float, cpr: float, inv_cpr: float,
+             sign_turn: float, k_f: float, vel_f: float, first: bool) -> tuple[float, float]:
     """One wheel's (position turns, filtered velocity turns/s) as Encoder.sample: turns =
-    floor(sign phi/2pi cpr)/cpr (cpr > 0), vel_f += (vel - vel_f) min(1, dt/tau) (tau > 0;
-    the first sample sets it); the noise is added by the caller."""
+    floor(sign phi/2pi cpr)/cpr (cpr > 0), vel_f += (vel - vel_f) k_f (k_f = min(1,
+    dt/tau), 0 for no filter; the first sample sets it), vel = sign omega/2pi formed as
+    omega (sign/2pi) (sign_turn); the noise is added by the caller. The division by cpr
+    is a multiplication by inv_cpr = 1/cpr (exact for a power of two)."""
     turns = sign * phi / TWO_PI
     if cpr > 0.0:
-        turns = math.floor(turns * cpr) / cpr
-    vel = sign * omega / TWO_PI
-    if first or tau <= 0.0:
+        turns = math.floor(turns * cpr) * inv_cpr
+    vel = omega * sign_turn
+    if first or k_f == 0.0:
         vel_f = vel
     else:
-        vel_f += (vel - vel_f) * min(1.0, dt / tau)
+        vel_f += (vel - vel_f) * k_f
     return turns, vel_f
 
 
 @_jit()
 def _odometry(pos_r: float, pos_l: float, vel_r: float, vel_l: float, prev_r: float,
               prev_l: float, x: float, y: float, th: float, c: float, s: float, r: float,
-              track: float, primed: bool
+              inv_track: float, primed: bool
               ) -> tuple[float, float, float, float, float, float, float]:
     """Odometry.update: ds = r (dphi_R + dphi_L)/2, dtheta = r (dphi_R - dphi_L)/D (eq. 2),
     integrated at the midpoint heading theta + dtheta/2 (rotated from (c, s) = cos, sin of
     theta); v, w from the wheel speeds. Wheel input in turns, turns/s. Returns (x m, y m,
-    theta rad, cos theta, sin theta, v m/s, w rad/s), cos and sin rotated by dtheta."""
+    theta rad, cos theta, sin theta, v m/s, w rad/s), cos and sin rotated by dtheta. The
+    division by D is a multiplication by inv_track = 1/D."""
     if primed:
         d_r = (pos_r - prev_r) * TWO_PI
         d_l = (pos_l - prev_l) * TWO_PI
         ds = 0.5 * r * (d_r + d_l)
-        dth = r * (d_r - d_l) / track
+        dth = r * (d_r - d_l) * inv_track
         cm, sm = _rotate(c, s, 0.5 * dth)
         x += ds * cm
         y += ds * sm
         th += dth
         c, s = _rotate(c, s, dth)
     v = 0.5 * r * (vel_r * TWO_PI + vel_l * TWO_PI)
-    w = r * (vel_r * TWO_PI - vel_l * TWO_PI) / track
+    w = r * (vel_r * TWO_PI - vel_l * TWO_PI) * inv_track
     return x, y, th, c, s, v, w
 
 
@@ -420,13 +446,13 @@ def _limit(vd: float, wd: float, vd_prev: float, r: float, big_r: float, wheel_m
 
 @_jit()
 def _derivative(a: float, b: float, pa: float, pb: float, da: float, db: float,
-                tau: float, dt: float, primed: bool) -> tuple[float, float]:
+                tau: float, inv_den: float, primed: bool) -> tuple[float, float]:
     """FilteredDerivativePair.update: d_k = (tau d_{k-1} + (u_k - u_{k-1}))/(tau + dt), the
-    first sample giving the previous value (0). Returns the new (da, db)."""
-    if not primed or dt <= 0.0:
+    first sample giving the previous value (0); the division a multiplication by inv_den =
+    1/(tau + dt) (0 for dt <= 0: no update). Returns the new (da, db)."""
+    if not primed or inv_den == 0.0:
         return da, db
-    den = tau + dt
-    return (tau * da + (a - pa)) / den, (tau * db + (b - pb)) / den
+    return (tau * da + (a - pa)) * inv_den, (tau * db + (b - pb)) * inv_den
 
 
 @_jit(inline='always')
@@ -505,17 +531,16 @@ def _guard(tr: float, tl: float, lim: float) -> tuple[float, float]:
     return _clip(tr, lim), _clip(tl, lim)
 
 
-@_jit(inline='always')
-def _ident_applied(g: np.ndarray, tau_r: float, tau_l: float, lim: float, bv: float,
-                   bw: float) -> None:
-    """GainIdentifier.applied into robot i's row ``g`` of the identifier state: the
-    commanded torques saturated as by the guard (a non-finite one zeroes both), as
-    u = Bu U in the nominal units."""
+@_jit()
+def _ident_applied(tau_r: float, tau_l: float, lim: float, bv: float, bw: float
+                   ) -> tuple[float, float]:
+    """GainIdentifier.applied: the commanded torques saturated as by the guard (a
+    non-finite one zeroes both), as u = Bu U in the nominal units: returns (u_v, u_w) =
+    (bv (tau_R + tau_L), bw (tau_R - tau_L))."""
     if not (math.isfinite(tau_r) and math.isfinite(tau_l)):
         tau_r = tau_l = 0.0
     tau_r, tau_l = _clip(tau_r, lim), _clip(tau_l, lim)
-    g[G_UV] = bv * (tau_r + tau_l)
-    g[G_UW] = bw * (tau_r - tau_l)
+    return bv * (tau_r + tau_l), bw * (tau_r - tau_l)
 
 
 @_jit(inline='always')
@@ -568,56 +593,15 @@ def _ident_tick(g: np.ndarray, r0: int, t0: int, info: int, z0: float, z1: float
     g[info] = last * last
 
 
-@_jit(inline='always')
-def _ident_step(g: np.ndarray, v: float, w: float, dt: float, a: float, inv: float,
-                evidence: bool, forget: float, min_v: float, min_w: float, lo: float,
-                hi: float) -> None:
-    """GainIdentifier.step on robot i's row ``g`` (a = dt/(tau + dt), inv = 1/(tau + dt)):
-    restart or advance the filters and block sums; at the end of a block the pending
-    block's least squares (GainIdentifier._solve) and rho_hat, then this block pending."""
-    if not evidence:
-        g[G_PRIMED] = 0.0
-        return
-    tv, tw = math.tanh(v / COULOMB_V_M_S), math.tanh(w / COULOMB_W_RAD_S)
-    w2, vw = w * w, v * w
-    if g[G_PRIMED] == 0.0:  # restart at zero state from this sample
-        g[G_P], g[G_P + 1], g[G_P + 2] = v, w2, tv
-        g[G_P + 3], g[G_P + 4], g[G_P + 5] = w, vw, tw
-        for k in range(9):
-            g[G_Q + k] = 0.0
-        for k in range(11):
-            g[G_SUM + k] = 0.0
-        g[G_XV], g[G_XW] = v, w
-        g[G_H] = 0.0
-        g[G_N] = 0.0
-        g[G_PEND_N] = 0.0
-        g[G_PRIMED] = 1.0
-        return
-    yv = (v - g[G_XV]) * inv
-    yw = (w - g[G_XW]) * inv
-    g[G_XV] += a * (v - g[G_XV])
-    g[G_XW] += a * (w - g[G_XW])
-    psi = (v, w2, tv, w, vw, tw)
-    for k in range(6):  # F[psi], psi by the trapezoid
-        q = g[G_Q + k] + a * (0.5 * (g[G_P + k] + psi[k]) - g[G_Q + k])
-        g[G_Q + k] = q
-        g[G_P + k] = psi[k]
-        g[G_SUM + k] += q
-    q = g[G_Q + 6] + a * (1.0 - g[G_Q + 6])
-    g[G_Q + 6] = q
-    g[G_SUM + 6] += q
-    q = g[G_Q + 7] + a * (g[G_UV] - g[G_Q + 7])
-    g[G_Q + 7] = q
-    g[G_SUM + 7] += q
-    q = g[G_Q + 8] + a * (g[G_UW] - g[G_Q + 8])
-    g[G_Q + 8] = q
-    g[G_SUM + 8] += q
-    g[G_SUM + 9] += yv
-    g[G_SUM + 10] += yw
-    g[G_N] += 1.0
-    g[G_H] += dt
-    if g[G_H] < SOLVE_PERIOD_S:
-        return
+@_jit()
+def _ident_solve(g: np.ndarray, forget: float, min_v: float, min_w: float, lo: float,
+                 hi: float) -> None:
+    """The end of a block of GainIdentifier.step on robot i's row ``g`` (the block's sums
+    G_SUM, its length G_H s and samples G_N stored there by the caller): the pending
+    block's least squares (GainIdentifier._solve: R, theta_hat of each channel by
+    :func:`_ident_tick` with lam = exp(-h/forget)) and rho_hat = 1/beta clipped to
+    [lo, hi] where I_beta >= min; then this block pending, the sums zeroed. Not inlined:
+    it runs once a block (SOLVE_PERIOD_S), the period loop stays short."""
     if g[G_PEND_N] != 0.0:  # commit the pending block: the least squares, rho_hat
         h = g[G_PEND_H]
         m = 1.0 / g[G_PEND_N]
@@ -646,7 +630,7 @@ def _ident_step(g: np.ndarray, v: float, w: float, dt: float, a: float, inv: flo
 @_jit()
 def _rk4(x: float, y: float, th: float, c1: float, s1: float, v: float, w: float, pr: float,
          pl: float, h: float, n: int, tau_r: float, tau_l: float, f_long: float,
-         f_lat: float, r: float, big_r: float, inv_m: float, inv_j: float, fv: float,
+         f_lat: float, inv_r: float, big_r: float, inv_m: float, inv_j: float, fv: float,
          fw: float, md: float, d: float
          ) -> tuple[float, float, float, float, float, float, float, float, float]:
     """Dynamics.rk4_steps: ``n`` classical RK4 steps of h s of eq. (7)-(10) with the
@@ -659,10 +643,11 @@ def _rk4(x: float, y: float, th: float, c1: float, s1: float, v: float, w: float
     inputs held. (c1, s1) = (cos theta, sin theta) come in and go out with the state:
     every stage's and the next step's cos and sin are rotations of them by the heading
     increment (:func:`_rotate`). The wheel angles' slopes are summed before the division
-    by r: phi_R += h/6 (S_v + R S_w)/r with S = k1 + 2 k2 + 2 k3 + k4 (as BatchPlant).
+    by r: phi_R += h/6 (S_v + R S_w)/r with S = k1 + 2 k2 + 2 k3 + k4 (as BatchPlant);
+    every division by r is a multiplication by inv_r = 1/r.
     Returns (x, y, theta, cos theta, sin theta, v, w, phi_R, phi_L)."""
-    u_v = (tau_r + tau_l) / r
-    u_w = big_r * (tau_r - tau_l) / r
+    u_v = (tau_r + tau_l) * inv_r
+    u_w = big_r * (tau_r - tau_l) * inv_r
     dfl = d * f_lat
     hh = 0.5 * h
     c6 = h / 6.0
@@ -689,8 +674,8 @@ def _rk4(x: float, y: float, th: float, c1: float, s1: float, v: float, w: float
         th = th + dth
         c1, s1 = _rotate(c1, s1, dth)
         rw = big_r * sum_w
-        pr = pr + c6 * (sum_v + rw) / r
-        pl = pl + c6 * (sum_v - rw) / r
+        pr = pr + c6 * (sum_v + rw) * inv_r
+        pl = pl + c6 * (sum_v - rw) * inv_r
         v = v + c6 * (a_v + 2.0 * b_v + 2.0 * c_v + d_v)
         w = w + c6 * (a_w + 2.0 * b_w + 2.0 * c_w + d_w)
     return x, y, th, c1, s1, v, w, pr, pl
@@ -775,13 +760,47 @@ def _robot(i: int, k0: int, n_k: int, dt: float, settle: float, law: int, ref_ki
     rho_lo, rho_hi = p[P_RHO_LO], p[P_RHO_HI]
     id_a = dt / (p[P_ID_TAU] + dt)  # as GainIdentifier.step forms them
     id_inv = 1.0 / (p[P_ID_TAU] + dt)
+    gate_v, gate_w = p[P_ID_GATE_V], p[P_ID_GATE_W]
+    forget, min_v, min_w = p[P_ID_FORGET], p[P_ID_MIN_V], p[P_ID_MIN_W]
+    id_lim, id_bv, id_bw = p[P_ID_LIM], p[P_ID_BV], p[P_ID_BW]
+    rho_gate_v, rho_gate_w = p[P_RHO_GATE_V], p[P_RHO_GATE_W]
+    rho_gv, rho_gw = p[P_RHO_GV] * dt, p[P_RHO_GW] * dt
+    # the identifier's per-period state (GainIdentifier's filters and block sums) in
+    # locals for the loop, as the rest of the state: primed, u, F[x], the block's length
+    # and samples, psi at the last step (6), the filters F[psi], F[1], F[u_v], F[u_w] (9),
+    # the block sums (11)
+    primed = g[G_PRIMED] != 0.0
+    uv, uw, xv, xw, blk_h, blk_n = g[G_UV], g[G_UW], g[G_XV], g[G_XW], g[G_H], g[G_N]
+    ps0, ps1, ps2, ps3, ps4, ps5 = (g[G_P], g[G_P + 1], g[G_P + 2], g[G_P + 3], g[G_P + 4],
+                                    g[G_P + 5])
+    f0, f1, f2, f3, f4, f5, f6, f7, f8 = (g[G_Q], g[G_Q + 1], g[G_Q + 2], g[G_Q + 3],
+                                          g[G_Q + 4], g[G_Q + 5], g[G_Q + 6], g[G_Q + 7],
+                                          g[G_Q + 8])
+    (sm0, sm1, sm2, sm3, sm4, sm5, sm6, sm7, sm8, sm9, sm10) = (
+        g[G_SUM], g[G_SUM + 1], g[G_SUM + 2], g[G_SUM + 3], g[G_SUM + 4], g[G_SUM + 5],
+        g[G_SUM + 6], g[G_SUM + 7], g[G_SUM + 8], g[G_SUM + 9], g[G_SUM + 10])
+    # the torque laws' constants
+    iv, iw, k_v, k_w = p[P_IV], p[P_IW], p[P_K0], p[P_K1]
+    b00, b01, b10, b11 = p[P_B00], p[P_B01], p[P_B10], p[P_B11]
+    gain, keep, bound = p[P_GAIN], p[P_KEEP], p[P_BOUND]
+    kv, kvd, kw, kwd, tau_pd = p[P_KV], p[P_KVD], p[P_KW], p[P_KWD], p[P_TAU_PD]
+    cx, cy, amp, omega, speed = p[P_CX], p[P_CY], p[P_AMP], p[P_OMEGA], p[P_SPEED]
+    coef_0, pulse_0, pulse_1 = q[I_COEF_0], q[I_PULSE_0], q[I_PULSE_1]
+    # reciprocals of the divisors constant over the run (the divisions on the loop's
+    # chain become multiplications: see the module doc)
+    inv_r_t, inv_track = 1.0 / r_t, 1.0 / track
+    inv_cpr = 1.0 / cpr if cpr > 0.0 else 0.0
+    turn_r, turn_l = sign_r * (1.0 / TWO_PI), sign_l * (1.0 / TWO_PI)
+    k_enc = min(1.0, dt / enc_tau) if enc_tau > 0.0 else 0.0
+    inv_xd = 1.0 / (tau_xd + dt) if dt > 0.0 else 0.0
+    inv_pd = 1.0 / (tau_pd + dt) if dt > 0.0 else 0.0
     for j in range(n_k):
         k = k0 + j
         t = k * dt
         # read encoders: true wheel angles and speeds -> turns, filtered turns/s + noise
-        om_r, om_l = (v + big_r_t * w) / r_t, (v - big_r_t * w) / r_t
-        pos_r, vf_r = _encoder(pr, om_r, sign_r, cpr, enc_tau, dt, vf_r, k == 0)
-        pos_l, vf_l = _encoder(pl, om_l, sign_l, cpr, enc_tau, dt, vf_l, k == 0)
+        om_r, om_l = (v + big_r_t * w) * inv_r_t, (v - big_r_t * w) * inv_r_t
+        pos_r, vf_r = _encoder(pr, om_r, sign_r, cpr, inv_cpr, turn_r, k_enc, vf_r, k == 0)
+        pos_l, vf_l = _encoder(pl, om_l, sign_l, cpr, inv_cpr, turn_l, k_enc, vf_l, k == 0)
         vel_r, vel_l = vf_r, vf_l
         if noisy:
             vel_r += noise[j, i, 0]
@@ -789,14 +808,14 @@ def _robot(i: int, k0: int, n_k: int, dt: float, settle: float, law: int, ref_ki
         # odometry, then the reference at t
         ox, oy, oth, c_th, s_th, ov, ow = _odometry(pos_r, pos_l, vel_r, vel_l, prev_r,
                                                     prev_l, ox, oy, oth, c_th, s_th, r_n,
-                                                    track, k > 0)
+                                                    inv_track, k > 0)
         prev_r, prev_l = pos_r, pos_l
         if shared_ref:
             rx, ry, vr, turn = ref[j, F_X], ref[j, F_Y], ref[j, F_VR], ref[j, F_TURN]
             heading, ch, sh = ref[j, F_HEADING], ref[j, F_COS_H], ref[j, F_SIN_H]
         else:
-            rx, ry, rdx, rdy, rddx, rddy = _reference(ref_kind, p[P_CX], p[P_CY], p[P_AMP],
-                                                      p[P_OMEGA], p[P_SPEED], t)
+            rx, ry, rdx, rdy, rddx, rddy = _reference(ref_kind, cx, cy, amp, omega, speed,
+                                                      t)
             vr, turn, heading, ch, sh = _feedforward(rdx, rdy, rddx, rddy)
         # kinematic law, limits, X_d'
         if k % REANCHOR == 0:  # fresh cos, sin of the odometry's heading now and then
@@ -804,39 +823,89 @@ def _robot(i: int, k0: int, n_k: int, dt: float, settle: float, law: int, ref_ki
         vd, wd, e_1 = _kanayama(ox, oy, c_th, s_th, rx, ry, vr, turn, ch, sh, kx, ky, kth)
         vd, wd = _limit(vd, wd, vd_prev, r_n, big_r_n, wheel_max, accel, dt)
         vd_prev = vd
-        xd_da, xd_db = _derivative(vd, wd, xd_pa, xd_pb, xd_da, xd_db, tau_xd, dt, k > 0)
+        xd_da, xd_db = _derivative(vd, wd, xd_pa, xd_pb, xd_da, xd_db, tau_xd, inv_xd, k > 0)
         xd_pa, xd_pb = vd, wd
         # torque law, guard
         if law == LAW_RBF:
             adapt = math.isfinite(ov + ow)
             if rho_law == RHO_IDENT:  # the identifier takes X first, inside its gate
+                # GainIdentifier.step on the locals: restart or advance the filters and
+                # block sums (the block's end: _ident_solve)
                 ev, ew = vd - ov, wd - ow
-                _ident_step(g, ov, ow, dt, id_a, id_inv, adapt and abs(ev) < p[P_ID_GATE_V]
-                            and abs(ew) < p[P_ID_GATE_W], p[P_ID_FORGET], p[P_ID_MIN_V],
-                            p[P_ID_MIN_W], rho_lo, rho_hi)
-                rho_v, rho_w = g[G_RHO_V], g[G_RHO_W]
+                if not (adapt and abs(ev) < gate_v and abs(ew) < gate_w):
+                    primed = False
+                else:
+                    tv, tw = math.tanh(ov / COULOMB_V_M_S), math.tanh(ow / COULOMB_W_RAD_S)
+                    w2, vw = ow * ow, ov * ow
+                    if not primed:  # restart at zero state from this sample
+                        ps0, ps1, ps2, ps3, ps4, ps5 = ov, w2, tv, ow, vw, tw
+                        f0 = f1 = f2 = f3 = f4 = f5 = f6 = f7 = f8 = 0.0
+                        sm0 = sm1 = sm2 = sm3 = sm4 = sm5 = sm6 = sm7 = sm8 = sm9 = 0.0
+                        sm10 = 0.0
+                        xv, xw = ov, ow
+                        blk_h = blk_n = 0.0
+                        g[G_PEND_N] = 0.0
+                        primed = True
+                    else:
+                        yv = (ov - xv) * id_inv
+                        yw = (ow - xw) * id_inv
+                        xv += id_a * (ov - xv)
+                        xw += id_a * (ow - xw)
+                        # F[psi], psi = (v, w^2, tanh_v, w, v w, tanh_w) by the trapezoid
+                        f0 = f0 + id_a * (0.5 * (ps0 + ov) - f0)
+                        f1 = f1 + id_a * (0.5 * (ps1 + w2) - f1)
+                        f2 = f2 + id_a * (0.5 * (ps2 + tv) - f2)
+                        f3 = f3 + id_a * (0.5 * (ps3 + ow) - f3)
+                        f4 = f4 + id_a * (0.5 * (ps4 + vw) - f4)
+                        f5 = f5 + id_a * (0.5 * (ps5 + tw) - f5)
+                        ps0, ps1, ps2, ps3, ps4, ps5 = ov, w2, tv, ow, vw, tw
+                        f6 = f6 + id_a * (1.0 - f6)
+                        f7 = f7 + id_a * (uv - f7)
+                        f8 = f8 + id_a * (uw - f8)
+                        sm0 += f0
+                        sm1 += f1
+                        sm2 += f2
+                        sm3 += f3
+                        sm4 += f4
+                        sm5 += f5
+                        sm6 += f6
+                        sm7 += f7
+                        sm8 += f8
+                        sm9 += yv
+                        sm10 += yw
+                        blk_n += 1.0
+                        blk_h += dt
+                        if blk_h >= SOLVE_PERIOD_S:  # the block's end
+                            (g[G_SUM], g[G_SUM + 1], g[G_SUM + 2], g[G_SUM + 3],
+                             g[G_SUM + 4], g[G_SUM + 5], g[G_SUM + 6], g[G_SUM + 7],
+                             g[G_SUM + 8], g[G_SUM + 9], g[G_SUM + 10]) = (
+                                sm0, sm1, sm2, sm3, sm4, sm5, sm6, sm7, sm8, sm9, sm10)
+                            g[G_H], g[G_N] = blk_h, blk_n
+                            _ident_solve(g, forget, min_v, min_w, rho_lo, rho_hi)
+                            sm0 = sm1 = sm2 = sm3 = sm4 = sm5 = sm6 = sm7 = sm8 = sm9 = 0.0
+                            sm10 = 0.0
+                            blk_h = blk_n = 0.0
+                            rho_v, rho_w = g[G_RHO_V], g[G_RHO_W]
             tr, tl, n2, y0, y1 = _rbf(ov, ow, vd, wd, xd_da, xd_db, dt, centres, weights, i,
-                                      p[P_IV], p[P_IW], p[P_K0], p[P_K1], p[P_B00],
-                                      p[P_B01], p[P_B10], p[P_B11], p[P_GAIN], p[P_KEEP],
-                                      p[P_BOUND], n2, adapt, rho_v, rho_w)
+                                      iv, iw, k_v, k_w, b00, b01, b10, b11, gain, keep,
+                                      bound, n2, adapt, rho_v, rho_w)
             if rho_law == RHO_IDENT:  # the torque acts over the next period
-                _ident_applied(g, tr, tl, p[P_ID_LIM], p[P_ID_BV], p[P_ID_BW])
+                uv, uw = _ident_applied(tr, tl, id_lim, id_bv, id_bw)
             elif rho_law == RHO_GRADIENT and adapt:  # rho_hat' = Gamma e y, in the gate
                 ev, ew = vd - ov, wd - ow
-                if abs(ev) < p[P_RHO_GATE_V] and abs(ew) < p[P_RHO_GATE_W]:
-                    rv = rho_v + p[P_RHO_GV] * dt * ev * y0
-                    rw = rho_w + p[P_RHO_GW] * dt * ew * y1
+                if abs(ev) < rho_gate_v and abs(ew) < rho_gate_w:
+                    rv = rho_v + rho_gv * ev * y0
+                    rw = rho_w + rho_gw * ew * y1
                     rho_v = rho_lo if rv < rho_lo else (rho_hi if rv > rho_hi else rv)
                     rho_w = rho_lo if rw < rho_lo else (rho_hi if rw > rho_hi else rw)
             if adapt:
                 updates += 1
         else:
             ev, ew = vd - ov, wd - ow
-            pd_da, pd_db = _derivative(ev, ew, pd_pa, pd_pb, pd_da, pd_db, p[P_TAU_PD], dt,
+            pd_da, pd_db = _derivative(ev, ew, pd_pa, pd_pb, pd_da, pd_db, tau_pd, inv_pd,
                                        k > 0)
             pd_pa, pd_pb = ev, ew
-            tr, tl = _pd(ev, ew, pd_da, pd_db, p[P_KV], p[P_KVD], p[P_KW], p[P_KWD],
-                         law == LAW_PD_LITERAL)
+            tr, tl = _pd(ev, ew, pd_da, pd_db, kv, kvd, kw, kwd, law == LAW_PD_LITERAL)
         tr, tl = _guard(tr, tl, tau_lim)
         # the streamed figures (as run_batch: squared position error, |torque|)
         ex, ey = rx - ox, ry - oy
@@ -856,7 +925,7 @@ def _robot(i: int, k0: int, n_k: int, dt: float, settle: float, law: int, ref_ki
         while t_next_pay <= t_p + 1e-12:
             payloads += 1
             next_pay += 1
-            c = q[I_COEF_0] + payloads
+            c = coef_0 + payloads
             inv_m, inv_j, fv, fw = coefs[c, 2], coefs[c, 3], coefs[c, 4], coefs[c, 5]
             md, d_com = coefs[c, 6], coefs[c, 7]
             t_next_pay = pay_at[next_pay] if next_pay < pay_end else math.inf
@@ -864,13 +933,13 @@ def _robot(i: int, k0: int, n_k: int, dt: float, settle: float, law: int, ref_ki
         tr, tl = _clip(tr, plant_lim), _clip(tl, plant_lim)
         app_r, app_l = tr, tl
         fl = ft = 0.0
-        if q[I_PULSE_1] > q[I_PULSE_0]:
-            xr, xl, fl, ft = _pulses(t_p, q[I_PULSE_0], q[I_PULSE_1], pulses)
+        if pulse_1 > pulse_0:
+            xr, xl, fl, ft = _pulses(t_p, pulse_0, pulse_1, pulses)
             tr, tl = tr + xr, tl + xl
         if k % REANCHOR == 0:  # fresh cos, sin of the plant's heading now and then
             pc, ps = math.cos(th), math.sin(th)
         x, y, th, pc, ps, v, w, pr, pl = _rk4(x, y, th, pc, ps, v, w, pr, pl, h, substeps, tr,
-                                              tl, fl, ft, r_t, big_r_t, inv_m, inv_j, fv, fw,
+                                              tl, fl, ft, inv_r_t, big_r_t, inv_m, inv_j, fv, fw,
                                               md, d_com)
         t_p += dt
     s[S_X], s[S_Y], s[S_TH], s[S_V], s[S_W], s[S_PR], s[S_PL] = x, y, th, v, w, pr, pl
@@ -885,6 +954,15 @@ def _robot(i: int, k0: int, n_k: int, dt: float, settle: float, law: int, ref_ki
     s[S_SQ_SUM], s[S_ERR_MAX], s[S_TAU_MAX] = sq_sum, err_max, tau_max
     s[S_APPLIED_R], s[S_APPLIED_L] = app_r, app_l
     g[G_RHO_V], g[G_RHO_W] = rho_v, rho_w
+    g[G_PRIMED] = 1.0 if primed else 0.0
+    g[G_UV], g[G_UW], g[G_XV], g[G_XW], g[G_H], g[G_N] = uv, uw, xv, xw, blk_h, blk_n
+    g[G_P], g[G_P + 1], g[G_P + 2], g[G_P + 3], g[G_P + 4], g[G_P + 5] = (ps0, ps1, ps2, ps3,
+                                                                          ps4, ps5)
+    (g[G_Q], g[G_Q + 1], g[G_Q + 2], g[G_Q + 3], g[G_Q + 4], g[G_Q + 5], g[G_Q + 6],
+     g[G_Q + 7], g[G_Q + 8]) = f0, f1, f2, f3, f4, f5, f6, f7, f8
+    (g[G_SUM], g[G_SUM + 1], g[G_SUM + 2], g[G_SUM + 3], g[G_SUM + 4], g[G_SUM + 5],
+     g[G_SUM + 6], g[G_SUM + 7], g[G_SUM + 8], g[G_SUM + 9], g[G_SUM + 10]) = (
+        sm0, sm1, sm2, sm3, sm4, sm5, sm6, sm7, sm8, sm9, sm10)
     q[I_SLOT], q[I_PAYLOADS], q[I_UPDATES] = slot, payloads, updates
 
 
