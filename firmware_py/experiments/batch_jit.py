@@ -76,6 +76,23 @@ It does the single form's operations in its order; its constants (a = dt/(tau + 
 the gate's information excitation^2 T) are formed as the single form forms them. The
 gradient law (``gain_law: gradient``) is two lines in the period.
 
+**Several robots in flight did not pay** (measured, not adopted). To let the out-of-order
+core overlap independent robots' dependency chains, the period body was made a function
+of the robot's state tuple and run for 2 or 4 robots per loop iteration: whole periods
+one after the other, or interleaved stage by stage (each statement of the period for
+robot a, then b, ..., the lanes' state loop-carried in locals). Serial, default law
+(identifier on), lemniscate, N = 200, versions alternated in one process: this kernel
+255-256 ns per robot-period; the state-tuple form with one robot 282; two whole periods
+per iteration 289-291; two robots stage-interleaved 271; four 297; with the PD law 148
+against 142-143; with the identifier off 222-227 against 231-240. So none comes near
+1.3x. The robots agreed with this kernel to 2e-13 in every variant. The kernel is bound
+by throughput, not by latency. With about 80 state and 67 constant floats per robot
+against 16 vector registers, and the libm calls (exp, tanh) clobbering them all, this
+kernel's compiled loop already has about a fifth of its instructions as stack moves
+(1260 of 5676). Two robots in flight doubled them (2848 of 10958) and ate the overlap.
+A structure-of-arrays kernel would pay only through SIMD, which needs vector exp and
+tanh and branch-free gates.
+
 Not implemented (:class:`KernelUnsupported`; ``run_batch(engine="auto")`` then falls
 back to numpy): the positioning PD, computed torque, and any setting the kernel does not
 know (a new field of a law's settings that is not at its default).
