@@ -5,7 +5,8 @@ it calls) take their state as one flat container of floats: a float64 numpy arra
 they are compiled with numba, a list of floats when they run as Python
 (:func:`firmware_py.core.jit.buffer_for`). Every block has a fixed position: the stack's
 limits, the X_d' filter, Kanayama's law, the RBF law's constants, the input-gain
-identifier, then the RBF units. A law's object on its own (a PD law's filter, a test's
+identifier, then the RBF units (the control cycle's odometry and reference have a container
+of their own, at the end). A law's object on its own (a PD law's filter, a test's
 identifier) holds a container just long enough for its block, at the same position, so
 that its kernels are the same; in the control stack the laws share the stack's container.
 Fixed positions let the kernels index with constants, which is what keeps the
@@ -104,3 +105,26 @@ G_END = G_TH_W + 5
 #: (W_i1, W_i2); they are the last block and run to the container's end (the RBF law's
 #: and the stack's containers are U_0 + 4 n floats long).
 U_0 = G_END
+
+# === the control cycle's own container (control/cycle.py), beside the stack's =============
+# Odometry and the reference sample, with the period's record row; the cycle's kernels
+# take both containers. First the record row, the numbers a log row of a period holds, in
+# the order of the scenario runner's columns: t s, the odometry's pose (x m, y m,
+# theta rad), the reference point (x_r m, y_r m), the position error (x_r - x, y_r - y) m,
+# the odometry's body speeds (v m/s, w rad/s), X_d (v_d m/s, w_d rad/s), the torques
+# (tau_R, tau_L) Nm, Kanayama's e_x m and e_theta rad, |W|_F. The odometry and reference
+# kernels keep their outputs there (O_X .. O_W, F_X, F_Y).
+(C_T, O_X, O_Y, O_TH, F_X, F_Y, C_EX, C_EY, O_V, O_W, C_VD, C_WD, C_TR, C_TL, C_E1, C_ETH,
+ C_WN) = range(17)
+C_0, C_END = 0, 17
+# then X_d' (m/s^2, rad/s^2) and the guard's verdict (1.0 = ok) of the last step
+C_DVD, C_DWD, C_OK = range(C_END, C_END + 3)
+# --- odometry (control/odometry.py): the last wheel positions (turns), primed (1.0) or
+# not, the wheel radius r m and the track D m
+O_PREV_R, O_PREV_L, O_PRIMED, O_RADIUS, O_TRACK = range(C_END + 3, C_END + 8)
+# --- the reference (control/references.py): its kind (an index of REF_KINDS), centre
+# (c_x, c_y) m, amplitude a m, W = 2 pi/T rad/s, speed m/s, the control time of its
+# t = 0 s; the sample's velocity (x_r', y_r') m/s and acceleration (x_r'', y_r'') m/s^2
+(F_KIND, F_CX, F_CY, F_AMP, F_W, F_SPEED, F_T0, F_DX, F_DY, F_DDX, F_DDY
+ ) = range(C_END + 8, C_END + 19)
+CYCLE_END = C_END + 19

@@ -92,6 +92,12 @@ def body_from_wheels(wr_rad_s: float, wl_rad_s: float, r: float, track: float
     return 0.5 * r * (wr_rad_s + wl_rad_s), r * (wr_rad_s - wl_rad_s) / track
 
 
+#: :func:`body_from_wheels` compiled for the kernels of the hot path (the same function
+#: without numba or with RBFBOT_JIT=0; :mod:`firmware_py.core.jit`).
+body_from_wheels_kernel = compiled("UniTuple(float64, 2)(float64, float64, float64, float64)"
+                                   )(body_from_wheels)
+
+
 def wheels_from_body(v_m_s: float, w_rad_s: float, r: float, track: float
                      ) -> tuple[float, float]:
     """Inverse of eq. (2): wR = (v + w D/2)/r, wL = (v - w D/2)/r in rad/s."""

@@ -13,12 +13,13 @@ import time
 from array import array
 from collections.abc import Callable
 from dataclasses import dataclass
+from functools import partial
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from firmware_py.control.cycle import ControlCycle
+from firmware_py.control.cycle import RECORD_FIELDS, ControlCycle
 from firmware_py.control.stack import ControlStack
 from firmware_py.core.jsonable import jsonable
 from firmware_py.daemon.clock import MonotonicClock
@@ -31,11 +32,10 @@ from hal.inprocess import InProcessDrives
 from hal.interface import WheelDrives
 from sim_target.physics.plant import Plant
 
-#: Time-series columns, with units in the names.
-COLUMNS = ("t_s", "x_m", "y_m", "theta_rad", "x_ref_m", "y_ref_m", "ex_m", "ey_m",
-           "v_m_s", "w_rad_s", "vd_m_s", "wd_rad_s", "tau_r_nm", "tau_l_nm", "e_s_m",
-           "e_theta_rad", "weight_norm", "x_true_m", "y_true_m", "theta_true_rad")
 TRUTH_COLUMNS = ("x_true_m", "y_true_m", "theta_true_rad")
+#: Time-series columns, with units in the names: the control cycle's record row, then the
+#: plant's true pose (NaN without one).
+COLUMNS = (*RECORD_FIELDS, *TRUTH_COLUMNS)
 
 
 @dataclass
@@ -107,7 +107,8 @@ def run_loop(res: SimScenario, drives: WheelDrives, stack: ControlStack,
              truth: Callable[[], tuple[float, float, float]] | None = None,
              on_step: Callable[[int], None] | None = None, realtime: bool = False,
              timing: dict[str, Any] | None = None,
-             true_params: Callable[[], Any] | None = None) -> np.ndarray:
+             true_params: Callable[[], Any] | None = None,
+             truth_buffer: memoryview | None = None) -> np.ndarray:
     """The fixed-period loop; returns the full-rate record.
 
     Lockstep (default): time is k dt, each cycle waits for the feedback of the previous
@@ -116,6 +117,12 @@ def run_loop(res: SimScenario, drives: WheelDrives, stack: ControlStack,
     (absolute deadlines, an overrun counted and its missed deadlines skipped, phase kept),
     feedback polled without blocking, and the control step gets the measured period;
     ``timing`` receives the scheduler's counts and period statistics.
+
+    ``truth_buffer``, a live view of the true pose's three float64 (the in-process
+    plant's :meth:`~sim_target.physics.plant.Plant.pose_buffer`), is copied instead of
+    calling ``truth``. In lockstep with the fused stack (Kanayama + the RBF law) and no
+    oracle, a period is :func:`_lockstep_fused`: one compiled control call, the record row
+    copied from the control block.
     """
     sc = res.scenario
     dt = res.period_s
@@ -133,8 +140,13 @@ def run_loop(res: SimScenario, drives: WheelDrives, stack: ControlStack,
     oracle = getattr(stack.torque, "follow", None) if true_params is not None else None
     params_seen = true_params() if oracle is not None else None
     fb = drives.state.feedback
-    sched = FixedRateScheduler(dt, MonotonicClock(0.0), max(16, n)) if realtime else None
     t0 = time.monotonic()
+    if not realtime and oracle is None and cycle.fused:
+        _lockstep_fused(n, dt, drives, cycle, buf, truth, truth_buffer, on_step)
+        if timing is not None:
+            timing["wall_s"] = time.monotonic() - t0
+        return np.frombuffer(buf, dtype=float).reshape(-1, len(COLUMNS))
+    sched = FixedRateScheduler(dt, MonotonicClock(0.0), max(16, n)) if realtime else None
     k = 0
     while k < n:
         if sched is not None:
@@ -176,6 +188,45 @@ def run_loop(res: SimScenario, drives: WheelDrives, stack: ControlStack,
             timing["period_ms"] = {key: v * 1e3 for key, v in st.period.summary().items()}
     # Skipped cycles (real time) have no row.
     return np.frombuffer(buf, dtype=float).reshape(-1, len(COLUMNS))
+
+
+def _lockstep_fused(n: int, dt: float, drives: WheelDrives, cycle: ControlCycle,
+                    buf: array[float], truth: Callable[[], tuple[float, float, float]] | None,
+                    truth_buffer: memoryview | None, on_step: Callable[[int], None] | None
+                    ) -> None:
+    """``n`` lockstep periods of :func:`run_loop` with the fused stack, rows into ``buf``:
+    wait for the feedback, :meth:`ControlCycle.fused_step` on the wheels' positions and
+    speeds at t = k dt, send, the control block's record row and the true pose, sync.
+    The same numbers as the general loop (the same kernels), with the least Python
+    around them."""
+    fb_r, fb_l = drives.state.feedback
+    wait, send, sync = drives.wait_feedback, drives.send_torques, drives.sync
+    step = cycle.fused_step()
+    assert step is not None
+    add_row = cycle.record_appender(buf)
+    if truth_buffer is not None:
+        add_truth = partial(buf.frombytes, truth_buffer)
+    else:
+        extend = buf.extend
+        pose = truth if truth is not None else _no_truth
+
+        def add_truth() -> None:
+            extend(pose())
+    for k in range(n):
+        t = k * dt
+        wait(t, k, 1.0)
+        tau_r, tau_l = step(fb_r.pos_turns, fb_l.pos_turns, fb_r.vel_turns_s,
+                            fb_l.vel_turns_s, t, dt, True)
+        send(tau_r, tau_l)
+        add_row()
+        add_truth()
+        sync(k)
+        if on_step is not None:
+            on_step(k)
+
+
+def _no_truth() -> tuple[float, float, float]:
+    return (math.nan, math.nan, math.nan)
 
 
 def run_scenario(res: SimScenario, torque: str | None = None, kinematic: str | None = None,

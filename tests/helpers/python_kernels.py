@@ -12,10 +12,21 @@ from __future__ import annotations
 
 import pytest
 
-from firmware_py.control import filters, gain_identifier, kanayama, rbf_torque, stack, torque_guard
-from firmware_py.core import jit, robot
+from firmware_py.control import (
+    cycle,
+    filters,
+    gain_identifier,
+    kanayama,
+    odometry,
+    rbf_torque,
+    references,
+    stack,
+    torque_guard,
+)
+from firmware_py.core import jit, pymath, robot
 
-MODULES = (filters, gain_identifier, kanayama, rbf_torque, stack, torque_guard, robot)
+MODULES = (filters, gain_identifier, kanayama, rbf_torque, stack, torque_guard, robot,
+           odometry, references, cycle, pymath)
 
 
 def use_python_kernels(monkeypatch: pytest.MonkeyPatch) -> None:

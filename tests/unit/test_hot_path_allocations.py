@@ -2,8 +2,8 @@
 
 tracemalloc sees every block Python takes from the allocator; the floats and small tuples
 of a step come from CPython's free lists and do not show. After a warm-up, the RBF law
-(eq. 12, 22), a whole control step (Kanayama + RBF), the plant (RK4 on eq. 7-10) and its
-encoders are run 2000 and 20000 times:
+(eq. 12, 22), a whole control step (Kanayama + RBF), the control cycle around it (odometry,
+reference), the plant (RK4 on eq. 7-10) and its encoders are run 2000 and 20000 times:
 what stays allocated must not grow with the number of steps, and the peak may exceed an
 empty loop's by less than ``PEAK_BUDGET_B`` (a few floats). The check has teeth: the same
 loop over a numpy step shows its temporaries.
@@ -14,10 +14,12 @@ from __future__ import annotations
 import numpy as np
 from alloc_probe import PEAK_BUDGET_B, assert_no_per_cycle_allocation, traced
 
+from firmware_py.control.cycle import ControlCycle
 from firmware_py.control.rbf_torque import RbfConfig, RbfTorqueController
 from firmware_py.control.references import Reference, ReferenceSpec, RefSample
 from firmware_py.control.stack import ControllerConfig, ControlStack
 from firmware_py.core.robot import RobotParams
+from hal.interface import WheelFeedback
 from sim_target.physics.encoder import EncoderSpec
 from sim_target.physics.events import EventSpec
 from sim_target.physics.plant import Plant
@@ -75,3 +77,25 @@ def test_control_stack_step_allocates_nothing() -> None:
         stack.step(1.0, 3.0, 0.5, 0.2, 0.1, rs, 1e-3)
 
     assert_no_per_cycle_allocation(step)
+
+
+def test_control_cycle_allocates_nothing() -> None:
+    """A whole period of the control cycle: one fused call (odometry, reference, the
+    stack) by step(), and observe() + act() as the daemon calls them."""
+    cycle = ControlCycle(ControlStack(ControllerConfig(), P, P), (1.0, 3.0, 0.5),
+                         ReferenceSpec(kind="lemniscate", amplitude_m=1.5))
+    fb = (WheelFeedback(0.0, 0.5), WheelFeedback(0.0, 0.45))
+    state = [0.0]
+
+    def step() -> None:
+        t = state[0] = state[0] + 1e-3
+        cycle.step(0.5 * t, 0.45 * t, 0.5, 0.45, t, 1e-3)
+
+    def observe_act() -> None:
+        t = state[0] = state[0] + 1e-3
+        fb[0].pos_turns, fb[1].pos_turns = 0.5 * t, 0.45 * t
+        cycle.observe(fb, t)
+        cycle.act(1e-3)
+
+    assert_no_per_cycle_allocation(step)
+    assert_no_per_cycle_allocation(observe_act)

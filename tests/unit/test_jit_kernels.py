@@ -1,5 +1,6 @@
 """The compiled kernels give the Python functions' numbers to the last bit
-(firmware_py/core/jit.py): the plant's RK4 and the control step; and RBFBOT_JIT=0 turns
+(firmware_py/core/jit.py): the plant's RK4, the control step, the control cycle's
+(odometry, reference, the fused stack) and CPython's hypot; and RBFBOT_JIT=0 turns
 compiling off."""
 
 from __future__ import annotations
@@ -16,11 +17,12 @@ import numpy as np
 import pytest
 from python_kernels import use_python_kernels
 
+from firmware_py.control import cycle, stack
 from firmware_py.control import gain_identifier as gi
-from firmware_py.control import stack
-from firmware_py.control.references import RefSample
+from firmware_py.control.cycle import ControlCycle
+from firmware_py.control.references import ReferenceSpec, RefSample
 from firmware_py.control.stack import ControllerConfig, ControlStack
-from firmware_py.core import jit
+from firmware_py.core import jit, pymath
 from firmware_py.core.dynamics import Dynamics, rk4_body_steps
 from firmware_py.core.robot import RobotParams
 
@@ -101,6 +103,13 @@ def _bits(values: Any) -> bytes:
     return np.array(values, dtype=np.float64).tobytes()
 
 
+def _nbits(values: Any) -> bytes:
+    """:func:`_bits` with every NaN the same NaN."""
+    a = np.array(values, dtype=np.float64)
+    a[np.isnan(a)] = math.nan
+    return a.tobytes()
+
+
 @needs_numba
 @pytest.mark.parametrize("k", range(5), ids=["default", "ident_always", "gradient",
                                              "no_gain_projection", "paper_sign"])
@@ -165,3 +174,139 @@ def test_control_step_kernel_is_compiled_and_bit_identical_to_python(
     assert rf.gain_estimate == rs.gain_estimate and rf.weight_norm == rs.weight_norm
     if k == 1:  # the identifier has learnt something: the least squares ran
         assert rf.identifier is not None and rf.identifier.information[0] > gi.RIDGE
+
+
+def test_cpython_hypot_is_math_hypot_to_the_last_bit() -> None:
+    """The port of CPython's hypot (what the compiled kernels call for v_r = |r'|) against
+    math.hypot: pairs at every scale, near-equal pairs, subnormals, huge ones, the special
+    values; compiled and as Python."""
+    kernel = pymath.hypot_kernel
+    py = pymath.cpython_hypot
+    g = random.Random(11)
+    pairs: list[tuple[float, float]] = []
+    for _ in range(60000):
+        pairs.append((g.uniform(-3.0, 3.0), g.uniform(-3.0, 3.0)))
+        e1, e2 = g.randint(-40, 40), g.randint(-40, 40)
+        pairs.append((g.gauss(0.0, 1.0) * 10.0 ** e1, g.gauss(0.0, 1.0) * 10.0 ** e2))
+        a = g.uniform(-0.2, 0.2)
+        pairs.append((a, a * g.uniform(0.999, 1.001)))
+    for _ in range(3000):
+        pairs.append((g.gauss(0.0, 1.0) * 1e-310, g.gauss(0.0, 1.0) * 1e-310))
+        pairs.append((g.gauss(0.0, 1.0) * 1e300, g.gauss(0.0, 1.0) * 1e300))
+    pairs += [(0.0, 0.0), (-0.0, 0.0), (0.0, -3.0), (math.inf, math.nan),
+              (math.nan, -math.inf), (math.nan, 1.0), (1e-320, 0.0), (5e-324, 5e-324),
+              (1.7e308, 1.7e308), (3.0, 4.0)]
+    want = [math.hypot(a, b) for a, b in pairs]
+    got = [kernel(a, b) for a, b in pairs]
+    assert _bits(got) == _bits(want)
+    assert _bits([py(a, b) for a, b in pairs[::7]]) == _bits(want[::7])
+    if jit.ENABLED:
+        assert jit.is_compiled(kernel)
+
+
+def _cycle_pair(cfg: Any, spec: ReferenceSpec) -> tuple[ControlCycle, ControlCycle]:
+    """The same control cycle on the compiled kernels and on their Python functions."""
+    params = RobotParams()
+    fast = ControlCycle(ControlStack(cfg, params), (1.0, 3.0, 0.5), spec)
+    python = pytest.MonkeyPatch()
+    use_python_kernels(python)
+    try:
+        slow = ControlCycle(ControlStack(cfg, params), (1.0, 3.0, 0.5), spec)
+    finally:
+        python.undo()
+    return fast, slow
+
+
+@needs_numba
+@pytest.mark.parametrize("k", [0, 2, 4], ids=["default", "gradient", "paper_sign"])
+def test_cycle_kernels_are_compiled_and_bit_identical_to_python(k: int) -> None:
+    """ControlCycle's kernels (odometry + reference + the fused stack: observe_step,
+    act_step, cycle_step) against the same cycle on the Python functions and lists, over
+    3000 periods of wheel feedback (drifting, jumping, a non-finite speed now and then),
+    by step() and by observe() + act() in turn, with the odometry held now and then, a
+    reference change and a pose reset: the torques, every output, the record row and
+    both containers, bit for bit (a NaN as any NaN: its sign bit is not a number)."""
+    spec = ReferenceSpec(kind="lemniscate", centre=(0.5, 2.5), amplitude_m=1.5,
+                         period_s=20.0)
+    fast, slow = _cycle_pair(_stack_configs()[k], spec)
+    assert fast.fused and jit.is_compiled(cycle.cycle_step)
+    assert isinstance(fast._c, np.ndarray) and isinstance(slow._c, list)
+    python = pytest.MonkeyPatch()
+    g = random.Random(200 + k)
+    pr = pl = 0.0
+    for i in range(3000):
+        t = i * 1e-3
+        if i == 1500:
+            new = ReferenceSpec(kind="circle", centre=(1.0, 3.0), amplitude_m=0.5,
+                                period_s=9.0)
+            for c in (fast, slow):
+                c.set_reference(new, t)
+        if i == 2200:
+            for c in (fast, slow):
+                c.odo.reset((1.2, 3.1, -0.4))
+        vr, vl = g.gauss(0.5, 0.3), g.gauss(0.45, 0.3)
+        pr += vr * 1e-3 + (g.uniform(-0.1, 0.1) if g.random() < 0.01 else 0.0)
+        pl += vl * 1e-3
+        if g.random() < 0.01:
+            vr = math.nan  # the speed estimate only: the positions stay finite
+        dt = 0.0 if g.random() < 0.01 else g.uniform(5e-4, 2e-3)
+        adapt = g.random() > 0.05
+        args = (i % 3 == 0, g.random() > 0.03, pr, pl, vr, vl, t, dt, adapt)
+        a = _run_cycle(fast, *args)
+        use_python_kernels(python)
+        try:
+            b = _run_cycle(slow, *args)
+        finally:
+            python.undo()
+        assert _nbits(a) == _nbits(b), i
+        assert _nbits(fast.record_row()) == _nbits(slow.record_row()), i
+        if i % 100 == 0:
+            assert _nbits(fast._c) == _nbits(slow._c), i
+            assert _nbits(fast._s) == _nbits(slow._s), i
+    assert _nbits(fast._c) == _nbits(slow._c) and _nbits(fast._s) == _nbits(slow._s)
+    assert np.frombuffer(fast.record_buffer() or b"", dtype=float).tobytes() == \
+        _bits(fast.record_row())
+
+
+def _run_cycle(c: ControlCycle, by_step: bool, odometry: bool, pr: float, pl: float,
+               vr: float, vl: float, t: float, dt: float, adapt: bool) -> tuple[float, ...]:
+    """One period of ``c`` by step() (odometry on), or by observe() + act()."""
+    if by_step:
+        return c.step(pr, pl, vr, vl, t, dt, adapt)
+    c.observe((_Fb(pr, vr), _Fb(pl, vl)), t, odometry)
+    o = c.act(dt, adapt)
+    return (o.vd, o.wd, o.dvd, o.dwd, o.tau_r, o.tau_l, float(o.ok))
+
+
+class _Fb:
+    __slots__ = ("pos_turns", "vel_turns_s")
+
+    def __init__(self, pos: float, vel: float) -> None:
+        self.pos_turns, self.vel_turns_s = pos, vel
+
+
+def test_cycle_step_is_observe_then_act() -> None:
+    """ControlCycle.step (one call of cycle_step when fused) gives what observe() + act()
+    give, and the record row holds what the runner's general loop records."""
+    spec = ReferenceSpec(kind="lemniscate", centre=(0.5, 2.5), amplitude_m=1.5)
+    cfg = ControllerConfig()
+    one = ControlCycle(ControlStack(cfg, RobotParams()), (1.0, 3.0, 0.5), spec)
+    two = ControlCycle(ControlStack(cfg, RobotParams()), (1.0, 3.0, 0.5), spec)
+    assert one.fused
+    g = random.Random(5)
+    pr = pl = 0.0
+    for i in range(2000):
+        t = i * 1e-3
+        vr, vl = g.gauss(0.5, 0.2), g.gauss(0.4, 0.2)
+        pr, pl = pr + vr * 1e-3, pl + vl * 1e-3
+        tau = one.step(pr, pl, vr, vl, t, 1e-3)
+        two.observe((_Fb(pr, vr), _Fb(pl, vl)), t)
+        o = two.act(1e-3)
+        assert tau == (o.tau_r, o.tau_l)
+        odo, rs, kin = two.odo, two.rs, two.stack.kinematic
+        e_1, e_th = kin.tracking_errors()
+        rbf = two.stack.rbf
+        assert rbf is not None
+        row = (t, odo.x, odo.y, odo.theta, rs.x, rs.y, rs.x - odo.x, rs.y - odo.y, odo.v,
+               odo.w, o.vd, o.wd, o.tau_r, o.tau_l, e_1, e_th, rbf.weight_norm)
+        assert _bits(one.record_row()) == _bits(row) == _bits(two.record_row()), i

@@ -177,3 +177,29 @@ def test_sample_fills_the_given_sample_in_place() -> None:
     # a setpoint sample overwrites every field of a reused sample
     Reference(ReferenceSpec(kind="setpoint", centre=(0.0, 0.0))).sample(0.0, out)
     assert (out.dx, out.dy, out.ddx, out.ddy) == (0.0, 0.0, 0.0, 0.0)
+
+
+def test_the_kernel_samples_what_sample_does() -> None:
+    """reference_sample (what the control cycle runs, compiled or not) on a container
+    gives Reference.sample's numbers to the last bit, every kind, with a time offset."""
+    from firmware_py.control.layout import CYCLE_END, F_DDX, F_DDY, F_DX, F_DY, F_X, F_Y
+    from firmware_py.control.references import REF_KINDS, reference_sample
+    from firmware_py.core import jit
+
+    specs = [*SPECS.values(),
+             ReferenceSpec(kind="lemniscate_bernoulli", centre=(0.2, -0.4), amplitude_m=1.3,
+                           period_s=11.0),
+             ReferenceSpec(kind="setpoint", centre=(1.5, -2.0))]
+    assert {s.kind for s in specs} == set(REF_KINDS)
+    for kernel in {reference_sample, jit.python_of(reference_sample)}:
+        s = jit.buffer_for(kernel, CYCLE_END)
+        for spec in specs:
+            ref = Reference(spec)
+            for t0 in (0.0, 3.25):
+                ref.bind(s, t0)
+                for t in TIMES:
+                    tc = float(t) + t0  # control time; the reference's own is tc - t0
+                    kernel(s, tc)
+                    want = ref.sample(tc - t0)
+                    got = [float(s[i]) for i in (F_X, F_Y, F_DX, F_DY, F_DDX, F_DDY)]
+                    assert got == [want.x, want.y, want.dx, want.dy, want.ddx, want.ddy]
