@@ -1,8 +1,11 @@
 """In-process backend: the controller coupled straight to a plant object.
 
 No bytes, no threads: ``send_torques`` holds the torques, ``sync`` advances the plant one
-control period, ``poll`` samples its encoders. The batch scenario runner uses it, through
-the same :class:`~hal.interface.WheelDrives` interface as the CAN and serial backends.
+control period and samples its encoders at the end (one reading per period, as the drives
+send one: ``PlantLike.advance``, one compiled call), ``poll`` hands that reading on (or
+samples the encoders now when no sync came since the last poll). The batch scenario
+runner uses it, through the same :class:`~hal.interface.WheelDrives` interface as the CAN
+and serial backends.
 """
 
 from __future__ import annotations
@@ -15,6 +18,11 @@ from hal.odrive.can_codec import AxisState
 
 class PlantLike(Protocol):
     def step(self, tau_r_nm: float, tau_l_nm: float, dt_s: float) -> None: ...
+
+    def advance(self, tau_r_nm: float, tau_l_nm: float, dt_s: float
+                ) -> tuple[float, float, float, float]:
+        """step, then the encoders sampled: (pos_R, vel_R, pos_L, vel_L)."""
+        ...
 
     def read_encoders(self, dt_s: float) -> tuple[tuple[float, float], tuple[float, float]]: ...
 
@@ -30,6 +38,8 @@ class InProcessDrives(WheelDrives):
         self.signs = signs
         self._tau = (0.0, 0.0)
         self._armed = False
+        #: The encoder reading taken at the end of the last sync, until a poll takes it.
+        self._reading: tuple[float, float, float, float] | None = None
         # one encoder estimate and one status per poll, i.e. per control period
         self.state.heartbeat_period_s = self.state.feedback_period_s = period_s
 
@@ -48,10 +58,15 @@ class InProcessDrives(WheelDrives):
 
     def sync(self, seq: int) -> None:
         tau_r, tau_l = self._tau
-        self.plant.step(tau_r, tau_l, self.period_s)
+        self._reading = self.plant.advance(tau_r, tau_l, self.period_s)
 
     def poll(self, now_s: float) -> None:
-        (pos_r, vel_r), (pos_l, vel_l) = self.plant.read_encoders(self.period_s)
+        reading = self._reading
+        if reading is None:
+            (pos_r, vel_r), (pos_l, vel_l) = self.plant.read_encoders(self.period_s)
+        else:
+            pos_r, vel_r, pos_l, vel_l = reading
+            self._reading = None
         state = self.state
         sign_r, sign_l = self.signs
         fb_r, fb_l = state.feedback
@@ -68,6 +83,8 @@ class InProcessDrives(WheelDrives):
     def disarm(self) -> None:
         self._tau = (0.0, 0.0)
         self._armed = False
+        #: The encoder reading taken at the end of the last sync, until a poll takes it.
+        self._reading: tuple[float, float, float, float] | None = None
         for st in self.state.status:
             st.axis_state = AxisState.IDLE
 

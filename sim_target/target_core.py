@@ -113,10 +113,10 @@ class TargetCore:
         tr = self.axes[0].update(self.t_s, vel_r)
         tl = self.axes[1].update(self.t_s, vel_l)
         d = self.directions
-        self.plant.step(d[0] * tr, d[1] * tl, dt_s)
+        pos_r, vel_r, pos_l, vel_l = self.plant.advance(d[0] * tr, d[1] * tl, dt_s)
         self.t_s += dt_s
         self.steps += 1
-        self.encoders = self.plant.read_encoders(dt_s)
+        self.encoders = ((pos_r, vel_r), (pos_l, vel_l))
         for ax, (pos, vel) in zip(self.axes, self.encoders, strict=True):
             ax.observe_position(pos, vel)
             ax.advance(self.t_s)

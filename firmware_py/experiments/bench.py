@@ -25,6 +25,7 @@ from firmware_py.control.stack import ControlStack
 from firmware_py.core import dynamics, jit
 from firmware_py.experiments.scenario import SimScenario, load_sim_scenario
 from hal.odrive import can_codec as codec
+from sim_target.physics import plant as plant_mod
 from sim_target.physics.plant import Plant
 
 if TYPE_CHECKING:
@@ -65,15 +66,19 @@ def _daemon_rows() -> list[tuple[str, float]]:
 
 
 def _python_plant_us(plant: Plant) -> float:
-    """The plant step with the RK4 kernel's Python function instead of the compiled one
-    (what runs without numba or with RBFBOT_JIT=0), in this process."""
-    compiled, coef = dynamics.rk4_body_steps, plant.dynamics._rk4_coef
-    dynamics.rk4_body_steps = jit.python_of(compiled)
-    plant.dynamics._rk4_coef = tuple(float(c) for c in coef)  # the Python kernel's form
+    """The plant step on the kernels' Python functions instead of the compiled ones (what
+    runs without numba or with RBFBOT_JIT=0), in this process: a plant like ``plant``
+    built while :func:`~sim_target.physics.plant.plant_step` and the RK4 it calls are
+    their Python functions (so its container is a list, its coefficients a tuple)."""
+    saved = plant_mod.plant_step, plant_mod.rk4_body_steps
+    plant_mod.plant_step = jit.python_of(saved[0])
+    plant_mod.rk4_body_steps = jit.python_of(saved[1])
     try:
-        return _per_call_us(lambda: plant.step(0.1, 0.1, 1e-3))
+        py = Plant(plant.params, plant.options)
+        py._coef = tuple(float(c) for c in py._coef)  # the Python kernel's form
+        return _per_call_us(lambda: py.step(0.1, 0.1, 1e-3))
     finally:
-        dynamics.rk4_body_steps, plant.dynamics._rk4_coef = compiled, coef
+        plant_mod.plant_step, plant_mod.rk4_body_steps = saved
 
 
 def _started_daemon(tmp: Path, sockets: bool) -> ControlDaemon:

@@ -147,6 +147,7 @@ def run_loop(res: SimScenario, drives: WheelDrives, stack: ControlStack,
             timing["wall_s"] = time.monotonic() - t0
         return np.frombuffer(buf, dtype=float).reshape(-1, len(COLUMNS))
     sched = FixedRateScheduler(dt, MonotonicClock(0.0), max(16, n)) if realtime else None
+    add_row = cycle.record_appender(buf) if cycle.fused else None
     k = 0
     while k < n:
         if sched is not None:
@@ -169,10 +170,13 @@ def run_loop(res: SimScenario, drives: WheelDrives, stack: ControlStack,
         cycle.observe(fb, t)
         o = cycle.act(step_dt)
         drives.send_torques(o.tau_r, o.tau_l)
-        e_1, e_th = kin.tracking_errors()
-        add((t, odo.x, odo.y, odo.theta, rs.x, rs.y, rs.x - odo.x, rs.y - odo.y,
-             odo.v, odo.w, o.vd, o.wd, o.tau_r, o.tau_l, e_1, e_th,
-             rbf.weight_norm if rbf is not None else 0.0))
+        if add_row is not None:  # the fused step wrote the whole row
+            add_row()
+        else:
+            e_1, e_th = kin.tracking_errors()
+            add((t, odo.x, odo.y, odo.theta, rs.x, rs.y, rs.x - odo.x, rs.y - odo.y,
+                 odo.v, odo.w, o.vd, o.wd, o.tau_r, o.tau_l, e_1, e_th,
+                 rbf.weight_norm if rbf is not None else 0.0))
         add(truth() if truth is not None else no_truth)
         if sched is None:
             drives.sync(k)
@@ -257,6 +261,7 @@ def run_scenario(res: SimScenario, torque: str | None = None, kinematic: str | N
             stack.rbf.load_gain_estimate(*rho)
     truth = None
     true_params = None
+    truth_buffer = None
     if drives is None:
         plant, drives = make_inprocess(res)
         drives.connect(1.0)
@@ -268,10 +273,12 @@ def run_scenario(res: SimScenario, torque: str | None = None, kinematic: str | N
         def true_params() -> Any:
             return plant.params
 
+        truth_buffer = plant.pose_buffer()
+
     t0 = time.perf_counter()
     timing: dict[str, Any] = {}
     rec = run_loop(res, drives, stack, truth, realtime=realtime, timing=timing,
-                   true_params=true_params)
+                   true_params=true_params, truth_buffer=truth_buffer)
     wall = time.perf_counter() - t0
     has_truth = truth is not None
     names = COLUMNS if has_truth else tuple(c for c in COLUMNS if c not in TRUTH_COLUMNS)

@@ -185,13 +185,13 @@ def test_free_running_hands_the_measured_period_to_the_controller(tmp_path: Path
     d = ControlDaemon(cfg, FreeRunning(plant, res.period_s), res, clock, lockstep=False,
                       sockets=False, checkpoint_thread=False)
     dts: list[float] = []
-    step = d.stack.step
+    act = d.control.act
 
-    def spy(*a: Any) -> Any:
-        dts.append(a[6])
-        return step(*a)
+    def spy(dt_s: float, *a: Any) -> Any:
+        dts.append(dt_s)
+        return act(dt_s, *a)
 
-    d.stack.step = spy  # type: ignore[method-assign]
+    d.control.act = spy  # type: ignore[method-assign]
     d.start()
     run_cycles(d, 100)
     clock.inject_delay(2.5 * P)  # one slow cycle: two deadlines skipped

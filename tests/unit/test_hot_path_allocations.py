@@ -51,7 +51,11 @@ def test_plant_step_and_encoders_allocate_nothing() -> None:
         plant.step(0.3, -0.2, 1e-3)
         plant.read_encoders(1e-3)
 
+    def advance() -> None:  # the in-process drives' sync: one compiled call
+        plant.advance(0.3, -0.2, 1e-3)
+
     assert_no_per_cycle_allocation(step)
+    assert_no_per_cycle_allocation(advance)
 
 
 def test_the_check_sees_numpy_temporaries() -> None:

@@ -1,7 +1,7 @@
 """The compiled kernels give the Python functions' numbers to the last bit
-(firmware_py/core/jit.py): the plant's RK4, the control step, the control cycle's
-(odometry, reference, the fused stack) and CPython's hypot; and RBFBOT_JIT=0 turns
-compiling off."""
+(firmware_py/core/jit.py): the plant's RK4 and its step with the encoders, the control
+step, the control cycle's (odometry, reference, the fused stack) and CPython's hypot;
+and RBFBOT_JIT=0 turns compiling off."""
 
 from __future__ import annotations
 
@@ -25,6 +25,10 @@ from firmware_py.control.stack import ControllerConfig, ControlStack
 from firmware_py.core import jit, pymath
 from firmware_py.core.dynamics import Dynamics, rk4_body_steps
 from firmware_py.core.robot import RobotParams
+from sim_target.physics import plant as plant_mod
+from sim_target.physics.encoder import EncoderSpec
+from sim_target.physics.events import EventSpec
+from sim_target.physics.plant import Plant, PlantOptions
 
 pytestmark = pytest.mark.timeout(120)
 needs_numba = pytest.mark.skipif(not jit.ENABLED, reason="numba not installed (extra 'fast')")
@@ -310,3 +314,84 @@ def test_cycle_step_is_observe_then_act() -> None:
         row = (t, odo.x, odo.y, odo.theta, rs.x, rs.y, rs.x - odo.x, rs.y - odo.y, odo.v,
                odo.w, o.vd, o.wd, o.tau_r, o.tau_l, e_1, e_th, rbf.weight_norm)
         assert _bits(one.record_row()) == _bits(row) == _bits(two.record_row()), i
+
+
+def _python_plant_kernels(mp: pytest.MonkeyPatch) -> None:
+    """The plant's kernels (and the RK4 and encoder kernels they call) as their Python
+    functions, in the plant's module."""
+    for name in ("plant_step", "plant_encoders", "plant_advance", "rk4_body_steps",
+                 "encoder_sample"):
+        mp.setattr(plant_mod, name, jit.python_of(getattr(plant_mod, name)))
+
+
+def _plant(python: bool) -> Plant:
+    events = (EventSpec(at_s=0.2, kind="force", duration_s=0.5, magnitude_n=3.0),
+              EventSpec(at_s=0.1, kind="wheel_torque", duration_s=1.0, right_nm=0.1),
+              EventSpec(at_s=1.5, kind="payload", mass_kg=2.0, inertia_kgm2=0.05))
+    args = dict(options=PlantOptions(substeps=3, delay_steps=2), events=events,
+                pose=(1.0, 3.0, 0.5), velocity=(0.1, 1.0), encoder_signs=(1, -1),
+                encoder=EncoderSpec(counts_per_rev=2048, vel_noise_turns_s=0.01,
+                                    vel_filter_tau_s=0.004))
+    if not python:
+        return Plant(RobotParams(), **args)  # type: ignore[arg-type]
+    mp = pytest.MonkeyPatch()
+    _python_plant_kernels(mp)
+    try:
+        p = Plant(RobotParams(), **args)  # type: ignore[arg-type]
+    finally:
+        mp.undo()
+    p._coef = tuple(float(c) for c in p._coef)  # what Dynamics gives without numba
+    return p
+
+
+@needs_numba
+def test_plant_kernels_are_compiled_and_bit_identical_to_python() -> None:
+    """Plant.advance / step / read_encoders (clip, pulses, RK4, both encoders; the delay
+    line, payloads and noise in Python) on the compiled kernels against the same plant on
+    their Python functions, over 3000 periods of torques inside and beyond the limit:
+    readings, state, applied torque and force, the whole container, bit for bit."""
+    fast, slow = _plant(False), _plant(True)
+    assert jit.is_compiled(plant_mod.plant_advance) and isinstance(fast._q, np.ndarray)
+    assert isinstance(slow._q, list)
+    mp = pytest.MonkeyPatch()
+    g = random.Random(3)
+    for i in range(3000):
+        tr, tl = g.uniform(-4.0, 4.0), g.uniform(-4.0, 4.0)
+        dt = g.uniform(5e-4, 2e-3)
+
+        def run(p: Plant, tr: float = tr, tl: float = tl, dt: float = dt,
+                i: int = i) -> tuple[float, ...]:
+            if i % 2:
+                return p.advance(tr, tl, dt)
+            p.step(tr, tl, dt)
+            (a, b), (c, d) = p.read_encoders(dt)
+            return (a, b, c, d)
+
+        a = run(fast)
+        _python_plant_kernels(mp)
+        try:
+            b = run(slow)
+        finally:
+            mp.undo()
+        assert _bits(a) == _bits(b), i
+        assert fast.state == slow.state and fast.t_s == slow.t_s, i
+        assert fast.applied_torque_nm == slow.applied_torque_nm, i
+        assert fast.external_force_n == slow.external_force_n, i
+    assert _bits(fast._q) == _bits(slow._q)
+    assert fast.params == slow.params and fast.params != RobotParams()  # the payload
+
+
+def test_plant_advance_is_step_then_read_encoders() -> None:
+    """One compiled call (Plant.advance) gives what step() then read_encoders() give."""
+    one, two = _plant(False), _plant(False)
+    g = random.Random(4)
+    for i in range(2000):
+        tr, tl = g.uniform(-3.0, 3.0), g.uniform(-3.0, 3.0)
+        pos_r, vel_r, pos_l, vel_l = one.advance(tr, tl, 1e-3)
+        two.step(tr, tl, 1e-3)
+        assert ((pos_r, vel_r), (pos_l, vel_l)) == two.read_encoders(1e-3), i
+        assert one.state == two.state, i
+    assert one.pose == two.pose and one.pose == one.state[:3]
+    view = one.pose_buffer()
+    if view is not None:
+        assert np.frombuffer(view, dtype=float).tolist() == list(one.pose)
