@@ -59,13 +59,19 @@ from firmware_py.control.layout import (
     R_N2,
 )
 from firmware_py.control.odometry import Odometry, odometry_update
-from firmware_py.control.references import Reference, ReferenceSpec, RefView, reference_sample
+from firmware_py.control.references import (
+    Reference,
+    ReferenceSpec,
+    RefSample,
+    RefView,
+    reference_sample,
+)
 from firmware_py.control.stack import ControlStack, StepOut, stack_step
 from firmware_py.core.jit import compiled
 from firmware_py.core.pymath import hypot_kernel
 
-__all__ = ["RECORD_FIELDS", "ControlCycle", "WheelFeedback", "act_step", "cycle_step",
-           "observe_step"]
+__all__ = ["RECORD_FIELDS", "ControlCycle", "WheelFeedback", "act_step", "cycle_inputs",
+           "cycle_step", "observe_step", "record_rest"]
 
 #: The record row's numbers (the ``C_`` block), in order, with their units.
 RECORD_FIELDS = ("t_s", "x_m", "y_m", "theta_rad", "x_ref_m", "y_ref_m", "ex_m", "ey_m",
@@ -88,6 +94,28 @@ def observe_step(c: Any, pos_r_turns: float, pos_l_turns: float, vel_r_turns_s: 
     c[C_T] = t_s
 
 
+@compiled("UniTuple(float64, 11)(float64[::1])")
+def cycle_inputs(c: Any) -> tuple[float, float, float, float, float, float, float, float,
+                                  float, float, float]:
+    """What the last :func:`observe_step` left for the control step: the pose (x m, y m,
+    theta rad), the body speeds (v m/s, w rad/s), the reference's point (m), velocity
+    (m/s) and acceleration (m/s^2), in one call (for a stack that is not fused)."""
+    return (c[O_X], c[O_Y], c[O_TH], c[O_V], c[O_W], c[F_X], c[F_Y], c[F_DX], c[F_DY],
+            c[F_DDX], c[F_DDY])
+
+
+@compiled("void(float64[::1], float64, float64, float64, float64, float64, float64, "
+          "float64)")
+def record_rest(c: Any, vd: float, wd: float, tau_r: float, tau_l: float, e_1: float,
+                e_theta: float, weight_norm: float) -> None:
+    """The record row's numbers after the time, the pose and the reference point: the
+    position error (x_r - x, y_r - y) m, X_d, the torques, the kinematic law's e_x m and
+    e_theta rad, |W|_F."""
+    c[C_EX], c[C_EY] = c[F_X] - c[O_X], c[F_Y] - c[O_Y]
+    c[C_VD], c[C_WD], c[C_TR], c[C_TL] = vd, wd, tau_r, tau_l
+    c[C_E1], c[C_ETH], c[C_WN] = e_1, e_theta, weight_norm
+
+
 @compiled("Tuple((float64, float64, float64, float64, float64, float64, boolean))("
           "float64[::1], float64[::1], float64, boolean)")
 def act_step(c: Any, s: Any, dt_s: float, adapt: bool
@@ -101,10 +129,7 @@ def act_step(c: Any, s: Any, dt_s: float, adapt: bool
     vd, wd, dvd, dwd, tr, tl, ok = stack_step(
         s, c[O_X], c[O_Y], c[O_TH], c[O_V], c[O_W], c[F_X], c[F_Y], rdx, rdy, c[F_DDX],
         c[F_DDY], hypot_kernel(rdx, rdy), dt_s, adapt)
-    c[C_EX], c[C_EY] = c[F_X] - c[O_X], c[F_Y] - c[O_Y]
-    c[C_VD], c[C_WD], c[C_TR], c[C_TL] = vd, wd, tr, tl
-    c[C_E1], c[C_ETH] = s[K_EX], s[K_ETH]
-    c[C_WN] = math.sqrt(s[R_N2])
+    record_rest(c, vd, wd, tr, tl, s[K_EX], s[K_ETH], math.sqrt(s[R_N2]))
     c[C_DVD], c[C_DWD], c[C_OK] = dvd, dwd, 1.0 if ok else 0.0
     return vd, wd, dvd, dwd, tr, tl, ok
 
@@ -149,6 +174,8 @@ class ControlCycle:
         self.ref.bind(self._c)
         #: The latest reference sample (a view of the container).
         self.rs = RefView(self._c)
+        #: A copy of it as plain floats, for a stack that is not fused (cheaper to read).
+        self._ref_in = RefSample()
         #: Reference time zero, s of the caller's control time.
         self.ref_t0_s = 0.0
 
@@ -182,8 +209,21 @@ class ControlCycle:
             (o.vd, o.wd, o.dvd, o.dwd, o.tau_r, o.tau_l, o.ok) = act_step(
                 self._c, self._s, dt_s, adapt)
             return o
-        d = self.odo
-        return stack.step(d.x, d.y, d.theta, d.v, d.w, self.rs, dt_s, adapt)
+        r = self._ref_in
+        x, y, th, v, w, r.x, r.y, r.dx, r.dy, r.ddx, r.ddy = cycle_inputs(self._c)
+        return stack.step(x, y, th, v, w, r, dt_s, adapt)
+
+    def complete_record(self, out: StepOut) -> None:
+        """Fill the rest of the record row after :meth:`act` with a stack that is not
+        fused (the fused step writes it itself): X_d and the torques of ``out``, the
+        kinematic law's errors, |W|_F (0 without a network)."""
+        stack = self.stack
+        if stack._fused and stack.kinematic is stack._kan:
+            return
+        e_1, e_theta = stack.kinematic.tracking_errors()
+        rbf = stack.rbf
+        record_rest(self._c, out.vd, out.wd, out.tau_r, out.tau_l, e_1, e_theta,
+                    rbf.weight_norm if rbf is not None else 0.0)
 
     def step(self, pos_r_turns: float, pos_l_turns: float, vel_r_turns_s: float,
              vel_l_turns_s: float, t_s: float, dt_s: float, adapt: bool = True
@@ -205,8 +245,9 @@ class ControlCycle:
         """The record row (:data:`RECORD_FIELDS`, float64) as a live byte view of the
         cycle's container, for ``array("d").frombytes`` (a copy of the whole row in one
         call), when the container is an array (the kernels compiled); None for a list.
-        The row is complete after a fused step (:attr:`fused`); otherwise it holds the
-        time, the odometry and the reference point only."""
+        The row is complete after a fused step (:attr:`fused`), else after
+        :meth:`complete_record`; before, it holds the time, the odometry and the reference
+        point only."""
         c = self._c
         if isinstance(c, list):
             return None

@@ -122,32 +122,30 @@ def run_loop(res: SimScenario, drives: WheelDrives, stack: ControlStack,
     plant's :meth:`~sim_target.physics.plant.Plant.pose_buffer`), is copied instead of
     calling ``truth``. In lockstep with the fused stack (Kanayama + the RBF law) and no
     oracle, a period is :func:`_lockstep_fused`: one compiled control call, the record row
-    copied from the control block.
+    copied from the control cycle's container (as in the general loop).
     """
     sc = res.scenario
     dt = res.period_s
     n = int(round(sc.duration_s / dt))
-    # The record grows as one flat buffer of floats, a row per cycle run (a tuple append
-    # costs a fraction of a numpy row assignment); it becomes an (n, 20) array at the end.
+    # The record grows as one flat buffer of floats, a row per cycle run (the cycle's
+    # record row and the true pose, each one copy of bytes when compiled: a fraction of a
+    # tuple's extend); it becomes an (n, 20) array at the end.
     buf = array("d")
-    add = buf.extend
-    no_truth = (math.nan, math.nan, math.nan)
     cycle = ControlCycle(stack, sc.start.pose_rad, sc.reference)
-    odo, rs = cycle.odo, cycle.rs
-    kin = stack.kinematic
-    rbf = stack.rbf
     # The computed-torque oracle follows the plant's true parameters (payload events).
     oracle = getattr(stack.torque, "follow", None) if true_params is not None else None
     params_seen = true_params() if oracle is not None else None
     fb = drives.state.feedback
+    add_row = cycle.record_appender(buf)
+    add_truth = _truth_appender(buf, truth, truth_buffer)
     t0 = time.monotonic()
     if not realtime and oracle is None and cycle.fused:
-        _lockstep_fused(n, dt, drives, cycle, buf, truth, truth_buffer, on_step)
+        _lockstep_fused(n, dt, drives, cycle, add_row, add_truth, on_step)
         if timing is not None:
             timing["wall_s"] = time.monotonic() - t0
         return np.frombuffer(buf, dtype=float).reshape(-1, len(COLUMNS))
     sched = FixedRateScheduler(dt, MonotonicClock(0.0), max(16, n)) if realtime else None
-    add_row = cycle.record_appender(buf) if cycle.fused else None
+    fused = cycle.fused
     k = 0
     while k < n:
         if sched is not None:
@@ -170,14 +168,10 @@ def run_loop(res: SimScenario, drives: WheelDrives, stack: ControlStack,
         cycle.observe(fb, t)
         o = cycle.act(step_dt)
         drives.send_torques(o.tau_r, o.tau_l)
-        if add_row is not None:  # the fused step wrote the whole row
-            add_row()
-        else:
-            e_1, e_th = kin.tracking_errors()
-            add((t, odo.x, odo.y, odo.theta, rs.x, rs.y, rs.x - odo.x, rs.y - odo.y,
-                 odo.v, odo.w, o.vd, o.wd, o.tau_r, o.tau_l, e_1, e_th,
-                 rbf.weight_norm if rbf is not None else 0.0))
-        add(truth() if truth is not None else no_truth)
+        if not fused:
+            cycle.complete_record(o)
+        add_row()
+        add_truth()
         if sched is None:
             drives.sync(k)
         if on_step is not None:
@@ -195,27 +189,16 @@ def run_loop(res: SimScenario, drives: WheelDrives, stack: ControlStack,
 
 
 def _lockstep_fused(n: int, dt: float, drives: WheelDrives, cycle: ControlCycle,
-                    buf: array[float], truth: Callable[[], tuple[float, float, float]] | None,
-                    truth_buffer: memoryview | None, on_step: Callable[[int], None] | None
-                    ) -> None:
-    """``n`` lockstep periods of :func:`run_loop` with the fused stack, rows into ``buf``:
-    wait for the feedback, :meth:`ControlCycle.fused_step` on the wheels' positions and
-    speeds at t = k dt, send, the control block's record row and the true pose, sync.
-    The same numbers as the general loop (the same kernels), with the least Python
-    around them."""
+                    add_row: Callable[[], None], add_truth: Callable[[], None],
+                    on_step: Callable[[int], None] | None) -> None:
+    """``n`` lockstep periods of :func:`run_loop` with the fused stack: wait for the
+    feedback, :meth:`ControlCycle.fused_step` on the wheels' positions and speeds at
+    t = k dt, send, append the cycle's record row and the true pose, sync. The same
+    numbers as the general loop (the same kernels), with the least Python around them."""
     fb_r, fb_l = drives.state.feedback
     wait, send, sync = drives.wait_feedback, drives.send_torques, drives.sync
     step = cycle.fused_step()
     assert step is not None
-    add_row = cycle.record_appender(buf)
-    if truth_buffer is not None:
-        add_truth = partial(buf.frombytes, truth_buffer)
-    else:
-        extend = buf.extend
-        pose = truth if truth is not None else _no_truth
-
-        def add_truth() -> None:
-            extend(pose())
     for k in range(n):
         t = k * dt
         wait(t, k, 1.0)
@@ -227,6 +210,21 @@ def _lockstep_fused(n: int, dt: float, drives: WheelDrives, cycle: ControlCycle,
         sync(k)
         if on_step is not None:
             on_step(k)
+
+
+def _truth_appender(buf: array[float],
+                    truth: Callable[[], tuple[float, float, float]] | None,
+                    truth_buffer: memoryview | None) -> Callable[[], None]:
+    """A callable that appends the true pose to ``buf``: a copy of ``truth_buffer``'s
+    bytes, else ``truth()``, else three NaN."""
+    if truth_buffer is not None:
+        return partial(buf.frombytes, truth_buffer)
+    extend = buf.extend
+    pose = truth if truth is not None else _no_truth
+
+    def append() -> None:
+        extend(pose())
+    return append
 
 
 def _no_truth() -> tuple[float, float, float]:

@@ -395,3 +395,29 @@ def test_plant_advance_is_step_then_read_encoders() -> None:
     view = one.pose_buffer()
     if view is not None:
         assert np.frombuffer(view, dtype=float).tolist() == list(one.pose)
+
+
+@pytest.mark.parametrize("torque, kinematic", [("pd", "kanayama"), ("rbf", "positioning_pd")])
+def test_cycle_record_row_without_the_fused_stack(torque: str, kinematic: str) -> None:
+    """With a stack that is not fused, act() + complete_record() give the record row the
+    runner built from the odometry, the reference sample and the step's output."""
+    spec = ReferenceSpec(kind="lemniscate", centre=(0.5, 2.5), amplitude_m=1.5)
+    cfg = dataclasses.replace(ControllerConfig(), torque=torque, kinematic=kinematic)
+    c = ControlCycle(ControlStack(cfg, RobotParams()), (1.0, 3.0, 0.5), spec)
+    assert not c.fused and c.fused_step() is None
+    g = random.Random(6)
+    pr = pl = 0.0
+    for i in range(500):
+        t = i * 1e-3
+        vr, vl = g.gauss(0.5, 0.2), g.gauss(0.4, 0.2)
+        pr, pl = pr + vr * 1e-3, pl + vl * 1e-3
+        c.observe((_Fb(pr, vr), _Fb(pl, vl)), t)
+        o = c.act(1e-3)
+        c.complete_record(o)
+        odo, rs = c.odo, c.rs
+        e_1, e_th = c.stack.kinematic.tracking_errors()
+        rbf = c.stack.rbf
+        row = (t, odo.x, odo.y, odo.theta, rs.x, rs.y, rs.x - odo.x, rs.y - odo.y, odo.v,
+               odo.w, o.vd, o.wd, o.tau_r, o.tau_l, e_1, e_th,
+               rbf.weight_norm if rbf is not None else 0.0)
+        assert _bits(c.record_row()) == _bits(row), i
