@@ -1,7 +1,9 @@
 """Compile a pure float function with numba when it is installed, else run it as Python.
 
-:func:`compiled` is for plain-float kernels of the hot path (the plant's RK4,
-:func:`firmware_py.core.dynamics.rk4_body_steps`, and the control step,
+:func:`compiled` is for plain-float kernels of the hot path (the plant's step with its
+encoders, :func:`sim_target.physics.plant.plant_advance` with the RK4
+:func:`firmware_py.core.dynamics.rk4_body_steps`; the control period,
+:func:`firmware_py.control.cycle.cycle_step`: odometry, the reference and the control step
 :func:`firmware_py.control.stack.stack_step` with the laws' kernels it calls): functions of
 floats and float arrays only (state in one flat container, :func:`buffer_for`), written
 so that the same source is valid Python and valid numba. With the ``fast`` extra
@@ -13,6 +15,10 @@ are the same to the last bit, ``tests/unit/test_jit_kernels.py``); without it, o
 Compiling costs about a second per kernel, at import (about 7 s for all of them after an
 edit); numba's cache (``cache=True``,
 files in the module's ``__pycache__``) makes later processes load it in milliseconds.
+That cache is keyed on the kernel's own source file only: the positions of
+:mod:`firmware_py.control.layout` and the kernels it calls from other modules are baked
+into it, so after changing those alone, delete the ``*.nbi``/``*.nbc`` files (or touch the
+caller's module), or it runs the old ones.
 Each kernel has one explicit signature, so nothing is compiled inside a loop.
 """
 
