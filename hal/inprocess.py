@@ -83,8 +83,6 @@ class InProcessDrives(WheelDrives):
     def disarm(self) -> None:
         self._tau = (0.0, 0.0)
         self._armed = False
-        #: The encoder reading taken at the end of the last sync, until a poll takes it.
-        self._reading: tuple[float, float, float, float] | None = None
         for st in self.state.status:
             st.axis_state = AxisState.IDLE
 
