@@ -13,12 +13,13 @@ import time
 from array import array
 from collections.abc import Callable
 from dataclasses import dataclass
+from functools import partial
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from firmware_py.control.cycle import ControlCycle
+from firmware_py.control.cycle import RECORD_FIELDS, ControlCycle
 from firmware_py.control.stack import ControlStack
 from firmware_py.core.jsonable import jsonable
 from firmware_py.daemon.clock import MonotonicClock
@@ -31,11 +32,10 @@ from hal.inprocess import InProcessDrives
 from hal.interface import WheelDrives
 from sim_target.physics.plant import Plant
 
-#: Time-series columns, with units in the names.
-COLUMNS = ("t_s", "x_m", "y_m", "theta_rad", "x_ref_m", "y_ref_m", "ex_m", "ey_m",
-           "v_m_s", "w_rad_s", "vd_m_s", "wd_rad_s", "tau_r_nm", "tau_l_nm", "e_s_m",
-           "e_theta_rad", "weight_norm", "x_true_m", "y_true_m", "theta_true_rad")
 TRUTH_COLUMNS = ("x_true_m", "y_true_m", "theta_true_rad")
+#: Time-series columns, with units in the names: the control cycle's record row, then the
+#: plant's true pose (NaN without one).
+COLUMNS = (*RECORD_FIELDS, *TRUTH_COLUMNS)
 
 
 @dataclass
@@ -107,7 +107,8 @@ def run_loop(res: SimScenario, drives: WheelDrives, stack: ControlStack,
              truth: Callable[[], tuple[float, float, float]] | None = None,
              on_step: Callable[[int], None] | None = None, realtime: bool = False,
              timing: dict[str, Any] | None = None,
-             true_params: Callable[[], Any] | None = None) -> np.ndarray:
+             true_params: Callable[[], Any] | None = None,
+             truth_buffer: memoryview | None = None) -> np.ndarray:
     """The fixed-period loop; returns the full-rate record.
 
     Lockstep (default): time is k dt, each cycle waits for the feedback of the previous
@@ -116,25 +117,35 @@ def run_loop(res: SimScenario, drives: WheelDrives, stack: ControlStack,
     (absolute deadlines, an overrun counted and its missed deadlines skipped, phase kept),
     feedback polled without blocking, and the control step gets the measured period;
     ``timing`` receives the scheduler's counts and period statistics.
+
+    ``truth_buffer``, a live view of the true pose's three float64 (the in-process
+    plant's :meth:`~sim_target.physics.plant.Plant.pose_buffer`), is copied instead of
+    calling ``truth``. In lockstep with the fused stack (Kanayama + the RBF law) and no
+    oracle, a period is :func:`_lockstep_fused`: one compiled control call, the record row
+    copied from the control cycle's container (as in the general loop).
     """
     sc = res.scenario
     dt = res.period_s
     n = int(round(sc.duration_s / dt))
-    # The record grows as one flat buffer of floats, a row per cycle run (a tuple append
-    # costs a fraction of a numpy row assignment); it becomes an (n, 20) array at the end.
+    # The record grows as one flat buffer of floats, a row per cycle run (the cycle's
+    # record row and the true pose, each one copy of bytes when compiled: a fraction of a
+    # tuple's extend); it becomes an (n, 20) array at the end.
     buf = array("d")
-    add = buf.extend
-    no_truth = (math.nan, math.nan, math.nan)
     cycle = ControlCycle(stack, sc.start.pose_rad, sc.reference)
-    odo, rs = cycle.odo, cycle.rs
-    kin = stack.kinematic
-    rbf = stack.rbf
     # The computed-torque oracle follows the plant's true parameters (payload events).
     oracle = getattr(stack.torque, "follow", None) if true_params is not None else None
     params_seen = true_params() if oracle is not None else None
     fb = drives.state.feedback
-    sched = FixedRateScheduler(dt, MonotonicClock(0.0), max(16, n)) if realtime else None
+    add_row = cycle.record_appender(buf)
+    add_truth = _truth_appender(buf, truth, truth_buffer)
     t0 = time.monotonic()
+    if not realtime and oracle is None and cycle.fused:
+        _lockstep_fused(n, dt, drives, cycle, add_row, add_truth, on_step)
+        if timing is not None:
+            timing["wall_s"] = time.monotonic() - t0
+        return np.frombuffer(buf, dtype=float).reshape(-1, len(COLUMNS))
+    sched = FixedRateScheduler(dt, MonotonicClock(0.0), max(16, n)) if realtime else None
+    fused = cycle.fused
     k = 0
     while k < n:
         if sched is not None:
@@ -157,11 +168,10 @@ def run_loop(res: SimScenario, drives: WheelDrives, stack: ControlStack,
         cycle.observe(fb, t)
         o = cycle.act(step_dt)
         drives.send_torques(o.tau_r, o.tau_l)
-        e_1, e_th = kin.tracking_errors()
-        add((t, odo.x, odo.y, odo.theta, rs.x, rs.y, rs.x - odo.x, rs.y - odo.y,
-             odo.v, odo.w, o.vd, o.wd, o.tau_r, o.tau_l, e_1, e_th,
-             rbf.weight_norm if rbf is not None else 0.0))
-        add(truth() if truth is not None else no_truth)
+        if not fused:
+            cycle.complete_record(o)
+        add_row()
+        add_truth()
         if sched is None:
             drives.sync(k)
         if on_step is not None:
@@ -176,6 +186,49 @@ def run_loop(res: SimScenario, drives: WheelDrives, stack: ControlStack,
             timing["period_ms"] = {key: v * 1e3 for key, v in st.period.summary().items()}
     # Skipped cycles (real time) have no row.
     return np.frombuffer(buf, dtype=float).reshape(-1, len(COLUMNS))
+
+
+def _lockstep_fused(n: int, dt: float, drives: WheelDrives, cycle: ControlCycle,
+                    add_row: Callable[[], None], add_truth: Callable[[], None],
+                    on_step: Callable[[int], None] | None) -> None:
+    """``n`` lockstep periods of :func:`run_loop` with the fused stack: wait for the
+    feedback, :meth:`ControlCycle.fused_step` on the wheels' positions and speeds at
+    t = k dt, send, append the cycle's record row and the true pose, sync. The same
+    numbers as the general loop (the same kernels), with the least Python around them."""
+    fb_r, fb_l = drives.state.feedback
+    wait, send, sync = drives.wait_feedback, drives.send_torques, drives.sync
+    step = cycle.fused_step()
+    assert step is not None
+    for k in range(n):
+        t = k * dt
+        wait(t, k, 1.0)
+        tau_r, tau_l = step(fb_r.pos_turns, fb_l.pos_turns, fb_r.vel_turns_s,
+                            fb_l.vel_turns_s, t, dt, True)
+        send(tau_r, tau_l)
+        add_row()
+        add_truth()
+        sync(k)
+        if on_step is not None:
+            on_step(k)
+
+
+def _truth_appender(buf: array[float],
+                    truth: Callable[[], tuple[float, float, float]] | None,
+                    truth_buffer: memoryview | None) -> Callable[[], None]:
+    """A callable that appends the true pose to ``buf``: a copy of ``truth_buffer``'s
+    bytes, else ``truth()``, else three NaN."""
+    if truth_buffer is not None:
+        return partial(buf.frombytes, truth_buffer)
+    extend = buf.extend
+    pose = truth if truth is not None else _no_truth
+
+    def append() -> None:
+        extend(pose())
+    return append
+
+
+def _no_truth() -> tuple[float, float, float]:
+    return (math.nan, math.nan, math.nan)
 
 
 def run_scenario(res: SimScenario, torque: str | None = None, kinematic: str | None = None,
@@ -206,6 +259,7 @@ def run_scenario(res: SimScenario, torque: str | None = None, kinematic: str | N
             stack.rbf.load_gain_estimate(*rho)
     truth = None
     true_params = None
+    truth_buffer = None
     if drives is None:
         plant, drives = make_inprocess(res)
         drives.connect(1.0)
@@ -217,10 +271,12 @@ def run_scenario(res: SimScenario, torque: str | None = None, kinematic: str | N
         def true_params() -> Any:
             return plant.params
 
+        truth_buffer = plant.pose_buffer()
+
     t0 = time.perf_counter()
     timing: dict[str, Any] = {}
     rec = run_loop(res, drives, stack, truth, realtime=realtime, timing=timing,
-                   true_params=true_params)
+                   true_params=true_params, truth_buffer=truth_buffer)
     wall = time.perf_counter() - t0
     has_truth = truth is not None
     names = COLUMNS if has_truth else tuple(c for c in COLUMNS if c not in TRUTH_COLUMNS)
