@@ -13,22 +13,36 @@ are the same to the last bit, ``tests/unit/test_jit_kernels.py``); without it, o
 ``RBFBOT_JIT=0`` in the environment, the Python function itself is used.
 
 Compiling costs about a second per kernel, at import (about 7 s for all of them after an
-edit); numba's cache (``cache=True``,
-files in the module's ``__pycache__``) makes later processes load it in milliseconds.
-That cache is keyed on the kernel's own source file only: the positions of
-:mod:`firmware_py.control.layout` and the kernels it calls from other modules are baked
-into it, so after changing those alone, delete the ``*.nbi``/``*.nbc`` files (or touch the
-caller's module), or it runs the old ones.
+edit); numba's cache (``cache=True``) makes later processes load it in milliseconds.
+
+**The cache is versioned by the kernels' sources.** numba keys a cached kernel on its own
+source file only, yet the positions of :mod:`firmware_py.control.layout` and the kernels
+it calls from other modules are compiled into it: after an edit or an upgrade that
+changed only those, numba would load the old machine code and run it on the new layout,
+without a word. So the cache does not live in ``__pycache__`` but in a folder named by a
+hash of every module that holds kernels or their constants (:func:`kernel_fingerprint`):
+``$NUMBA_CACHE_DIR`` or ``$XDG_CACHE_HOME`` (default ``~/.cache``), then
+``rbfbot/numba/<fingerprint>``; any change of those sources starts an empty folder, and
+the oldest folders beyond :data:`KEEP_CACHES` are removed. Where no such folder can be
+written, nothing is cached (every process compiles).
 Each kernel has one explicit signature, so nothing is compiled inside a loop.
 """
 
 from __future__ import annotations
 
+import hashlib
 import os
-from collections.abc import Callable
+import shutil
+import sys
+from collections.abc import Callable, Iterable
+from pathlib import Path
 from typing import Any, TypeVar
 
-__all__ = ["ENABLED", "buffer_for", "compiled", "is_compiled", "python_of"]
+__all__ = ["CACHE", "ENABLED", "buffer_for", "compiled", "is_compiled", "kernel_fingerprint",
+           "python_of"]
+
+#: Cache folders of other fingerprints kept (other checkouts, the last versions).
+KEEP_CACHES = 6
 
 F = TypeVar("F", bound=Callable[..., Any])
 
@@ -40,12 +54,67 @@ def _numba_njit() -> Callable[..., Any] | None:
         import numba
     except ImportError:
         return None
-    return numba.njit
+    return numba.njit  # type: ignore[no-any-return]
+
+
+def kernel_sources() -> list[Path]:
+    """The modules whose source goes into compiled kernels: every module of
+    ``firmware_py/core``, ``firmware_py/control`` and ``sim_target/physics`` (kernels, the
+    kernels they call, the layout's positions) and the batch kernel."""
+    pkg = Path(__file__).resolve().parents[1]
+    files = [pkg / "experiments" / "batch_jit.py"]
+    for folder in (pkg / "core", pkg / "control", pkg.parent / "sim_target" / "physics"):
+        files.extend(sorted(folder.glob("*.py")))
+    return [f for f in files if f.is_file()]
+
+
+def kernel_fingerprint(files: Iterable[Path] | None = None) -> str:
+    """16 hex digits of a SHA-256 over the names and bytes of ``files`` (default
+    :func:`kernel_sources`), the Python version and numba's."""
+    h = hashlib.sha256(sys.version.encode())
+    try:
+        import numba
+        h.update(numba.__version__.encode())
+    except ImportError:
+        pass
+    for f in files if files is not None else kernel_sources():
+        h.update(f.name.encode() + b"\0" + f.read_bytes() + b"\0")
+    return h.hexdigest()[:16]
+
+
+def _cache_root() -> Path:
+    base = os.environ.get("NUMBA_CACHE_DIR") or os.environ.get("XDG_CACHE_HOME")
+    return (Path(base) if base else Path.home() / ".cache") / "rbfbot" / "numba"
+
+
+def _versioned_cache() -> bool:
+    """Point numba's cache at the folder of this fingerprint (module doc); False when it
+    cannot be written (then nothing is cached)."""
+    from numba.core import config
+
+    root = _cache_root()
+    folder = root / kernel_fingerprint()
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        probe = folder / f".probe-{os.getpid()}"
+        probe.write_bytes(b"")
+        probe.unlink()
+        os.utime(folder)  # the folder in use is the newest
+    except OSError:
+        return False
+    config.CACHE_DIR = str(folder)
+    others = sorted((d for d in root.iterdir() if d.is_dir() and d != folder),
+                    key=lambda d: d.stat().st_mtime)
+    for old in others[:-KEEP_CACHES] if len(others) > KEEP_CACHES else []:
+        shutil.rmtree(old, ignore_errors=True)
+    return True
 
 
 _NJIT = _numba_njit()
 #: True when kernels are compiled (numba installed and not switched off).
 ENABLED = _NJIT is not None
+#: Whether compiled kernels are cached (in the versioned folder of the module doc).
+CACHE = ENABLED and _versioned_cache()
 
 
 def compiled(signature: str) -> Callable[[F], F]:
@@ -59,7 +128,7 @@ def compiled(signature: str) -> Callable[[F], F]:
     def wrap(fn: F) -> F:
         if _NJIT is None:
             return fn
-        return _NJIT(signature, cache=True)(fn)  # type: ignore[no-any-return]
+        return _NJIT(signature, cache=CACHE)(fn)  # type: ignore[no-any-return]
     return wrap
 
 

@@ -99,8 +99,9 @@ know (a new field of a law's settings that is not at its default).
 
 numba is optional (the ``fast`` extra: ``pip install -e '.[fast]'``). Without it this
 module still imports (:data:`AVAILABLE` is False) and :func:`run_kernel` raises
-:class:`NumbaMissing`. The compiled code is cached next to this file (``__pycache__``,
-``cache=True``), so only the first run after an install or an edit compiles.
+:class:`NumbaMissing`. The compiled code is cached (``cache=True``, in the folder
+versioned by the kernels' sources, :mod:`firmware_py.core.jit`), so only the first run
+after an install or an edit compiles.
 """
 
 from __future__ import annotations
@@ -124,6 +125,7 @@ from firmware_py.control.kanayama import KanayamaGains
 from firmware_py.control.pd_torque import PdConfig
 from firmware_py.control.rbf_torque import RbfConfig
 from firmware_py.control.stack import LimitsConfig
+from firmware_py.core import jit
 from firmware_py.core.dynamics import Dynamics
 from firmware_py.experiments.scenario import SimScenario
 from sim_target.physics.encoder import EncoderSpec
@@ -297,7 +299,7 @@ def _jit(**kw: Any) -> Callable[[Callable[..., Any]], Callable[..., Any]]:
     def wrap(f: Callable[..., Any]) -> Callable[..., Any]:
         if numba is None:
             return f
-        return numba.njit(cache=True, fastmath={"contract"}, **kw)(f)
+        return numba.njit(cache=jit.CACHE, fastmath={"contract"}, **kw)(f)
     return wrap
 
 
