@@ -14,7 +14,7 @@ and shows the sample as a :class:`RefView`.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any
 
 from firmware_py.control.layout import (
@@ -33,11 +33,8 @@ from firmware_py.control.layout import (
     F_Y,
     Slot,
 )
-from firmware_py.core.config import ConfigError, choice, rng
+from firmware_py.control.reference_spec import REF_KINDS, ReferenceSpec
 from firmware_py.core.jit import compiled
-
-#: The reference kinds, in the order of their codes in the kernel's block (F_KIND).
-REF_KINDS = ("setpoint", "lemniscate", "lemniscate_bernoulli", "sinusoid", "circle")
 
 
 class _Derived:
@@ -92,30 +89,6 @@ class RefView(_Derived):
     dy = Slot(F_DY, "y_r', m/s.")
     ddx = Slot(F_DDX, "x_r'', m/s^2.")
     ddy = Slot(F_DDY, "y_r'', m/s^2.")
-
-
-@dataclass(frozen=True, slots=True)
-class ReferenceSpec:
-    """A reference trajectory from a scenario file.
-
-    - ``setpoint``: fixed target ``centre``.
-    - ``lemniscate``: Gerono, x = cx + a sin(W t), y = cy + (a/2) sin(2 W t), W = 2 pi/T.
-    - ``lemniscate_bernoulli``: Bernoulli, x = cx + a cos(W t)/D, y = cy + a sin(W t)
-      cos(W t)/D, D = 1 + sin^2(W t); it starts at (cx + a, cy) heading along +y.
-    - ``sinusoid``: x = cx + speed t, y = cy + a sin(2 pi t/T).
-    - ``circle``: x = cx + a sin(W t), y = cy + a (1 - cos(W t)), counter-clockwise, so the
-      reference starts at the centre point heading along +x.
-    """
-
-    kind: str = field(metadata=choice(*REF_KINDS))
-    centre: tuple[float, float] = (0.0, 0.0)
-    amplitude_m: float = field(default=1.0, metadata=rng(0.0, 100.0))
-    period_s: float = field(default=60.0, metadata=rng(0.0, 1e5, lo_open=True))
-    speed_m_s: float = field(default=0.2, metadata=rng(-10.0, 10.0))
-
-    def validate(self, source: str, prefix: str) -> None:
-        if self.kind != "setpoint" and self.amplitude_m <= 0.0:
-            raise ConfigError(source, f"{prefix}.amplitude_m", "must be > 0 for a trajectory")
 
 
 @compiled("void(float64[::1], float64)")

@@ -38,7 +38,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from firmware_py.control.references import ReferenceSpec
+from firmware_py.control.reference_spec import ReferenceSpec
 from firmware_py.core.config import ConfigError, build, rng, short
 from firmware_py.daemon.telemetry import bind_unix_listener, encode_line, remove_socket_file
 

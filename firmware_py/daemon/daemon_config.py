@@ -13,7 +13,7 @@ import os
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from firmware_py.control.references import ReferenceSpec
+from firmware_py.control.reference_spec import ReferenceSpec
 from firmware_py.core import config as cfgmod
 from firmware_py.core.config import ConfigError, choice, rng
 from firmware_py.core.runtime import runtime_dir
