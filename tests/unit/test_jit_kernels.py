@@ -11,6 +11,7 @@ import os
 import random
 import subprocess
 import sys
+from collections.abc import Iterator
 from typing import Any
 
 import numpy as np
@@ -282,6 +283,17 @@ def _run_cycle(c: ControlCycle, by_step: bool, odometry: bool, pr: float, pl: fl
     return (o.vd, o.wd, o.dvd, o.dwd, o.tau_r, o.tau_l, float(o.ok))
 
 
+def _wheel_walk(seed: int, n: int) -> Iterator[tuple[float, float, float, float, float]]:
+    """``n`` periods of 1 ms of random wheel speeds (turns/s, seeded) and the positions
+    they integrate to: (t s, pos_R, pos_L turns, vel_R, vel_L turns/s)."""
+    g = random.Random(seed)
+    pr = pl = 0.0
+    for i in range(n):
+        vr, vl = g.gauss(0.5, 0.2), g.gauss(0.4, 0.2)
+        pr, pl = pr + vr * 1e-3, pl + vl * 1e-3
+        yield i * 1e-3, pr, pl, vr, vl
+
+
 class _Fb:
     __slots__ = ("pos_turns", "vel_turns_s")
 
@@ -297,12 +309,7 @@ def test_cycle_step_is_observe_then_act() -> None:
     one = ControlCycle(ControlStack(cfg, RobotParams()), (1.0, 3.0, 0.5), spec)
     two = ControlCycle(ControlStack(cfg, RobotParams()), (1.0, 3.0, 0.5), spec)
     assert one.fused
-    g = random.Random(5)
-    pr = pl = 0.0
-    for i in range(2000):
-        t = i * 1e-3
-        vr, vl = g.gauss(0.5, 0.2), g.gauss(0.4, 0.2)
-        pr, pl = pr + vr * 1e-3, pl + vl * 1e-3
+    for i, (t, pr, pl, vr, vl) in enumerate(_wheel_walk(5, 2000)):
         tau = one.step(pr, pl, vr, vl, t, 1e-3)
         two.observe((_Fb(pr, vr), _Fb(pl, vl)), t)
         o = two.act(1e-3)
@@ -405,12 +412,7 @@ def test_cycle_record_row_without_the_fused_stack(torque: str, kinematic: str) -
     cfg = dataclasses.replace(ControllerConfig(), torque=torque, kinematic=kinematic)
     c = ControlCycle(ControlStack(cfg, RobotParams()), (1.0, 3.0, 0.5), spec)
     assert not c.fused and c.fused_step() is None
-    g = random.Random(6)
-    pr = pl = 0.0
-    for i in range(500):
-        t = i * 1e-3
-        vr, vl = g.gauss(0.5, 0.2), g.gauss(0.4, 0.2)
-        pr, pl = pr + vr * 1e-3, pl + vl * 1e-3
+    for i, (t, pr, pl, vr, vl) in enumerate(_wheel_walk(6, 500)):
         c.observe((_Fb(pr, vr), _Fb(pl, vl)), t)
         o = c.act(1e-3)
         c.complete_record(o)
