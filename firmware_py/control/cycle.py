@@ -187,7 +187,8 @@ class ControlCycle:
 
     @property
     def fused(self) -> bool:
-        """Whether a period is the compiled kernels alone (Kanayama + the RBF law)."""
+        """Whether a period is the compiled kernels alone (Kanayama + the RBF law; asked
+        every period: the daemon switches kinematic laws)."""
         stack = self.stack
         return stack._fused and stack.kinematic is stack._kan
 
@@ -204,7 +205,7 @@ class ControlCycle:
         """The control step for the last :meth:`observe`; ``dt_s`` is the period to
         integrate over (nominal in lockstep, measured in real time)."""
         stack = self.stack
-        if stack._fused and stack.kinematic is stack._kan:
+        if self.fused:
             o = stack.out
             (o.vd, o.wd, o.dvd, o.dwd, o.tau_r, o.tau_l, o.ok) = act_step(
                 self._c, self._s, dt_s, adapt)
@@ -217,9 +218,9 @@ class ControlCycle:
         """Fill the rest of the record row after :meth:`act` with a stack that is not
         fused (the fused step writes it itself): X_d and the torques of ``out``, the
         kinematic law's errors, |W|_F (0 without a network)."""
-        stack = self.stack
-        if stack._fused and stack.kinematic is stack._kan:
+        if self.fused:
             return
+        stack = self.stack
         e_1, e_theta = stack.kinematic.tracking_errors()
         rbf = stack.rbf
         record_rest(self._c, out.vd, out.wd, out.tau_r, out.tau_l, e_1, e_theta,
@@ -232,8 +233,7 @@ class ControlCycle:
         (turns) and speeds (turns/s): (tau_R, tau_L) Nm. Fused, one compiled call
         (:func:`cycle_step`, which leaves :attr:`ControlStack.out` as it was: the record
         row has the step's numbers)."""
-        stack = self.stack
-        if stack._fused and stack.kinematic is stack._kan:
+        if self.fused:
             return cycle_step(self._c, self._s, pos_r_turns, pos_l_turns, vel_r_turns_s,
                               vel_l_turns_s, t_s, dt_s, adapt)
         observe_step(self._c, pos_r_turns, pos_l_turns, vel_r_turns_s, vel_l_turns_s, t_s,
