@@ -60,38 +60,55 @@ samples at 8192 counts per turn over metres of travel) could be counted one coun
 the single run's, as the wheel angle's few-ulp difference of the RK4's summed slopes
 already could; the tests would see it as a 1e-4 difference in a pose column.
 
-Layout for speed: each robot runs a whole block of periods with its state in locals
-(robot-major); the robots are split over the threads (``parallel``). The stage functions
-that take arrays are inlined by numba (``inline='always'``): a call of a compiled function
-with array arguments costs an atomic reference-count increment and decrement per array,
-which measured about a fifth of the time when every period made such calls. The learnt
-input gain's identifier (``gain_law: identifier``, :class:`~firmware_py.control.
-gain_identifier.GainIdentifier`) keeps its state in one row of floats per robot (the
-``G_`` columns: filters, block sums, the pending block, R and theta_hat of both channels,
-the Cholesky work space) between calls; in the period loop its filters and block sums are
-locals too (a row written every period kept them in memory, each store a possible alias
-of every other array, so the loop reloaded what it had just stored), and the end of each
-block (the least squares) is a function of its own, :func:`_ident_solve`, on the row.
-It does the single form's operations in its order; its constants (a = dt/(tau + dt),
-the gate's information excitation^2 T) are formed as the single form forms them. The
-gradient law (``gain_law: gradient``) is two lines in the period.
+- **exp and tanh of** :mod:`firmware_py.core.lane_math` (the RBF units, the identifier's
+  tanh): within 1 ulp of libm's exp and 2 ulp of its tanh (98.8 % and 92.5 % equal),
+  written so that a loop over lanes of them vectorises.
+- **numpy's error model**: a float division by zero gives inf or NaN instead of raising
+  (Python's check is a branch in every division, which keeps a loop scalar). Every
+  divisor on the loop is a validated setting (r, D, the limits) or guarded as in the
+  single modules.
 
-**Several robots in flight did not pay** (measured, not adopted). To let the out-of-order
-core overlap independent robots' dependency chains, the period body was made a function
-of the robot's state tuple and run for 2 or 4 robots per loop iteration: whole periods
-one after the other, or interleaved stage by stage (each statement of the period for
-robot a, then b, ..., the lanes' state loop-carried in locals). Serial, default law
-(identifier on), lemniscate, N = 200, versions alternated in one process: this kernel
-255-256 ns per robot-period; the state-tuple form with one robot 282; two whole periods
-per iteration 289-291; two robots stage-interleaved 271; four 297; with the PD law 148
-against 142-143; with the identifier off 222-227 against 231-240. So none comes near
-1.3x. The robots agreed with this kernel to 2e-13 in every variant. The kernel is bound
-by throughput, not by latency. With about 80 state and 67 constant floats per robot
-against 16 vector registers, and the libm calls (exp, tanh) clobbering them all, this
-kernel's compiled loop already has about a fifth of its instructions as stack moves
-(1260 of 5676). Two robots in flight doubled them (2848 of 10958) and ate the overlap.
-A structure-of-arrays kernel would pay only through SIMD, which needs vector exp and
-tanh and branch-free gates.
+Of these only an encoder count could make a difference beyond rounding: a floored
+position whose argument lies within a few ulp of a count boundary (about 1e-11 of the
+samples at 8192 counts per turn over metres of travel) could be counted one count off
+the single run's, as the wheel angle's few-ulp difference of the RK4's summed slopes
+already could; the tests would see it as a 1e-4 difference in a pose column.
+
+**Layout for speed: robots in lanes** (:func:`_group`). :data:`LANES` = 16 robots advance
+together, one per lane: every quantity of their state is a lane array (structure of
+arrays), and every stage of the period is a loop over the lanes that calls the scalar
+stage function above on each lane (inlined: ``inline='always'``). LLVM vectorises those
+loops, four robots per AVX2 instruction. For that a loop must have no call (hence
+lane_math's exp and tanh, and the series rotation without its libm branch:
+:func:`_rotate_series`), no branch that differs between lanes (selects: both sides formed,
+one kept), no division check (the error model), and loads and stores that LLVM can prove
+apart (every lane array is a row of one buffer: see :func:`_group`). What happens to one
+robot now and then is a scalar pass over the lanes after the vector one: a payload
+change, a pulse, the delay line, the identifier's restart and block end
+(:func:`_ident_solve` on the robot's row of ``G_`` columns: filters, block sums, the
+pending block, R and theta_hat of both channels, the Cholesky work space), the
+projection; a heading increment of 1/64 rad or more (never in these runs) runs that
+stage again for the whole group with libm's cos and sin (:func:`_odometry`,
+:func:`_rk4`, from copies of their inputs). The identifier does the single form's
+operations in its order; its constants (a = dt/(tau + dt), the gate's information
+excitation^2 T) are formed as the single form forms them. The groups are split over the
+threads (``parallel``).
+
+Measured (lemniscate, the default law with the identifier, N = 200, this 2-core machine
+on one day): the robot-major kernel before it, each robot's period in scalar locals, ran
+412-443 ns per robot-period on one thread; the lanes 177 ns (RK4 and the odometry alone
+in lanes: 257-261; with the RBF units' exp and the identifier's tanh vectorised and no
+division checks: 202). At N = 1000 over 2 threads: 4.4e3 robot-s/s before, 1.5-1.9e4 now.
+
+**Several robots in flight did not pay** (measured, not adopted, in the robot-major
+kernel before the lanes). To let the out-of-order core overlap independent robots'
+dependency chains, the period body was run for 2 or 4 robots per loop iteration in scalar
+code, whole periods one after the other or interleaved stage by stage: 0.9-1.04x. With
+about 80 state and 67 constant floats per robot against 16 vector registers, and the
+libm calls clobbering them all, a fifth of that loop's instructions were stack moves,
+and a second robot doubled them. The lanes pay because they are SIMD: one instruction
+does four robots' operation, and the state lives in L1-resident rows instead of
+registers.
 
 Not implemented (:class:`KernelUnsupported`; ``run_batch(engine="auto")`` then falls
 back to numpy): the positioning PD, computed torque, and any setting the kernel does not
@@ -127,6 +144,7 @@ from firmware_py.control.rbf_torque import RbfConfig
 from firmware_py.control.stack import LimitsConfig
 from firmware_py.core import jit
 from firmware_py.core.dynamics import Dynamics
+from firmware_py.core.lane_math import exp_lanes, tanh_lanes
 from firmware_py.experiments.scenario import SimScenario
 from sim_target.physics.encoder import EncoderSpec
 from sim_target.physics.plant import Plant, PlantOptions
@@ -152,9 +170,10 @@ ROTATE_TAYLOR_MAX = 1.0 / 64.0
 BLOCK = 1024
 #: Periods between fresh cos and sin of the headings (rotated by each increment between).
 REANCHOR = 64
-#: Robots per thread below which the serial kernel runs (chosen, not tuned: a few robots
-#: do not pay for waking the threads each block).
-MIN_ROBOTS_PER_THREAD = 8
+#: Robots advanced together, one per lane of each stage's loop (see :func:`_group`).
+LANES = 16
+#: Rows of :func:`_group`'s lane buffers: float, integer and flag lane arrays.
+LANE_ROWS, LANE_INT_ROWS, LANE_FLAG_ROWS = 174, 9, 5
 
 # Torque laws and reference kinds as the kernel's integer codes.
 LAW_RBF, LAW_PD_STABLE, LAW_PD_LITERAL = 0, 1, 2
@@ -293,13 +312,18 @@ def check_supported(scs: Sequence[SimScenario]) -> None:
 # The compiled stages
 # ------------------------------------------------------------------------------------------
 def _jit(**kw: Any) -> Callable[[Callable[..., Any]], Callable[..., Any]]:
-    """numba.njit with ``kw`` and ``fastmath={'contract'}`` only (fused multiply-add; no
-    flag that changes NaN, inf or signed zeros: see the module doc); the plain function
-    where numba is missing (never called then: see run_kernel)."""
+    """numba.njit with ``kw``, ``fastmath={'contract'}`` only (fused multiply-add; no
+    flag that changes NaN, inf or signed zeros: see the module doc) and numpy's error
+    model (a float division by zero gives inf or NaN as IEEE says instead of raising:
+    Python's ZeroDivisionError check is a branch in every division, which stops a loop
+    over lanes from vectorising; every divisor of the loop is a validated setting or is
+    guarded, as in the single modules); the plain function where numba is missing (never
+    called then: see run_kernel)."""
     def wrap(f: Callable[..., Any]) -> Callable[..., Any]:
         if numba is None:
             return f
-        return numba.njit(cache=jit.CACHE, fastmath={"contract"}, **kw)(f)
+        return numba.njit(cache=jit.CACHE, fastmath={"contract"}, error_model="numpy",
+                          **kw)(f)
     return wrap
 
 
@@ -311,27 +335,49 @@ _C4, _C6, _C8 = 1.0 / 24.0, 1.0 / 720.0, 1.0 / 40320.0
 _S3, _S5, _S7, _S9 = 1.0 / 6.0, 1.0 / 120.0, 1.0 / 5040.0, 1.0 / 362880.0
 
 
+@_jit(inline='always')
+def _rotate_series(c: float, s: float, d: float) -> tuple[float, float]:
+    """(cos(a + d), sin(a + d)) from (c, s) = (cos a, sin a) by the Taylor series of cos d
+    and sin d (good for |d| < ROTATE_TAYLOR_MAX: see :func:`_rotate`); no branch, so a
+    loop over lanes of it vectorises."""
+    d2 = d * d
+    cd = 1.0 - d2 * (0.5 - d2 * (_C4 - d2 * (_C6 - d2 * _C8)))
+    sd = d * (1.0 - d2 * (_S3 - d2 * (_S5 - d2 * (_S7 - d2 * _S9))))
+    return c * cd - s * sd, s * cd + c * sd
+
+
+@_jit(inline='always')
+def _small(d: float) -> bool:
+    """|d| < ROTATE_TAYLOR_MAX: the series of :func:`_rotate_series` holds."""
+    return -ROTATE_TAYLOR_MAX < d < ROTATE_TAYLOR_MAX
+
+
 @_jit()
 def _rotate(c: float, s: float, d: float) -> tuple[float, float]:
     """(cos(a + d), sin(a + d)) from (c, s) = (cos a, sin a): the rotation by d rad.
 
     For |d| < ROTATE_TAYLOR_MAX = 1/64, cos d = 1 - d^2/2 + d^4/24 - d^6/720 + d^8/8!
-    and sin d = d - d^3/6 + d^5/120 - d^7/7! + d^9/9!: the first omitted terms, d^10/10!
-    < 1e-24 and d^11/11! < 1e-27 relative to d, are far below an ulp. Otherwise libm's.
-    The coefficients are rounded reciprocals, multiplied (d2 * (1/8!), not d2/8!: no
-    division on the heading's chain); they round differently only in terms below 1e-19
-    of the result.
+    and sin d = d - d^3/6 + d^5/120 - d^7/7! + d^9/9! (:func:`_rotate_series`): the first
+    omitted terms, d^10/10! < 1e-24 and d^11/11! < 1e-27 relative to d, are far below an
+    ulp. Otherwise libm's. The coefficients are rounded reciprocals, multiplied (d2 *
+    (1/8!), not d2/8!: no division on the heading's chain); they round differently only
+    in terms below 1e-19 of the result.
     """
-    if -ROTATE_TAYLOR_MAX < d < ROTATE_TAYLOR_MAX:
-        d2 = d * d
-        cd = 1.0 - d2 * (0.5 - d2 * (_C4 - d2 * (_C6 - d2 * _C8)))
-        sd = d * (1.0 - d2 * (_S3 - d2 * (_S5 - d2 * (_S7 - d2 * _S9))))
-    else:
-        cd, sd = math.cos(d), math.sin(d)
+    if _small(d):
+        return _rotate_series(c, s, d)
+    cd, sd = math.cos(d), math.sin(d)
     return c * cd - s * sd, s * cd + c * sd
 
 
-@_jit()
+@_jit(inline='always')
+def _rot(c: float, s: float, d: float, series: bool) -> tuple[float, float]:
+    """:func:`_rotate_series` if ``series`` (the caller checks |d|), else :func:`_rotate`."""
+    if series:
+        return _rotate_series(c, s, d)
+    return _rotate(c, s, d)
+
+
+@_jit(inline='always')
 def _encoder(phi: float, omega: float, sign: float, cpr: float, inv_cpr: float,
              sign_turn: float, k_f: float, vel_f: float, first: bool) -> tuple[float, float]:
     """One wheel's (position turns, filtered velocity turns/s) as Encoder.sample: turns =
@@ -341,7 +387,7 @@ def _encoder(phi: float, omega: float, sign: float, cpr: float, inv_cpr: float,
     is a multiplication by inv_cpr = 1/cpr (exact for a power of two)."""
     turns = sign * phi / TWO_PI
     if cpr > 0.0:
-        turns = math.floor(turns * cpr) * inv_cpr
+        turns = np.floor(turns * cpr) * inv_cpr
     vel = omega * sign_turn
     if first or k_f == 0.0:
         vel_f = vel
@@ -350,29 +396,32 @@ def _encoder(phi: float, omega: float, sign: float, cpr: float, inv_cpr: float,
     return turns, vel_f
 
 
-@_jit()
+@_jit(inline='always')
 def _odometry(pos_r: float, pos_l: float, vel_r: float, vel_l: float, prev_r: float,
               prev_l: float, x: float, y: float, th: float, c: float, s: float, r: float,
-              inv_track: float, primed: bool
-              ) -> tuple[float, float, float, float, float, float, float]:
+              inv_track: float, primed: bool, series: bool
+              ) -> tuple[float, float, float, float, float, float, float, bool]:
     """Odometry.update: ds = r (dphi_R + dphi_L)/2, dtheta = r (dphi_R - dphi_L)/D (eq. 2),
     integrated at the midpoint heading theta + dtheta/2 (rotated from (c, s) = cos, sin of
     theta); v, w from the wheel speeds. Wheel input in turns, turns/s. Returns (x m, y m,
-    theta rad, cos theta, sin theta, v m/s, w rad/s), cos and sin rotated by dtheta. The
+    theta rad, cos theta, sin theta, v m/s, w rad/s, ok), cos and sin rotated by dtheta
+    (by the series alone if ``series``; ok: then |dtheta| was small enough for it). The
     division by D is a multiplication by inv_track = 1/D."""
+    ok = True
     if primed:
         d_r = (pos_r - prev_r) * TWO_PI
         d_l = (pos_l - prev_l) * TWO_PI
         ds = 0.5 * r * (d_r + d_l)
         dth = r * (d_r - d_l) * inv_track
-        cm, sm = _rotate(c, s, 0.5 * dth)
+        ok = _small(dth)
+        cm, sm = _rot(c, s, 0.5 * dth, series)
         x += ds * cm
         y += ds * sm
         th += dth
-        c, s = _rotate(c, s, dth)
+        c, s = _rot(c, s, dth, series)
     v = 0.5 * r * (vel_r * TWO_PI + vel_l * TWO_PI)
     w = r * (vel_r * TWO_PI - vel_l * TWO_PI) * inv_track
-    return x, y, th, c, s, v, w
+    return x, y, th, c, s, v, w, ok
 
 
 @_jit()
@@ -432,7 +481,7 @@ def _wrap(a: float) -> float:
     return -math.pi if w >= math.pi else w
 
 
-@_jit()
+@_jit(inline='always')
 def _kanayama(x: float, y: float, c: float, s: float, rx: float, ry: float, vr: float,
               turn: float, ch: float, sh: float, kx: float, ky: float, kth: float
               ) -> tuple[float, float, float]:
@@ -446,7 +495,7 @@ def _kanayama(x: float, y: float, c: float, s: float, rx: float, ry: float, vr: 
     return vr * ce + kx * ex, turn + vr * (ky * ey + kth * se), ex
 
 
-@_jit()
+@_jit(inline='always')
 def _limit(vd: float, wd: float, vd_prev: float, r: float, big_r: float, wheel_max: float,
            accel: float, dt: float) -> tuple[float, float]:
     """ControlStack._limit: (v_d, w_d) scaled together so neither wheel exceeds wheel_max
@@ -463,7 +512,7 @@ def _limit(vd: float, wd: float, vd_prev: float, r: float, big_r: float, wheel_m
     return vd, wd
 
 
-@_jit()
+@_jit(inline='always')
 def _derivative(a: float, b: float, pa: float, pb: float, da: float, db: float,
                 tau: float, inv_den: float, primed: bool) -> tuple[float, float]:
     """FilteredDerivativePair.update: d_k = (tau d_{k-1} + (u_k - u_{k-1}))/(tau + dt), the
@@ -475,56 +524,6 @@ def _derivative(a: float, b: float, pa: float, pb: float, da: float, db: float,
 
 
 @_jit(inline='always')
-def _rbf(v: float, w: float, vd: float, wd: float, dvd: float, dwd: float, dt: float,
-         centres: np.ndarray, weights: np.ndarray, i: int, iv: float, iw: float, k0: float,
-         k1: float, b00: float, b01: float, b10: float, b11: float, gain: float,
-         keep: float, bound: float, n2: float, adapt: bool, rho_v: float, rho_w: float
-         ) -> tuple[float, float, float, float, float]:
-    """RbfTorqueController.update but for the learnt input gain's own update (the
-    caller's), W of robot i (``weights[i]``, its centres ``centres[i]``) updated in place.
-
-    phi_i = exp(-((v - c_i1)^2/s_1^2 + (w - c_i2)^2/s_2^2)/2), f^ = W^T phi (old W),
-    y = X_d' - f^, U = Bu^-1 (diag(rho_hat) y + K e) (eq. 12; rho_hat = 1 with gain_adapt
-    off, and 1 y == y); when adapting, W <- keep W + (-F dt) phi e^T
-    (eq. 22 with the sigma leak, keep = 1 - F sigma dt; gain = -F dt, +F dt with the
-    printed sign), then W projected onto |W|_F <= bound (bound > 0). Returns (tau_R Nm,
-    tau_L Nm, |W|_F^2, y_v, y_w)."""
-    ev, ew = vd - v, wd - w
-    f0 = f1 = 0.0
-    m2 = 0.0
-    for u in range(centres.shape[1]):
-        zv = (v - centres[i, u, 0]) * iv
-        zw = (w - centres[i, u, 1]) * iw
-        p = math.exp((zv * zv + zw * zw) * -0.5)
-        w0, w1 = weights[i, u, 0], weights[i, u, 1]
-        f0 += p * w0
-        f1 += p * w1
-        if adapt:
-            if keep != 1.0:
-                w0 = w0 * keep + p * ev * gain
-                w1 = w1 * keep + p * ew * gain
-            else:
-                w0 = w0 + p * ev * gain
-                w1 = w1 + p * ew * gain
-            weights[i, u, 0], weights[i, u, 1] = w0, w1
-            m2 += w0 * w0 + w1 * w1
-    if adapt:
-        n2 = m2
-        if bound > 0.0 and math.sqrt(n2) > bound:  # projection (RbfTorqueController._project)
-            k = bound / math.sqrt(n2)
-            n2 = 0.0
-            for u in range(centres.shape[1]):
-                w0 = weights[i, u, 0] = weights[i, u, 0] * k
-                w1 = weights[i, u, 1] = weights[i, u, 1] * k
-                n2 += w0 * w0 + w1 * w1
-    y0 = dvd - f0
-    y1 = dwd - f1
-    a0 = rho_v * y0 + k0 * ev
-    a1 = rho_w * y1 + k1 * ew
-    return b00 * a0 + b01 * a1, b10 * a0 + b11 * a1, n2, y0, y1
-
-
-@_jit()
 def _pd(ev: float, ew: float, dev: float, dew: float, kv: float, kvd: float, kw: float,
         kwd: float, literal: bool) -> tuple[float, float]:
     """PdTorqueController.update: tv = kv e_v + kvd e_v', tw = kw e_w + kwd e_w'; literal
@@ -536,13 +535,13 @@ def _pd(ev: float, ew: float, dev: float, dew: float, kv: float, kvd: float, kw:
     return 0.5 * (tv + tw), 0.5 * (tv - tw)
 
 
-@_jit()
+@_jit(inline='always')
 def _clip(x: float, lim: float) -> float:
     """x clipped to [-lim, lim], as guard_torques and Plant.step write it."""
     return lim if x > lim else -lim if x < -lim else x
 
 
-@_jit()
+@_jit(inline='always')
 def _guard(tr: float, tl: float, lim: float) -> tuple[float, float]:
     """guard_torques: a non-finite torque zeroes both, then each clipped to +-lim Nm."""
     if not (math.isfinite(tr) and math.isfinite(tl)):
@@ -550,7 +549,7 @@ def _guard(tr: float, tl: float, lim: float) -> tuple[float, float]:
     return _clip(tr, lim), _clip(tl, lim)
 
 
-@_jit()
+@_jit(inline='always')
 def _ident_applied(tau_r: float, tau_l: float, lim: float, bv: float, bw: float
                    ) -> tuple[float, float]:
     """GainIdentifier.applied: the commanded torques saturated as by the guard (a
@@ -646,57 +645,82 @@ def _ident_solve(g: np.ndarray, forget: float, min_v: float, min_w: float, lo: f
     g[G_N] = 0.0
 
 
+@_jit(inline='always')
+def _rk4_step(x: float, y: float, th: float, c1: float, s1: float, v: float, w: float,
+              pr: float, pl: float, h: float, u_v: float, u_w: float, f_long: float,
+              dfl: float, inv_r: float, big_r: float, inv_m: float, inv_j: float, fv: float,
+              fw: float, md: float, series: bool
+              ) -> tuple[float, float, float, float, float, float, float, float, float, bool]:
+    """One classical RK4 step of h s of eq. (7)-(10) with the offset terms,
+
+        v' = ((tR + tL)/r - (2 K1/r^2) v + M d w^2 + F_long) / M'
+        w' = (R (tR - tL)/r - (2 K1 R^2/r^2) w - M d v w + d F_lat) / J'
+        x' = v cos theta, y' = v sin theta, theta' = w, phi_R,L' = (v +- R w)/r,
+
+    inputs held: u_v = (tR + tL)/r, u_w = R (tR - tL)/r, dfl = d F_lat (see :func:`_rk4`).
+    (c1, s1) = (cos theta, sin theta) come in and go out with the state: every stage's and
+    the next step's cos and sin are rotations of them by the heading increment
+    (:func:`_rotate`). The wheel angles' slopes are summed before the division by r:
+    phi_R += h/6 (S_v + R S_w)/r with S = k1 + 2 k2 + 2 k3 + k4 (as BatchPlant); every
+    division by r is a multiplication by inv_r = 1/r. With ``series`` every rotation is
+    the series alone (no branch: a loop over lanes vectorises), and ok says whether every
+    increment was small enough for it.
+    Returns (x, y, theta, cos theta, sin theta, v, w, phi_R, phi_L, ok)."""
+    hh = 0.5 * h
+    c6 = h / 6.0
+    a_v = (u_v - fv * v + md * w * w + f_long) * inv_m
+    a_w = (u_w - fw * w - md * v * w + dfl) * inv_j
+    v2, w2 = v + hh * a_v, w + hh * a_w
+    c2, s2 = _rot(c1, s1, hh * w, series)
+    b_v = (u_v - fv * v2 + md * w2 * w2 + f_long) * inv_m
+    b_w = (u_w - fw * w2 - md * v2 * w2 + dfl) * inv_j
+    v3, w3 = v + hh * b_v, w + hh * b_w
+    c3, s3 = _rot(c1, s1, hh * w2, series)
+    c_v = (u_v - fv * v3 + md * w3 * w3 + f_long) * inv_m
+    c_w = (u_w - fw * w3 - md * v3 * w3 + dfl) * inv_j
+    v4, w4 = v + h * c_v, w + h * c_w
+    c4, s4 = _rot(c1, s1, h * w3, series)
+    d_v = (u_v - fv * v4 + md * w4 * w4 + f_long) * inv_m
+    d_w = (u_w - fw * w4 - md * v4 * w4 + dfl) * inv_j
+    x = x + c6 * (v * c1 + 2.0 * (v2 * c2) + 2.0 * (v3 * c3) + v4 * c4)
+    y = y + c6 * (v * s1 + 2.0 * (v2 * s2) + 2.0 * (v3 * s3) + v4 * s4)
+    sum_v = v + 2.0 * v2 + 2.0 * v3 + v4
+    sum_w = w + 2.0 * w2 + 2.0 * w3 + w4
+    dth = c6 * sum_w
+    th = th + dth
+    ok = _small(hh * w) & _small(hh * w2) & _small(h * w3) & _small(dth)
+    c1, s1 = _rot(c1, s1, dth, series)
+    rw = big_r * sum_w
+    pr = pr + c6 * (sum_v + rw) * inv_r
+    pl = pl + c6 * (sum_v - rw) * inv_r
+    v = v + c6 * (a_v + 2.0 * b_v + 2.0 * c_v + d_v)
+    w = w + c6 * (a_w + 2.0 * b_w + 2.0 * c_w + d_w)
+    return x, y, th, c1, s1, v, w, pr, pl, ok
+
+
+@_jit(inline='always')
+def _rk4_inputs(tau_r: float, tau_l: float, f_lat: float, inv_r: float, big_r: float,
+                d: float) -> tuple[float, float, float]:
+    """The inputs :func:`_rk4_step` holds: (u_v, u_w, dfl) = ((tR + tL)/r, R (tR - tL)/r,
+    d F_lat), the divisions by r multiplications by inv_r."""
+    return (tau_r + tau_l) * inv_r, big_r * (tau_r - tau_l) * inv_r, d * f_lat
+
+
 @_jit()
 def _rk4(x: float, y: float, th: float, c1: float, s1: float, v: float, w: float, pr: float,
          pl: float, h: float, n: int, tau_r: float, tau_l: float, f_long: float,
          f_lat: float, inv_r: float, big_r: float, inv_m: float, inv_j: float, fv: float,
          fw: float, md: float, d: float
          ) -> tuple[float, float, float, float, float, float, float, float, float]:
-    """Dynamics.rk4_steps: ``n`` classical RK4 steps of h s of eq. (7)-(10) with the
-    offset terms,
-
-        v' = ((tR + tL)/r - (2 K1/r^2) v + M d w^2 + F_long) / M'
-        w' = (R (tR - tL)/r - (2 K1 R^2/r^2) w - M d v w + d F_lat) / J'
-        x' = v cos theta, y' = v sin theta, theta' = w, phi_R,L' = (v +- R w)/r,
-
-    inputs held. (c1, s1) = (cos theta, sin theta) come in and go out with the state:
-    every stage's and the next step's cos and sin are rotations of them by the heading
-    increment (:func:`_rotate`). The wheel angles' slopes are summed before the division
-    by r: phi_R += h/6 (S_v + R S_w)/r with S = k1 + 2 k2 + 2 k3 + k4 (as BatchPlant);
-    every division by r is a multiplication by inv_r = 1/r.
-    Returns (x, y, theta, cos theta, sin theta, v, w, phi_R, phi_L)."""
-    u_v = (tau_r + tau_l) * inv_r
-    u_w = big_r * (tau_r - tau_l) * inv_r
-    dfl = d * f_lat
-    hh = 0.5 * h
-    c6 = h / 6.0
+    """Dynamics.rk4_steps: ``n`` steps of :func:`_rk4_step` (libm's cos and sin for a
+    large heading increment). Returns (x, y, theta, cos theta, sin theta, v, w, phi_R,
+    phi_L)."""
+    u_v, u_w, dfl = _rk4_inputs(tau_r, tau_l, f_lat, inv_r, big_r, d)
     for _ in range(n):
-        a_v = (u_v - fv * v + md * w * w + f_long) * inv_m
-        a_w = (u_w - fw * w - md * v * w + dfl) * inv_j
-        v2, w2 = v + hh * a_v, w + hh * a_w
-        c2, s2 = _rotate(c1, s1, hh * w)
-        b_v = (u_v - fv * v2 + md * w2 * w2 + f_long) * inv_m
-        b_w = (u_w - fw * w2 - md * v2 * w2 + dfl) * inv_j
-        v3, w3 = v + hh * b_v, w + hh * b_w
-        c3, s3 = _rotate(c1, s1, hh * w2)
-        c_v = (u_v - fv * v3 + md * w3 * w3 + f_long) * inv_m
-        c_w = (u_w - fw * w3 - md * v3 * w3 + dfl) * inv_j
-        v4, w4 = v + h * c_v, w + h * c_w
-        c4, s4 = _rotate(c1, s1, h * w3)
-        d_v = (u_v - fv * v4 + md * w4 * w4 + f_long) * inv_m
-        d_w = (u_w - fw * w4 - md * v4 * w4 + dfl) * inv_j
-        x = x + c6 * (v * c1 + 2.0 * (v2 * c2) + 2.0 * (v3 * c3) + v4 * c4)
-        y = y + c6 * (v * s1 + 2.0 * (v2 * s2) + 2.0 * (v3 * s3) + v4 * s4)
-        sum_v = v + 2.0 * v2 + 2.0 * v3 + v4
-        sum_w = w + 2.0 * w2 + 2.0 * w3 + w4
-        dth = c6 * sum_w
-        th = th + dth
-        c1, s1 = _rotate(c1, s1, dth)
-        rw = big_r * sum_w
-        pr = pr + c6 * (sum_v + rw) * inv_r
-        pl = pl + c6 * (sum_v - rw) * inv_r
-        v = v + c6 * (a_v + 2.0 * b_v + 2.0 * c_v + d_v)
-        w = w + c6 * (a_w + 2.0 * b_w + 2.0 * c_w + d_w)
+        x, y, th, c1, s1, v, w, pr, pl, _ok = _rk4_step(x, y, th, c1, s1, v, w, pr, pl, h,
+                                                        u_v, u_w, f_long, dfl, inv_r,
+                                                        big_r, inv_m, inv_j, fv, fw, md,
+                                                        False)
     return x, y, th, c1, s1, v, w, pr, pl
 
 
@@ -734,288 +758,690 @@ def _record(rec: np.ndarray, j: int, i: int, row: tuple[float, ...]) -> None:
         rec[j, i, c] = row[c]
 
 
+@_jit(inline='always')
+def _lane(buf: np.ndarray, q: int, a: np.ndarray, col: int, b: int, m: int
+          ) -> tuple[np.ndarray, int]:
+    """Row q of ``buf`` filled with column ``col`` of rows b .. b + m - 1 of ``a`` (the
+    lanes past m repeat row b: they are computed, never stored, as every lane loop has
+    LANES turns); returns it and the next free row."""
+    out = buf[q]
+    for ln in range(LANES):
+        out[ln] = a[b + ln if ln < m else b, col]
+    return out, q + 1
+
+
+@_jit(inline='always')
+def _row(buf: np.ndarray, q: int) -> tuple[np.ndarray, int]:
+    """Row q of ``buf`` (a lane array) and the next free row."""
+    return buf[q], q + 1
+
+
+@_jit(inline='always')
+def _store(a: np.ndarray, col: int, b: int, m: int, lanes: np.ndarray) -> None:
+    """Lanes 0 .. m - 1 back into column ``col`` of rows b .. b + m - 1 of ``a``."""
+    for ln in range(m):
+        a[b + ln, col] = lanes[ln]
+
+
 @_jit()
-def _robot(i: int, k0: int, n_k: int, dt: float, settle: float, law: int, ref_kind: int,
-           shared_ref: bool, record: bool, substeps: int, prm: np.ndarray,
+def _group(b: int, m: int, k0: int, n_k: int, dt: float, settle: float, law: int,
+           ref_kind: int, shared_ref: bool, record: bool, substeps: int, prm: np.ndarray,
            ist: np.ndarray, st: np.ndarray, gst: np.ndarray, centres: np.ndarray,
            weights: np.ndarray, ring: np.ndarray, pulses: np.ndarray, coefs: np.ndarray,
            pay_at: np.ndarray, noise: np.ndarray, ref: np.ndarray, rec: np.ndarray) -> None:
-    """Steps k0 .. k0 + n_k - 1 of robot i (rows 0 .. n_k - 1 of the block's ``noise``,
-    ``ref``, ``rec``): the state loaded from its rows into locals, the periods run, the
-    state stored back. One period is the pipeline of the module doc, stage by stage."""
-    p, s, q = prm[i], st[i], ist[i]  # robot i's constants, state, integer state
-    g = gst[i]  # robot i's identifier state (GainIdentifier's fields)
-    r_n, track, big_r_n = p[P_R], p[P_TRACK], p[P_BIG_R]
-    kx, ky, kth = p[P_KX], p[P_KY], p[P_KTH]
-    wheel_max, accel, tau_xd, tau_lim = p[P_WHEEL_LIM], p[P_ACCEL], p[P_TAU_XD], p[P_TAU_LIM]
-    sign_r, sign_l, cpr, enc_tau = p[P_SIGN_R], p[P_SIGN_L], p[P_CPR], p[P_ENC_TAU]
-    noisy = p[P_NOISY] != 0.0
-    plant_lim = p[P_PLANT_LIM]
-    # the state, in locals for the loop
-    x, y, th, v, w, pr, pl = s[S_X], s[S_Y], s[S_TH], s[S_V], s[S_W], s[S_PR], s[S_PL]
-    pc, ps = s[S_PCOS], s[S_PSIN]
-    ox, oy, oth, c_th, s_th = s[S_OX], s[S_OY], s[S_OTH], s[S_COS], s[S_SIN]
-    ov, ow = s[S_OV], s[S_OW]
-    prev_r, prev_l, vf_r, vf_l = s[S_PREV_R], s[S_PREV_L], s[S_VF_R], s[S_VF_L]
-    vd_prev = s[S_VD_PREV]
-    xd_pa, xd_pb, xd_da, xd_db = s[S_XD_PA], s[S_XD_PB], s[S_XD_DA], s[S_XD_DB]
-    pd_pa, pd_pb, pd_da, pd_db = s[S_PD_PA], s[S_PD_PB], s[S_PD_DA], s[S_PD_DB]
-    n2, t_p = s[S_N2], s[S_T_PLANT]
-    sq_sum, err_max, tau_max = s[S_SQ_SUM], s[S_ERR_MAX], s[S_TAU_MAX]
-    app_r, app_l = s[S_APPLIED_R], s[S_APPLIED_L]
-    slot, delay = q[I_SLOT], q[I_DELAY]
-    payloads, updates = q[I_PAYLOADS], q[I_UPDATES]
-    c = q[I_COEF_0] + payloads
-    r_t, big_r_t = coefs[c, 0], coefs[c, 1]
-    inv_m, inv_j, fv, fw = coefs[c, 2], coefs[c, 3], coefs[c, 4], coefs[c, 5]
-    md, d_com = coefs[c, 6], coefs[c, 7]
-    next_pay = q[I_PAY_0] + payloads
-    pay_end = q[I_PAY_1]
-    t_next_pay = pay_at[next_pay] if next_pay < pay_end else math.inf
+    """Steps k0 .. k0 + n_k - 1 of robots b .. b + m - 1 (m <= LANES; rows 0 .. n_k - 1 of
+    the block's ``noise``, ``ref``, ``rec``), one robot per lane: each quantity of the
+    state is a lane array (one float per robot), loaded from the robots' rows, the
+    periods run, stored back. One period is the pipeline of the module doc, stage by
+    stage; each stage is a loop over the lanes with no branch that differs between lanes
+    (selects instead), so that LLVM vectorises it (four robots per AVX2 instruction).
+    What happens to one robot now and then (a payload change, a pulse, the identifier's
+    block end or restart, the projection, a large heading increment) is a scalar pass
+    over the lanes that need it, after the vector pass.
+
+    Every lane array is a row of one of three buffers (floats, integers, flags), taken in
+    order by :func:`_lane` and :func:`_row`: rows of one object at constant distances, so
+    LLVM proves that the stages' loads and stores do not overlap. Separate arrays it
+    cannot tell apart, and a loop touching dozens of them would need more run-time alias
+    checks than LLVM makes; it then stays scalar."""
+    zf = np.empty((LANE_ROWS, LANES))
+    zi = np.empty((LANE_INT_ROWS, LANES), dtype=np.int64)
+    zb = np.empty((LANE_FLAG_ROWS, LANES), dtype=np.bool_)
+    q = qi = qb = 0  # the next free row of each
+    # constants, a lane array each
+    r_n, q = _lane(zf, q, prm, P_R, b, m)
+    track, q = _lane(zf, q, prm, P_TRACK, b, m)
+    big_r_n, q = _lane(zf, q, prm, P_BIG_R, b, m)
+    kx, q = _lane(zf, q, prm, P_KX, b, m)
+    ky, q = _lane(zf, q, prm, P_KY, b, m)
+    kth, q = _lane(zf, q, prm, P_KTH, b, m)
+    wheel_max, q = _lane(zf, q, prm, P_WHEEL_LIM, b, m)
+    accel, q = _lane(zf, q, prm, P_ACCEL, b, m)
+    tau_xd, q = _lane(zf, q, prm, P_TAU_XD, b, m)
+    tau_lim, q = _lane(zf, q, prm, P_TAU_LIM, b, m)
+    sign_r, q = _lane(zf, q, prm, P_SIGN_R, b, m)
+    sign_l, q = _lane(zf, q, prm, P_SIGN_L, b, m)
+    cpr, q = _lane(zf, q, prm, P_CPR, b, m)
+    enc_tau, q = _lane(zf, q, prm, P_ENC_TAU, b, m)
+    noisy, q = _lane(zf, q, prm, P_NOISY, b, m)
+    plant_lim, q = _lane(zf, q, prm, P_PLANT_LIM, b, m)
+    rho_law, q = _lane(zf, q, prm, P_RHO_LAW, b, m)
+    rho_lo, q = _lane(zf, q, prm, P_RHO_LO, b, m)
+    rho_hi, q = _lane(zf, q, prm, P_RHO_HI, b, m)
+    gate_v, q = _lane(zf, q, prm, P_ID_GATE_V, b, m)
+    gate_w, q = _lane(zf, q, prm, P_ID_GATE_W, b, m)
+    id_lim, q = _lane(zf, q, prm, P_ID_LIM, b, m)
+    id_bv, q = _lane(zf, q, prm, P_ID_BV, b, m)
+    id_bw, q = _lane(zf, q, prm, P_ID_BW, b, m)
+    rho_gate_v, q = _lane(zf, q, prm, P_RHO_GATE_V, b, m)
+    rho_gate_w, q = _lane(zf, q, prm, P_RHO_GATE_W, b, m)
+    iv, q = _lane(zf, q, prm, P_IV, b, m)
+    iw, q = _lane(zf, q, prm, P_IW, b, m)
+    k_v, q = _lane(zf, q, prm, P_K0, b, m)
+    k_w, q = _lane(zf, q, prm, P_K1, b, m)
+    b00, q = _lane(zf, q, prm, P_B00, b, m)
+    b01, q = _lane(zf, q, prm, P_B01, b, m)
+    b10, q = _lane(zf, q, prm, P_B10, b, m)
+    b11, q = _lane(zf, q, prm, P_B11, b, m)
+    gain, q = _lane(zf, q, prm, P_GAIN, b, m)
+    keep, q = _lane(zf, q, prm, P_KEEP, b, m)
+    bound, q = _lane(zf, q, prm, P_BOUND, b, m)
+    kv, q = _lane(zf, q, prm, P_KV, b, m)
+    kvd, q = _lane(zf, q, prm, P_KVD, b, m)
+    kw, q = _lane(zf, q, prm, P_KW, b, m)
+    kwd, q = _lane(zf, q, prm, P_KWD, b, m)
+    tau_pd, q = _lane(zf, q, prm, P_TAU_PD, b, m)
+    # formed from them, as the single modules form them (see _robot's history in git);
+    # reciprocals of the divisors constant over the run (see the module doc)
+    inv_track, q = _row(zf, q)
+    inv_cpr, q = _row(zf, q)
+    turn_r, q = _row(zf, q)
+    turn_l, q = _row(zf, q)
+    k_enc, q = _row(zf, q)
+    inv_xd, q = _row(zf, q)
+    inv_pd, q = _row(zf, q)
+    id_a, q = _row(zf, q)
+    id_inv, q = _row(zf, q)
+    rho_gv, q = _row(zf, q)
+    rho_gw, q = _row(zf, q)
+    any_noisy = any_ident = any_grad = False
+    for ln in range(LANES):
+        inv_track[ln] = 1.0 / track[ln]
+        inv_cpr[ln] = 1.0 / cpr[ln] if cpr[ln] > 0.0 else 0.0
+        turn_r[ln], turn_l[ln] = sign_r[ln] * (1.0 / TWO_PI), sign_l[ln] * (1.0 / TWO_PI)
+        k_enc[ln] = min(1.0, dt / enc_tau[ln]) if enc_tau[ln] > 0.0 else 0.0
+        inv_xd[ln] = 1.0 / (tau_xd[ln] + dt) if dt > 0.0 else 0.0
+        inv_pd[ln] = 1.0 / (tau_pd[ln] + dt) if dt > 0.0 else 0.0
+        id_tau = prm[b + ln if ln < m else b, P_ID_TAU]
+        id_a[ln] = dt / (id_tau + dt)  # as GainIdentifier.step forms them
+        id_inv[ln] = 1.0 / (id_tau + dt)
+        rho_gv[ln] = prm[b + ln if ln < m else b, P_RHO_GV] * dt
+        rho_gw[ln] = prm[b + ln if ln < m else b, P_RHO_GW] * dt
+        any_noisy |= noisy[ln] != 0.0
+        any_ident |= rho_law[ln] == RHO_IDENT
+        any_grad |= rho_law[ln] == RHO_GRADIENT
+    is_ident, qb = _row(zb, qb)
+    for ln in range(LANES):
+        is_ident[ln] = rho_law[ln] == RHO_IDENT
+    # the state, a lane array each
+    x, q = _lane(zf, q, st, S_X, b, m)
+    y, q = _lane(zf, q, st, S_Y, b, m)
+    th, q = _lane(zf, q, st, S_TH, b, m)
+    v, q = _lane(zf, q, st, S_V, b, m)
+    w, q = _lane(zf, q, st, S_W, b, m)
+    pr, q = _lane(zf, q, st, S_PR, b, m)
+    pl, q = _lane(zf, q, st, S_PL, b, m)
+    pc, q = _lane(zf, q, st, S_PCOS, b, m)
+    ps, q = _lane(zf, q, st, S_PSIN, b, m)
+    ox, q = _lane(zf, q, st, S_OX, b, m)
+    oy, q = _lane(zf, q, st, S_OY, b, m)
+    oth, q = _lane(zf, q, st, S_OTH, b, m)
+    c_th, q = _lane(zf, q, st, S_COS, b, m)
+    s_th, q = _lane(zf, q, st, S_SIN, b, m)
+    ov, q = _lane(zf, q, st, S_OV, b, m)
+    ow, q = _lane(zf, q, st, S_OW, b, m)
+    prev_r, q = _lane(zf, q, st, S_PREV_R, b, m)
+    prev_l, q = _lane(zf, q, st, S_PREV_L, b, m)
+    vf_r, q = _lane(zf, q, st, S_VF_R, b, m)
+    vf_l, q = _lane(zf, q, st, S_VF_L, b, m)
+    vd_prev, q = _lane(zf, q, st, S_VD_PREV, b, m)
+    xd_pa, q = _lane(zf, q, st, S_XD_PA, b, m)
+    xd_pb, q = _lane(zf, q, st, S_XD_PB, b, m)
+    xd_da, q = _lane(zf, q, st, S_XD_DA, b, m)
+    xd_db, q = _lane(zf, q, st, S_XD_DB, b, m)
+    pd_pa, q = _lane(zf, q, st, S_PD_PA, b, m)
+    pd_pb, q = _lane(zf, q, st, S_PD_PB, b, m)
+    pd_da, q = _lane(zf, q, st, S_PD_DA, b, m)
+    pd_db, q = _lane(zf, q, st, S_PD_DB, b, m)
+    n2, q = _lane(zf, q, st, S_N2, b, m)
+    t_p, q = _lane(zf, q, st, S_T_PLANT, b, m)
+    sq_sum, q = _lane(zf, q, st, S_SQ_SUM, b, m)
+    err_max, q = _lane(zf, q, st, S_ERR_MAX, b, m)
+    tau_max, q = _lane(zf, q, st, S_TAU_MAX, b, m)
+    app_r, q = _lane(zf, q, st, S_APPLIED_R, b, m)
+    app_l, q = _lane(zf, q, st, S_APPLIED_L, b, m)
+    slot, qi = _lane(zi, qi, ist, I_SLOT, b, m)
+    delay, qi = _lane(zi, qi, ist, I_DELAY, b, m)
+    payloads, qi = _lane(zi, qi, ist, I_PAYLOADS, b, m)
+    updates, qi = _lane(zi, qi, ist, I_UPDATES, b, m)
+    pulse_0, qi = _lane(zi, qi, ist, I_PULSE_0, b, m)
+    pulse_1, qi = _lane(zi, qi, ist, I_PULSE_1, b, m)
+    coef_0, qi = _lane(zi, qi, ist, I_COEF_0, b, m)
+    pay_end, qi = _lane(zi, qi, ist, I_PAY_1, b, m)
+    next_pay, qi = _lane(zi, qi, ist, I_PAY_0, b, m)
+    # the true dynamics' coefficients (after the payloads applied so far)
+    r_t, q = _row(zf, q)
+    big_r_t, q = _row(zf, q)
+    inv_m, q = _row(zf, q)
+    inv_j, q = _row(zf, q)
+    fv, q = _row(zf, q)
+    fw, q = _row(zf, q)
+    md, q = _row(zf, q)
+    d_com, q = _row(zf, q)
+    inv_r_t, q = _row(zf, q)
+    t_next_pay, q = _row(zf, q)
+    any_delay = any_pulses = False
+    for ln in range(LANES):
+        c = coef_0[ln] + payloads[ln]
+        r_t[ln], big_r_t[ln] = coefs[c, 0], coefs[c, 1]
+        inv_m[ln], inv_j[ln], fv[ln], fw[ln] = coefs[c, 2], coefs[c, 3], coefs[c, 4], \
+            coefs[c, 5]
+        md[ln], d_com[ln] = coefs[c, 6], coefs[c, 7]
+        inv_r_t[ln] = 1.0 / r_t[ln]
+        next_pay[ln] += payloads[ln]
+        t_next_pay[ln] = pay_at[next_pay[ln]] if next_pay[ln] < pay_end[ln] else math.inf
+        any_delay |= delay[ln] > 0
+        any_pulses |= pulse_1[ln] > pulse_0[ln]
     h = dt / substeps
-    # the learnt input gain rho_hat (RbfTorqueController): its law and settings
-    rho_law = int(p[P_RHO_LAW])
-    rho_v, rho_w = g[G_RHO_V], g[G_RHO_W]
-    rho_lo, rho_hi = p[P_RHO_LO], p[P_RHO_HI]
-    id_a = dt / (p[P_ID_TAU] + dt)  # as GainIdentifier.step forms them
-    id_inv = 1.0 / (p[P_ID_TAU] + dt)
-    gate_v, gate_w = p[P_ID_GATE_V], p[P_ID_GATE_W]
-    forget, min_v, min_w = p[P_ID_FORGET], p[P_ID_MIN_V], p[P_ID_MIN_W]
-    id_lim, id_bv, id_bw = p[P_ID_LIM], p[P_ID_BV], p[P_ID_BW]
-    rho_gate_v, rho_gate_w = p[P_RHO_GATE_V], p[P_RHO_GATE_W]
-    rho_gv, rho_gw = p[P_RHO_GV] * dt, p[P_RHO_GW] * dt
-    # the identifier's per-period state (GainIdentifier's filters and block sums) in
-    # locals for the loop, as the rest of the state: primed, u, F[x], the block's length
-    # and samples, psi at the last step (6), the filters F[psi], F[1], F[u_v], F[u_w] (9),
-    # the block sums (11)
-    primed = g[G_PRIMED] != 0.0
-    uv, uw, xv, xw, blk_h, blk_n = g[G_UV], g[G_UW], g[G_XV], g[G_XW], g[G_H], g[G_N]
-    ps0, ps1, ps2, ps3, ps4, ps5 = (g[G_P], g[G_P + 1], g[G_P + 2], g[G_P + 3], g[G_P + 4],
-                                    g[G_P + 5])
-    f0, f1, f2, f3, f4, f5, f6, f7, f8 = (g[G_Q], g[G_Q + 1], g[G_Q + 2], g[G_Q + 3],
-                                          g[G_Q + 4], g[G_Q + 5], g[G_Q + 6], g[G_Q + 7],
-                                          g[G_Q + 8])
-    (sm0, sm1, sm2, sm3, sm4, sm5, sm6, sm7, sm8, sm9, sm10) = (
-        g[G_SUM], g[G_SUM + 1], g[G_SUM + 2], g[G_SUM + 3], g[G_SUM + 4], g[G_SUM + 5],
-        g[G_SUM + 6], g[G_SUM + 7], g[G_SUM + 8], g[G_SUM + 9], g[G_SUM + 10])
-    # the torque laws' constants
-    iv, iw, k_v, k_w = p[P_IV], p[P_IW], p[P_K0], p[P_K1]
-    b00, b01, b10, b11 = p[P_B00], p[P_B01], p[P_B10], p[P_B11]
-    gain, keep, bound = p[P_GAIN], p[P_KEEP], p[P_BOUND]
-    kv, kvd, kw, kwd, tau_pd = p[P_KV], p[P_KVD], p[P_KW], p[P_KWD], p[P_TAU_PD]
-    cx, cy, amp, omega, speed = p[P_CX], p[P_CY], p[P_AMP], p[P_OMEGA], p[P_SPEED]
-    coef_0, pulse_0, pulse_1 = q[I_COEF_0], q[I_PULSE_0], q[I_PULSE_1]
-    # reciprocals of the divisors constant over the run (the divisions on the loop's
-    # chain become multiplications: see the module doc)
-    inv_r_t, inv_track = 1.0 / r_t, 1.0 / track
-    inv_cpr = 1.0 / cpr if cpr > 0.0 else 0.0
-    turn_r, turn_l = sign_r * (1.0 / TWO_PI), sign_l * (1.0 / TWO_PI)
-    k_enc = min(1.0, dt / enc_tau) if enc_tau > 0.0 else 0.0
-    inv_xd = 1.0 / (tau_xd + dt) if dt > 0.0 else 0.0
-    inv_pd = 1.0 / (tau_pd + dt) if dt > 0.0 else 0.0
+    # the learnt input gain rho_hat and the identifier's per-period state (its filters and
+    # block sums: GainIdentifier's fields)
+    rho_v, q = _lane(zf, q, gst, G_RHO_V, b, m)
+    rho_w, q = _lane(zf, q, gst, G_RHO_W, b, m)
+    primed, qb = _row(zb, qb)
+    for ln in range(LANES):
+        primed[ln] = gst[b + ln if ln < m else b, G_PRIMED] != 0.0
+    uv, q = _lane(zf, q, gst, G_UV, b, m)
+    uw, q = _lane(zf, q, gst, G_UW, b, m)
+    xv, q = _lane(zf, q, gst, G_XV, b, m)
+    xw, q = _lane(zf, q, gst, G_XW, b, m)
+    blk_h, q = _lane(zf, q, gst, G_H, b, m)
+    blk_n, q = _lane(zf, q, gst, G_N, b, m)
+    ps0, q = _lane(zf, q, gst, G_P, b, m)
+    ps1, q = _lane(zf, q, gst, G_P + 1, b, m)
+    ps2, q = _lane(zf, q, gst, G_P + 2, b, m)
+    ps3, q = _lane(zf, q, gst, G_P + 3, b, m)
+    ps4, q = _lane(zf, q, gst, G_P + 4, b, m)
+    ps5, q = _lane(zf, q, gst, G_P + 5, b, m)
+    f0, q = _lane(zf, q, gst, G_Q, b, m)
+    f1, q = _lane(zf, q, gst, G_Q + 1, b, m)
+    f2, q = _lane(zf, q, gst, G_Q + 2, b, m)
+    f3, q = _lane(zf, q, gst, G_Q + 3, b, m)
+    f4, q = _lane(zf, q, gst, G_Q + 4, b, m)
+    f5, q = _lane(zf, q, gst, G_Q + 5, b, m)
+    f6, q = _lane(zf, q, gst, G_Q + 6, b, m)
+    f7, q = _lane(zf, q, gst, G_Q + 7, b, m)
+    f8, q = _lane(zf, q, gst, G_Q + 8, b, m)
+    sm0, q = _lane(zf, q, gst, G_SUM, b, m)
+    sm1, q = _lane(zf, q, gst, G_SUM + 1, b, m)
+    sm2, q = _lane(zf, q, gst, G_SUM + 2, b, m)
+    sm3, q = _lane(zf, q, gst, G_SUM + 3, b, m)
+    sm4, q = _lane(zf, q, gst, G_SUM + 4, b, m)
+    sm5, q = _lane(zf, q, gst, G_SUM + 5, b, m)
+    sm6, q = _lane(zf, q, gst, G_SUM + 6, b, m)
+    sm7, q = _lane(zf, q, gst, G_SUM + 7, b, m)
+    sm8, q = _lane(zf, q, gst, G_SUM + 8, b, m)
+    sm9, q = _lane(zf, q, gst, G_SUM + 9, b, m)
+    sm10, q = _lane(zf, q, gst, G_SUM + 10, b, m)
+    # the RBF network: centres and W, unit by unit
+    n_units = centres.shape[1]
+    net = np.empty((n_units, 4, LANES))  # per unit: centre (v, w), W (v, w)
+    cen_v, cen_w, w_v, w_w = net[:, 0], net[:, 1], net[:, 2], net[:, 3]
+    for u in range(n_units):
+        for ln in range(LANES):
+            i = b + ln if ln < m else b
+            cen_v[u, ln], cen_w[u, ln] = centres[i, u, 0], centres[i, u, 1]
+            w_v[u, ln], w_w[u, ln] = weights[i, u, 0], weights[i, u, 1]
+    # the period's values, a lane array each
+    pos_r, q = _row(zf, q)
+    pos_l, q = _row(zf, q)
+    vel_r, q = _row(zf, q)
+    vel_l, q = _row(zf, q)
+    rx, q = _row(zf, q)
+    ry, q = _row(zf, q)
+    vr, q = _row(zf, q)
+    turn, q = _row(zf, q)
+    heading, q = _row(zf, q)
+    ch, q = _row(zf, q)
+    sh, q = _row(zf, q)
+    vd, q = _row(zf, q)
+    wd, q = _row(zf, q)
+    e_1, q = _row(zf, q)
+    ev, q = _row(zf, q)
+    ew, q = _row(zf, q)
+    tr, q = _row(zf, q)
+    tl, q = _row(zf, q)
+    fl, q = _row(zf, q)
+    ft, q = _row(zf, q)
+    u_v, q = _row(zf, q)
+    u_w, q = _row(zf, q)
+    dfl, q = _row(zf, q)
+    y0, q = _row(zf, q)
+    y1, q = _row(zf, q)
+    acc0, q = _row(zf, q)
+    acc1, q = _row(zf, q)
+    m2, q = _row(zf, q)
+    z, q = _row(zf, q)
+    p_u, q = _row(zf, q)
+    tv, q = _row(zf, q)
+    tw, q = _row(zf, q)
+    work = np.empty(LANES, dtype=np.int64)  # exp_lanes's and tanh_lanes's
+    adapt, qb = _row(zb, qb)
+    restart, qb = _row(zb, qb)
+    block_end, qb = _row(zb, qb)
+    # copies to run a stage again with libm's cos and sin (a large heading increment)
+    keep9 = zf[q:q + 9]
+    q += 9
+    if q > LANE_ROWS or qi > LANE_INT_ROWS or qb > LANE_FLAG_ROWS:
+        raise ValueError("the lane buffers are too small: raise LANE_ROWS and the others")
     for j in range(n_k):
         k = k0 + j
         t = k * dt
-        # read encoders: true wheel angles and speeds -> turns, filtered turns/s + noise
-        om_r, om_l = (v + big_r_t * w) * inv_r_t, (v - big_r_t * w) * inv_r_t
-        pos_r, vf_r = _encoder(pr, om_r, sign_r, cpr, inv_cpr, turn_r, k_enc, vf_r, k == 0)
-        pos_l, vf_l = _encoder(pl, om_l, sign_l, cpr, inv_cpr, turn_l, k_enc, vf_l, k == 0)
-        vel_r, vel_l = vf_r, vf_l
-        if noisy:
-            vel_r += noise[j, i, 0]
-            vel_l += noise[j, i, 1]
-        # odometry, then the reference at t
-        ox, oy, oth, c_th, s_th, ov, ow = _odometry(pos_r, pos_l, vel_r, vel_l, prev_r,
-                                                    prev_l, ox, oy, oth, c_th, s_th, r_n,
-                                                    inv_track, k > 0)
-        prev_r, prev_l = pos_r, pos_l
+        # read encoders: true wheel angles and speeds -> turns, filtered turns/s (+ noise)
+        for ln in range(LANES):
+            om_r = (v[ln] + big_r_t[ln] * w[ln]) * inv_r_t[ln]
+            om_l = (v[ln] - big_r_t[ln] * w[ln]) * inv_r_t[ln]
+            pos_r[ln], vf_r[ln] = _encoder(pr[ln], om_r, sign_r[ln], cpr[ln], inv_cpr[ln],
+                                           turn_r[ln], k_enc[ln], vf_r[ln], k == 0)
+            pos_l[ln], vf_l[ln] = _encoder(pl[ln], om_l, sign_l[ln], cpr[ln], inv_cpr[ln],
+                                           turn_l[ln], k_enc[ln], vf_l[ln], k == 0)
+            vel_r[ln], vel_l[ln] = vf_r[ln], vf_l[ln]
+        if any_noisy:
+            for ln in range(m):
+                if noisy[ln] != 0.0:
+                    vel_r[ln] += noise[j, b + ln, 0]
+                    vel_l[ln] += noise[j, b + ln, 1]
+        # odometry (the series rotations; libm's for all lanes if one increment is large)
+        for ln in range(LANES):
+            keep9[0, ln], keep9[1, ln], keep9[2, ln] = ox[ln], oy[ln], oth[ln]
+            keep9[3, ln], keep9[4, ln] = c_th[ln], s_th[ln]
+        large = 0
+        for ln in range(LANES):
+            ox[ln], oy[ln], oth[ln], c_th[ln], s_th[ln], ov[ln], ow[ln], ok = _odometry(
+                pos_r[ln], pos_l[ln], vel_r[ln], vel_l[ln], prev_r[ln], prev_l[ln], ox[ln],
+                oy[ln], oth[ln], c_th[ln], s_th[ln], r_n[ln], inv_track[ln], k > 0, True)
+            large += 0 if ok else 1
+        if large:
+            for ln in range(LANES):
+                ox[ln], oy[ln], oth[ln], c_th[ln], s_th[ln], ov[ln], ow[ln], ok = _odometry(
+                    pos_r[ln], pos_l[ln], vel_r[ln], vel_l[ln], prev_r[ln], prev_l[ln],
+                    keep9[0, ln], keep9[1, ln], keep9[2, ln], keep9[3, ln], keep9[4, ln],
+                    r_n[ln], inv_track[ln], k > 0, False)
+        for ln in range(LANES):
+            prev_r[ln], prev_l[ln] = pos_r[ln], pos_l[ln]
+        # the reference at t
         if shared_ref:
-            rx, ry, vr, turn = ref[j, F_X], ref[j, F_Y], ref[j, F_VR], ref[j, F_TURN]
-            heading, ch, sh = ref[j, F_HEADING], ref[j, F_COS_H], ref[j, F_SIN_H]
+            for ln in range(LANES):
+                rx[ln], ry[ln], vr[ln], turn[ln] = ref[j, F_X], ref[j, F_Y], ref[j, F_VR], \
+                    ref[j, F_TURN]
+                heading[ln], ch[ln], sh[ln] = ref[j, F_HEADING], ref[j, F_COS_H], \
+                    ref[j, F_SIN_H]
         else:
-            rx, ry, rdx, rdy, rddx, rddy = _reference(ref_kind, cx, cy, amp, omega, speed,
-                                                      t)
-            vr, turn, heading, ch, sh = _feedforward(rdx, rdy, rddx, rddy)
-        # kinematic law, limits, X_d'
+            for ln in range(LANES):
+                i = b + ln if ln < m else b
+                rx[ln], ry[ln], rdx, rdy, rddx, rddy = _reference(
+                    ref_kind, prm[i, P_CX], prm[i, P_CY], prm[i, P_AMP], prm[i, P_OMEGA],
+                    prm[i, P_SPEED], t)
+                vr[ln], turn[ln], heading[ln], ch[ln], sh[ln] = _feedforward(rdx, rdy, rddx,
+                                                                             rddy)
         if k % REANCHOR == 0:  # fresh cos, sin of the odometry's heading now and then
-            c_th, s_th = math.cos(oth), math.sin(oth)
-        vd, wd, e_1 = _kanayama(ox, oy, c_th, s_th, rx, ry, vr, turn, ch, sh, kx, ky, kth)
-        vd, wd = _limit(vd, wd, vd_prev, r_n, big_r_n, wheel_max, accel, dt)
-        vd_prev = vd
-        xd_da, xd_db = _derivative(vd, wd, xd_pa, xd_pb, xd_da, xd_db, tau_xd, inv_xd, k > 0)
-        xd_pa, xd_pb = vd, wd
-        # torque law, guard
+            for ln in range(LANES):
+                c_th[ln], s_th[ln] = math.cos(oth[ln]), math.sin(oth[ln])
+        # kinematic law, limits, X_d'
+        for ln in range(LANES):
+            vd_, wd_, e_1[ln] = _kanayama(ox[ln], oy[ln], c_th[ln], s_th[ln], rx[ln], ry[ln],
+                                          vr[ln], turn[ln], ch[ln], sh[ln], kx[ln], ky[ln],
+                                          kth[ln])
+            vd_, wd_ = _limit(vd_, wd_, vd_prev[ln], r_n[ln], big_r_n[ln], wheel_max[ln],
+                              accel[ln], dt)
+            vd_prev[ln] = vd_
+            xd_da[ln], xd_db[ln] = _derivative(vd_, wd_, xd_pa[ln], xd_pb[ln], xd_da[ln],
+                                               xd_db[ln], tau_xd[ln], inv_xd[ln], k > 0)
+            xd_pa[ln], xd_pb[ln] = vd_, wd_
+            vd[ln], wd[ln] = vd_, wd_
+            ev[ln], ew[ln] = vd_ - ov[ln], wd_ - ow[ln]
+        # torque law
         if law == LAW_RBF:
-            adapt = math.isfinite(ov + ow)
-            if rho_law == RHO_IDENT:  # the identifier takes X first, inside its gate
-                # GainIdentifier.step on the locals: restart or advance the filters and
-                # block sums (the block's end: _ident_solve)
-                ev, ew = vd - ov, wd - ow
-                if not (adapt and abs(ev) < gate_v and abs(ew) < gate_w):
-                    primed = False
-                else:
-                    tv, tw = math.tanh(ov / COULOMB_V_M_S), math.tanh(ow / COULOMB_W_RAD_S)
-                    w2, vw = ow * ow, ov * ow
-                    if not primed:  # restart at zero state from this sample
-                        ps0, ps1, ps2, ps3, ps4, ps5 = ov, w2, tv, ow, vw, tw
-                        f0 = f1 = f2 = f3 = f4 = f5 = f6 = f7 = f8 = 0.0
-                        sm0 = sm1 = sm2 = sm3 = sm4 = sm5 = sm6 = sm7 = sm8 = sm9 = 0.0
-                        sm10 = 0.0
-                        xv, xw = ov, ow
-                        blk_h = blk_n = 0.0
-                        g[G_PEND_N] = 0.0
-                        primed = True
-                    else:
-                        yv = (ov - xv) * id_inv
-                        yw = (ow - xw) * id_inv
-                        xv += id_a * (ov - xv)
-                        xw += id_a * (ow - xw)
-                        # F[psi], psi = (v, w^2, tanh_v, w, v w, tanh_w) by the trapezoid
-                        f0 = f0 + id_a * (0.5 * (ps0 + ov) - f0)
-                        f1 = f1 + id_a * (0.5 * (ps1 + w2) - f1)
-                        f2 = f2 + id_a * (0.5 * (ps2 + tv) - f2)
-                        f3 = f3 + id_a * (0.5 * (ps3 + ow) - f3)
-                        f4 = f4 + id_a * (0.5 * (ps4 + vw) - f4)
-                        f5 = f5 + id_a * (0.5 * (ps5 + tw) - f5)
-                        ps0, ps1, ps2, ps3, ps4, ps5 = ov, w2, tv, ow, vw, tw
-                        f6 = f6 + id_a * (1.0 - f6)
-                        f7 = f7 + id_a * (uv - f7)
-                        f8 = f8 + id_a * (uw - f8)
-                        sm0 += f0
-                        sm1 += f1
-                        sm2 += f2
-                        sm3 += f3
-                        sm4 += f4
-                        sm5 += f5
-                        sm6 += f6
-                        sm7 += f7
-                        sm8 += f8
-                        sm9 += yv
-                        sm10 += yw
-                        blk_n += 1.0
-                        blk_h += dt
-                        if blk_h >= SOLVE_PERIOD_S:  # the block's end
+            for ln in range(LANES):
+                adapt[ln] = math.isfinite(ov[ln] + ow[ln])
+            if any_ident:  # the identifier takes X first, inside its gate
+                for ln in range(LANES):
+                    z[ln] = ov[ln] / COULOMB_V_M_S
+                    p_u[ln] = ow[ln] / COULOMB_W_RAD_S
+                tanh_lanes(z, tv, LANES, work)
+                tanh_lanes(p_u, tw, LANES, work)
+                n_restart = n_end = 0
+                for ln in range(LANES):
+                    # GainIdentifier.step: restart (out of the gate before) or advance the
+                    # filters and block sums, both formed and one selected per lane
+                    gate = (is_ident[ln] & adapt[ln] & (abs(ev[ln]) < gate_v[ln])
+                            & (abs(ew[ln]) < gate_w[ln]))
+                    adv = gate & primed[ln]
+                    rst = gate & (not primed[ln])
+                    o_v, o_w, t_v, t_w = ov[ln], ow[ln], tv[ln], tw[ln]
+                    w2, vw = o_w * o_w, o_v * o_w
+                    a = id_a[ln]
+                    yv = (o_v - xv[ln]) * id_inv[ln]
+                    yw = (o_w - xw[ln]) * id_inv[ln]
+                    n_xv = xv[ln] + a * (o_v - xv[ln])
+                    n_xw = xw[ln] + a * (o_w - xw[ln])
+                    # F[psi], psi = (v, w^2, tanh_v, w, v w, tanh_w) by the trapezoid
+                    n0 = f0[ln] + a * (0.5 * (ps0[ln] + o_v) - f0[ln])
+                    n1 = f1[ln] + a * (0.5 * (ps1[ln] + w2) - f1[ln])
+                    n2_ = f2[ln] + a * (0.5 * (ps2[ln] + t_v) - f2[ln])
+                    n3 = f3[ln] + a * (0.5 * (ps3[ln] + o_w) - f3[ln])
+                    n4 = f4[ln] + a * (0.5 * (ps4[ln] + vw) - f4[ln])
+                    n5 = f5[ln] + a * (0.5 * (ps5[ln] + t_w) - f5[ln])
+                    n6 = f6[ln] + a * (1.0 - f6[ln])
+                    n7 = f7[ln] + a * (uv[ln] - f7[ln])
+                    n8 = f8[ln] + a * (uw[ln] - f8[ln])
+                    f0[ln] = n0 if adv else (0.0 if rst else f0[ln])
+                    f1[ln] = n1 if adv else (0.0 if rst else f1[ln])
+                    f2[ln] = n2_ if adv else (0.0 if rst else f2[ln])
+                    f3[ln] = n3 if adv else (0.0 if rst else f3[ln])
+                    f4[ln] = n4 if adv else (0.0 if rst else f4[ln])
+                    f5[ln] = n5 if adv else (0.0 if rst else f5[ln])
+                    f6[ln] = n6 if adv else (0.0 if rst else f6[ln])
+                    f7[ln] = n7 if adv else (0.0 if rst else f7[ln])
+                    f8[ln] = n8 if adv else (0.0 if rst else f8[ln])
+                    sm0[ln] = sm0[ln] + n0 if adv else (0.0 if rst else sm0[ln])
+                    sm1[ln] = sm1[ln] + n1 if adv else (0.0 if rst else sm1[ln])
+                    sm2[ln] = sm2[ln] + n2_ if adv else (0.0 if rst else sm2[ln])
+                    sm3[ln] = sm3[ln] + n3 if adv else (0.0 if rst else sm3[ln])
+                    sm4[ln] = sm4[ln] + n4 if adv else (0.0 if rst else sm4[ln])
+                    sm5[ln] = sm5[ln] + n5 if adv else (0.0 if rst else sm5[ln])
+                    sm6[ln] = sm6[ln] + n6 if adv else (0.0 if rst else sm6[ln])
+                    sm7[ln] = sm7[ln] + n7 if adv else (0.0 if rst else sm7[ln])
+                    sm8[ln] = sm8[ln] + n8 if adv else (0.0 if rst else sm8[ln])
+                    sm9[ln] = sm9[ln] + yv if adv else (0.0 if rst else sm9[ln])
+                    sm10[ln] = sm10[ln] + yw if adv else (0.0 if rst else sm10[ln])
+                    xv[ln] = n_xv if adv else (o_v if rst else xv[ln])
+                    xw[ln] = n_xw if adv else (o_w if rst else xw[ln])
+                    ps0[ln] = o_v if gate else ps0[ln]
+                    ps1[ln] = w2 if gate else ps1[ln]
+                    ps2[ln] = t_v if gate else ps2[ln]
+                    ps3[ln] = o_w if gate else ps3[ln]
+                    ps4[ln] = vw if gate else ps4[ln]
+                    ps5[ln] = t_w if gate else ps5[ln]
+                    bn = blk_n[ln] + 1.0 if adv else (0.0 if rst else blk_n[ln])
+                    bh = blk_h[ln] + dt if adv else (0.0 if rst else blk_h[ln])
+                    blk_n[ln], blk_h[ln] = bn, bh
+                    primed[ln] = gate if is_ident[ln] else primed[ln]
+                    end = adv & (bh >= SOLVE_PERIOD_S)
+                    restart[ln], block_end[ln] = rst, end
+                    n_restart += 1 if rst else 0
+                    n_end += 1 if end else 0
+                if n_restart:  # a restart drops the pending block
+                    for ln in range(m):
+                        if restart[ln]:
+                            gst[b + ln, G_PEND_N] = 0.0
+                if n_end:  # the block's end: its least squares (_ident_solve) on the row
+                    for ln in range(m):
+                        if block_end[ln]:
+                            g = gst[b + ln]
                             (g[G_SUM], g[G_SUM + 1], g[G_SUM + 2], g[G_SUM + 3],
                              g[G_SUM + 4], g[G_SUM + 5], g[G_SUM + 6], g[G_SUM + 7],
                              g[G_SUM + 8], g[G_SUM + 9], g[G_SUM + 10]) = (
-                                sm0, sm1, sm2, sm3, sm4, sm5, sm6, sm7, sm8, sm9, sm10)
-                            g[G_H], g[G_N] = blk_h, blk_n
-                            _ident_solve(g, forget, min_v, min_w, rho_lo, rho_hi)
-                            sm0 = sm1 = sm2 = sm3 = sm4 = sm5 = sm6 = sm7 = sm8 = sm9 = 0.0
-                            sm10 = 0.0
-                            blk_h = blk_n = 0.0
-                            rho_v, rho_w = g[G_RHO_V], g[G_RHO_W]
-            tr, tl, n2, y0, y1 = _rbf(ov, ow, vd, wd, xd_da, xd_db, dt, centres, weights, i,
-                                      iv, iw, k_v, k_w, b00, b01, b10, b11, gain, keep,
-                                      bound, n2, adapt, rho_v, rho_w)
-            if rho_law == RHO_IDENT:  # the torque acts over the next period
-                uv, uw = _ident_applied(tr, tl, id_lim, id_bv, id_bw)
-            elif rho_law == RHO_GRADIENT and adapt:  # rho_hat' = Gamma e y, in the gate
-                ev, ew = vd - ov, wd - ow
-                if abs(ev) < rho_gate_v and abs(ew) < rho_gate_w:
-                    rv = rho_v + rho_gv * ev * y0
-                    rw = rho_w + rho_gw * ew * y1
-                    rho_v = rho_lo if rv < rho_lo else (rho_hi if rv > rho_hi else rv)
-                    rho_w = rho_lo if rw < rho_lo else (rho_hi if rw > rho_hi else rw)
-            if adapt:
-                updates += 1
+                                sm0[ln], sm1[ln], sm2[ln], sm3[ln], sm4[ln], sm5[ln],
+                                sm6[ln], sm7[ln], sm8[ln], sm9[ln], sm10[ln])
+                            g[G_H], g[G_N] = blk_h[ln], blk_n[ln]
+                            _ident_solve(g, prm[b + ln, P_ID_FORGET], prm[b + ln, P_ID_MIN_V],
+                                         prm[b + ln, P_ID_MIN_W], rho_lo[ln], rho_hi[ln])
+                            sm0[ln] = sm1[ln] = sm2[ln] = sm3[ln] = sm4[ln] = 0.0
+                            sm5[ln] = sm6[ln] = sm7[ln] = sm8[ln] = sm9[ln] = 0.0
+                            sm10[ln] = 0.0
+                            blk_h[ln] = blk_n[ln] = 0.0
+                            rho_v[ln], rho_w[ln] = g[G_RHO_V], g[G_RHO_W]
+            # RBF law, eq. (12), (22): the units one by one, the lanes in each
+            for ln in range(LANES):
+                acc0[ln] = acc1[ln] = m2[ln] = 0.0
+            for u in range(n_units):
+                for ln in range(LANES):
+                    zv = (ov[ln] - cen_v[u, ln]) * iv[ln]
+                    zw = (ow[ln] - cen_w[u, ln]) * iw[ln]
+                    z[ln] = (zv * zv + zw * zw) * -0.5
+                exp_lanes(z, p_u, LANES, work)
+                for ln in range(LANES):
+                    p = p_u[ln]
+                    w0, w1 = w_v[u, ln], w_w[u, ln]
+                    acc0[ln] += p * w0
+                    acc1[ln] += p * w1
+                    kp = keep[ln]
+                    ge_v, ge_w = p * ev[ln] * gain[ln], p * ew[ln] * gain[ln]
+                    u0 = w0 * kp + ge_v if kp != 1.0 else w0 + ge_v
+                    u1 = w1 * kp + ge_w if kp != 1.0 else w1 + ge_w
+                    w0 = u0 if adapt[ln] else w0
+                    w1 = u1 if adapt[ln] else w1
+                    w_v[u, ln], w_w[u, ln] = w0, w1
+                    m2[ln] += w0 * w0 + w1 * w1
+            n_proj = 0
+            for ln in range(LANES):
+                n2[ln] = m2[ln] if adapt[ln] else n2[ln]
+                proj = adapt[ln] & (bound[ln] > 0.0) & (math.sqrt(n2[ln]) > bound[ln])
+                n_proj += 1 if proj else 0
+            if n_proj:  # the projection onto |W|_F <= bound (RbfTorqueController._project)
+                for ln in range(m):
+                    if adapt[ln] and bound[ln] > 0.0 and math.sqrt(n2[ln]) > bound[ln]:
+                        kq = bound[ln] / math.sqrt(n2[ln])
+                        s2 = 0.0
+                        for u in range(n_units):
+                            w0 = w_v[u, ln] = w_v[u, ln] * kq
+                            w1 = w_w[u, ln] = w_w[u, ln] * kq
+                            s2 += w0 * w0 + w1 * w1
+                        n2[ln] = s2
+            for ln in range(LANES):
+                y0[ln] = xd_da[ln] - acc0[ln]
+                y1[ln] = xd_db[ln] - acc1[ln]
+                a0 = rho_v[ln] * y0[ln] + k_v[ln] * ev[ln]
+                a1 = rho_w[ln] * y1[ln] + k_w[ln] * ew[ln]
+                tr[ln] = b00[ln] * a0 + b01[ln] * a1
+                tl[ln] = b10[ln] * a0 + b11[ln] * a1
+                updates[ln] += 1 if adapt[ln] else 0
+            if any_ident:  # the torque acts over the next period
+                for ln in range(LANES):
+                    a_v, a_w = _ident_applied(tr[ln], tl[ln], id_lim[ln], id_bv[ln],
+                                              id_bw[ln])
+                    uv[ln] = a_v if is_ident[ln] else uv[ln]
+                    uw[ln] = a_w if is_ident[ln] else uw[ln]
+            if any_grad:  # rho_hat' = Gamma e y, in the gate
+                for ln in range(LANES):
+                    on = ((rho_law[ln] == RHO_GRADIENT) & adapt[ln]
+                          & (abs(ev[ln]) < rho_gate_v[ln]) & (abs(ew[ln]) < rho_gate_w[ln]))
+                    rv = rho_v[ln] + rho_gv[ln] * ev[ln] * y0[ln]
+                    rw = rho_w[ln] + rho_gw[ln] * ew[ln] * y1[ln]
+                    lo, hi = rho_lo[ln], rho_hi[ln]
+                    rv = lo if rv < lo else (hi if rv > hi else rv)
+                    rw = lo if rw < lo else (hi if rw > hi else rw)
+                    rho_v[ln] = rv if on else rho_v[ln]
+                    rho_w[ln] = rw if on else rho_w[ln]
         else:
-            ev, ew = vd - ov, wd - ow
-            pd_da, pd_db = _derivative(ev, ew, pd_pa, pd_pb, pd_da, pd_db, tau_pd, inv_pd,
-                                       k > 0)
-            pd_pa, pd_pb = ev, ew
-            tr, tl = _pd(ev, ew, pd_da, pd_db, kv, kvd, kw, kwd, law == LAW_PD_LITERAL)
-        tr, tl = _guard(tr, tl, tau_lim)
-        # the streamed figures (as run_batch: squared position error, |torque|)
-        ex, ey = rx - ox, ry - oy
-        e2 = ex * ex + ey * ey
-        if not math.isnan(err_max) and (math.isnan(e2) or e2 > err_max):
-            err_max = e2
-        if t >= settle:
-            sq_sum += e2
-        a_tr, a_tl = abs(tr), abs(tl)
-        peak = a_tr if a_tr > a_tl else a_tl
-        if peak > tau_max:
-            tau_max = peak
+            for ln in range(LANES):
+                pd_da[ln], pd_db[ln] = _derivative(ev[ln], ew[ln], pd_pa[ln], pd_pb[ln],
+                                                   pd_da[ln], pd_db[ln], tau_pd[ln],
+                                                   inv_pd[ln], k > 0)
+                pd_pa[ln], pd_pb[ln] = ev[ln], ew[ln]
+                tr[ln], tl[ln] = _pd(ev[ln], ew[ln], pd_da[ln], pd_db[ln], kv[ln], kvd[ln],
+                                     kw[ln], kwd[ln], law == LAW_PD_LITERAL)
+        # guard; the streamed figures (as run_batch: squared position error, |torque|)
+        after = t >= settle
+        for ln in range(LANES):
+            tr[ln], tl[ln] = _guard(tr[ln], tl[ln], tau_lim[ln])
+            ex, ey = rx[ln] - ox[ln], ry[ln] - oy[ln]
+            e2 = ex * ex + ey * ey
+            em = err_max[ln]
+            err_max[ln] = e2 if (not math.isnan(em)) & (math.isnan(e2) | (e2 > em)) else em
+            sq_sum[ln] = sq_sum[ln] + e2 if after else sq_sum[ln]
+            a_tr, a_tl = abs(tr[ln]), abs(tl[ln])
+            peak = a_tr if a_tr > a_tl else a_tl
+            tau_max[ln] = peak if peak > tau_max[ln] else tau_max[ln]
         if record:
-            _record(rec, j, i, (t, ox, oy, oth, rx, ry, ex, ey, ov, ow, vd, wd, tr, tl, e_1,
-                                _wrap(heading - oth), math.sqrt(n2), x, y, th))
+            for ln in range(m):
+                _record(rec, j, b + ln, (t, ox[ln], oy[ln], oth[ln], rx[ln], ry[ln],
+                                         rx[ln] - ox[ln], ry[ln] - oy[ln], ov[ln], ow[ln],
+                                         vd[ln], wd[ln], tr[ln], tl[ln], e_1[ln],
+                                         _wrap(heading[ln] - oth[ln]), math.sqrt(n2[ln]),
+                                         x[ln], y[ln], th[ln]))
         # plant step: payloads due, delay line, motor limits, pulses, RK4
-        while t_next_pay <= t_p + 1e-12:
-            payloads += 1
-            next_pay += 1
-            c = coef_0 + payloads
-            inv_m, inv_j, fv, fw = coefs[c, 2], coefs[c, 3], coefs[c, 4], coefs[c, 5]
-            md, d_com = coefs[c, 6], coefs[c, 7]
-            t_next_pay = pay_at[next_pay] if next_pay < pay_end else math.inf
-        tr, tl, slot = _delay(tr, tl, ring, i, slot, delay)
-        tr, tl = _clip(tr, plant_lim), _clip(tl, plant_lim)
-        app_r, app_l = tr, tl
-        fl = ft = 0.0
-        if pulse_1 > pulse_0:
-            xr, xl, fl, ft = _pulses(t_p, pulse_0, pulse_1, pulses)
-            tr, tl = tr + xr, tl + xl
+        due = 0
+        for ln in range(LANES):
+            due += 1 if t_next_pay[ln] <= t_p[ln] + 1e-12 else 0
+        if due:
+            for ln in range(m):
+                while t_next_pay[ln] <= t_p[ln] + 1e-12:
+                    payloads[ln] += 1
+                    next_pay[ln] += 1
+                    c = coef_0[ln] + payloads[ln]
+                    inv_m[ln], inv_j[ln], fv[ln], fw[ln] = coefs[c, 2], coefs[c, 3], \
+                        coefs[c, 4], coefs[c, 5]
+                    md[ln], d_com[ln] = coefs[c, 6], coefs[c, 7]
+                    t_next_pay[ln] = (pay_at[next_pay[ln]] if next_pay[ln] < pay_end[ln]
+                                      else math.inf)
+        if any_delay:
+            for ln in range(m):
+                tr[ln], tl[ln], slot[ln] = _delay(tr[ln], tl[ln], ring, b + ln, slot[ln],
+                                                  delay[ln])
+        for ln in range(LANES):
+            tr[ln], tl[ln] = _clip(tr[ln], plant_lim[ln]), _clip(tl[ln], plant_lim[ln])
+            app_r[ln], app_l[ln] = tr[ln], tl[ln]
+            fl[ln] = ft[ln] = 0.0
+        if any_pulses:
+            for ln in range(m):
+                if pulse_1[ln] > pulse_0[ln]:
+                    xr, xl, fl[ln], ft[ln] = _pulses(t_p[ln], pulse_0[ln], pulse_1[ln],
+                                                     pulses)
+                    tr[ln], tl[ln] = tr[ln] + xr, tl[ln] + xl
         if k % REANCHOR == 0:  # fresh cos, sin of the plant's heading now and then
-            pc, ps = math.cos(th), math.sin(th)
-        x, y, th, pc, ps, v, w, pr, pl = _rk4(x, y, th, pc, ps, v, w, pr, pl, h, substeps, tr,
-                                              tl, fl, ft, inv_r_t, big_r_t, inv_m, inv_j, fv, fw,
-                                              md, d_com)
-        t_p += dt
-    s[S_X], s[S_Y], s[S_TH], s[S_V], s[S_W], s[S_PR], s[S_PL] = x, y, th, v, w, pr, pl
-    s[S_PCOS], s[S_PSIN] = pc, ps
-    s[S_OX], s[S_OY], s[S_OTH], s[S_COS], s[S_SIN] = ox, oy, oth, c_th, s_th
-    s[S_OV], s[S_OW] = ov, ow
-    s[S_PREV_R], s[S_PREV_L], s[S_VF_R], s[S_VF_L] = prev_r, prev_l, vf_r, vf_l
-    s[S_VD_PREV] = vd_prev
-    s[S_XD_PA], s[S_XD_PB], s[S_XD_DA], s[S_XD_DB] = xd_pa, xd_pb, xd_da, xd_db
-    s[S_PD_PA], s[S_PD_PB], s[S_PD_DA], s[S_PD_DB] = pd_pa, pd_pb, pd_da, pd_db
-    s[S_N2], s[S_T_PLANT] = n2, t_p
-    s[S_SQ_SUM], s[S_ERR_MAX], s[S_TAU_MAX] = sq_sum, err_max, tau_max
-    s[S_APPLIED_R], s[S_APPLIED_L] = app_r, app_l
-    g[G_RHO_V], g[G_RHO_W] = rho_v, rho_w
-    g[G_PRIMED] = 1.0 if primed else 0.0
-    g[G_UV], g[G_UW], g[G_XV], g[G_XW], g[G_H], g[G_N] = uv, uw, xv, xw, blk_h, blk_n
-    g[G_P], g[G_P + 1], g[G_P + 2], g[G_P + 3], g[G_P + 4], g[G_P + 5] = (ps0, ps1, ps2, ps3,
-                                                                          ps4, ps5)
-    (g[G_Q], g[G_Q + 1], g[G_Q + 2], g[G_Q + 3], g[G_Q + 4], g[G_Q + 5], g[G_Q + 6],
-     g[G_Q + 7], g[G_Q + 8]) = f0, f1, f2, f3, f4, f5, f6, f7, f8
-    (g[G_SUM], g[G_SUM + 1], g[G_SUM + 2], g[G_SUM + 3], g[G_SUM + 4], g[G_SUM + 5],
-     g[G_SUM + 6], g[G_SUM + 7], g[G_SUM + 8], g[G_SUM + 9], g[G_SUM + 10]) = (
-        sm0, sm1, sm2, sm3, sm4, sm5, sm6, sm7, sm8, sm9, sm10)
-    q[I_SLOT], q[I_PAYLOADS], q[I_UPDATES] = slot, payloads, updates
+            for ln in range(LANES):
+                pc[ln], ps[ln] = math.cos(th[ln]), math.sin(th[ln])
+        for ln in range(LANES):
+            keep9[0, ln], keep9[1, ln], keep9[2, ln] = x[ln], y[ln], th[ln]
+            keep9[3, ln], keep9[4, ln], keep9[5, ln] = pc[ln], ps[ln], v[ln]
+            keep9[6, ln], keep9[7, ln], keep9[8, ln] = w[ln], pr[ln], pl[ln]
+        large = 0
+        for ln in range(LANES):
+            u_v[ln], u_w[ln], dfl[ln] = _rk4_inputs(tr[ln], tl[ln], ft[ln], inv_r_t[ln],
+                                                    big_r_t[ln], d_com[ln])
+        for _ in range(substeps):
+            for ln in range(LANES):
+                (x[ln], y[ln], th[ln], pc[ln], ps[ln], v[ln], w[ln], pr[ln], pl[ln],
+                 ok) = _rk4_step(x[ln], y[ln], th[ln], pc[ln], ps[ln], v[ln], w[ln], pr[ln],
+                                 pl[ln], h, u_v[ln], u_w[ln], fl[ln], dfl[ln], inv_r_t[ln],
+                                 big_r_t[ln], inv_m[ln], inv_j[ln], fv[ln], fw[ln], md[ln],
+                                 True)
+                large += 0 if ok else 1
+        if large:  # again with libm's cos and sin where an increment is large
+            for ln in range(LANES):
+                (x[ln], y[ln], th[ln], pc[ln], ps[ln], v[ln], w[ln], pr[ln],
+                 pl[ln]) = _rk4(keep9[0, ln], keep9[1, ln], keep9[2, ln], keep9[3, ln],
+                                keep9[4, ln], keep9[5, ln], keep9[6, ln], keep9[7, ln],
+                                keep9[8, ln], h, substeps, tr[ln], tl[ln], fl[ln], ft[ln],
+                                inv_r_t[ln], big_r_t[ln], inv_m[ln], inv_j[ln], fv[ln],
+                                fw[ln], md[ln], d_com[ln])
+        for ln in range(LANES):
+            t_p[ln] += dt
+    # the state back into the robots' rows
+    _store(st, S_X, b, m, x)
+    _store(st, S_Y, b, m, y)
+    _store(st, S_TH, b, m, th)
+    _store(st, S_V, b, m, v)
+    _store(st, S_W, b, m, w)
+    _store(st, S_PR, b, m, pr)
+    _store(st, S_PL, b, m, pl)
+    _store(st, S_PCOS, b, m, pc)
+    _store(st, S_PSIN, b, m, ps)
+    _store(st, S_OX, b, m, ox)
+    _store(st, S_OY, b, m, oy)
+    _store(st, S_OTH, b, m, oth)
+    _store(st, S_COS, b, m, c_th)
+    _store(st, S_SIN, b, m, s_th)
+    _store(st, S_OV, b, m, ov)
+    _store(st, S_OW, b, m, ow)
+    _store(st, S_PREV_R, b, m, prev_r)
+    _store(st, S_PREV_L, b, m, prev_l)
+    _store(st, S_VF_R, b, m, vf_r)
+    _store(st, S_VF_L, b, m, vf_l)
+    _store(st, S_VD_PREV, b, m, vd_prev)
+    _store(st, S_XD_PA, b, m, xd_pa)
+    _store(st, S_XD_PB, b, m, xd_pb)
+    _store(st, S_XD_DA, b, m, xd_da)
+    _store(st, S_XD_DB, b, m, xd_db)
+    _store(st, S_PD_PA, b, m, pd_pa)
+    _store(st, S_PD_PB, b, m, pd_pb)
+    _store(st, S_PD_DA, b, m, pd_da)
+    _store(st, S_PD_DB, b, m, pd_db)
+    _store(st, S_N2, b, m, n2)
+    _store(st, S_T_PLANT, b, m, t_p)
+    _store(st, S_SQ_SUM, b, m, sq_sum)
+    _store(st, S_ERR_MAX, b, m, err_max)
+    _store(st, S_TAU_MAX, b, m, tau_max)
+    _store(st, S_APPLIED_R, b, m, app_r)
+    _store(st, S_APPLIED_L, b, m, app_l)
+    _store(ist, I_SLOT, b, m, slot)
+    _store(ist, I_PAYLOADS, b, m, payloads)
+    _store(ist, I_UPDATES, b, m, updates)
+    _store(gst, G_RHO_V, b, m, rho_v)
+    _store(gst, G_RHO_W, b, m, rho_w)
+    for ln in range(m):
+        gst[b + ln, G_PRIMED] = 1.0 if primed[ln] else 0.0
+    _store(gst, G_UV, b, m, uv)
+    _store(gst, G_UW, b, m, uw)
+    _store(gst, G_XV, b, m, xv)
+    _store(gst, G_XW, b, m, xw)
+    _store(gst, G_H, b, m, blk_h)
+    _store(gst, G_N, b, m, blk_n)
+    for col, lanes in enumerate((ps0, ps1, ps2, ps3, ps4, ps5)):
+        _store(gst, G_P + col, b, m, lanes)
+    for col, lanes in enumerate((f0, f1, f2, f3, f4, f5, f6, f7, f8)):
+        _store(gst, G_Q + col, b, m, lanes)
+    for col, lanes in enumerate((sm0, sm1, sm2, sm3, sm4, sm5, sm6, sm7, sm8, sm9, sm10)):
+        _store(gst, G_SUM + col, b, m, lanes)
+    for u in range(n_units):
+        for ln in range(m):
+            weights[b + ln, u, 0], weights[b + ln, u, 1] = w_v[u, ln], w_w[u, ln]
 
 
 @_jit(parallel=True)
-def _advance_parallel(groups: int, k0: int, n_k: int, dt: float, settle: float, law: int,
+def _advance_parallel(k0: int, n_k: int, dt: float, settle: float, law: int,
                       ref_kind: int, shared_ref: bool, record: bool, substeps: int,
                       prm: np.ndarray, ist: np.ndarray, st: np.ndarray, gst: np.ndarray,
                       centres: np.ndarray, weights: np.ndarray, ring: np.ndarray,
                       pulses: np.ndarray, coefs: np.ndarray, pay_at: np.ndarray,
                       noise: np.ndarray, ref: np.ndarray, rec: np.ndarray) -> None:
-    """Every robot through steps k0 .. k0 + n_k - 1, the robots cut into ``groups`` (one
-    per thread: the robots are independent)."""
+    """Every robot through steps k0 .. k0 + n_k - 1, LANES robots at a time, the groups
+    over the threads (the robots are independent)."""
     n = prm.shape[0]
-    for g in _prange(groups):
-        for i in range(g * n // groups, (g + 1) * n // groups):
-            _robot(i, k0, n_k, dt, settle, law, ref_kind, shared_ref, record, substeps, prm,
-                   ist, st, gst, centres, weights, ring, pulses, coefs, pay_at, noise, ref,
-                   rec)
+    for q in _prange((n + LANES - 1) // LANES):
+        b = q * LANES
+        _group(b, min(LANES, n - b), k0, n_k, dt, settle, law, ref_kind, shared_ref, record,
+               substeps, prm, ist, st, gst, centres, weights, ring, pulses, coefs, pay_at,
+               noise, ref, rec)
 
 
 @_jit()
-def _advance_serial(groups: int, k0: int, n_k: int, dt: float, settle: float, law: int,
+def _advance_serial(k0: int, n_k: int, dt: float, settle: float, law: int,
                     ref_kind: int, shared_ref: bool, record: bool, substeps: int,
                     prm: np.ndarray, ist: np.ndarray, st: np.ndarray, gst: np.ndarray,
                     centres: np.ndarray, weights: np.ndarray, ring: np.ndarray,
                     pulses: np.ndarray, coefs: np.ndarray, pay_at: np.ndarray,
                     noise: np.ndarray, ref: np.ndarray, rec: np.ndarray) -> None:
-    """:func:`_advance_parallel` on one thread (``groups`` unused): for few robots, or a
-    process per core. A function of its own: numba's cache tells functions apart by name
-    and signature, not by their options."""
-    for i in range(prm.shape[0]):
-        _robot(i, k0, n_k, dt, settle, law, ref_kind, shared_ref, record, substeps, prm,
-               ist, st, gst, centres, weights, ring, pulses, coefs, pay_at, noise, ref,
-               rec)
+    """:func:`_advance_parallel` on one thread: for few robots, or a process per core. A
+    function of its own: numba's cache tells functions apart by name and signature, not
+    by their options."""
+    n = prm.shape[0]
+    for q in range((n + LANES - 1) // LANES):
+        b = q * LANES
+        _group(b, min(LANES, n - b), k0, n_k, dt, settle, law, ref_kind, shared_ref, record,
+               substeps, prm, ist, st, gst, centres, weights, ring, pulses, coefs, pay_at,
+               noise, ref, rec)
 
 
 # ------------------------------------------------------------------------------------------
@@ -1168,11 +1594,11 @@ def _plant_tables(plants: Sequence[Plant], ist: np.ndarray
 
 
 def _kernel(n: int, parallel: bool | None) -> tuple[Callable[..., None], int]:
-    """The parallel kernel and its threads when there are robots enough for every
+    """The parallel kernel and its threads when there is a group of LANES robots for every
     thread (or ``parallel``), else the serial one."""
-    threads = min(n, numba.get_num_threads())
+    threads = max(1, min(-(-n // LANES), numba.get_num_threads()))
     if parallel is None:
-        parallel = threads > 1 and n >= MIN_ROBOTS_PER_THREAD * threads
+        parallel = threads > 1
     return (_advance_parallel, max(1, threads)) if parallel else (_advance_serial, 1)
 
 
@@ -1190,7 +1616,7 @@ def _call_empty(f: Callable[..., None]) -> None:
     """A call with no robot and no step: compiles for the kernel's one signature."""
     z2 = np.zeros((0, 1))
     z3 = np.zeros((1, 1, 2))
-    f(1, 0, 0, 1e-3, 0.0, 0, 0, False, False, 1, np.zeros((0, P_COLS)),
+    f(0, 0, 1e-3, 0.0, 0, 0, False, False, 1, np.zeros((0, P_COLS)),
       np.zeros((0, I_COLS), dtype=np.int64), np.zeros((0, S_COLS)), np.zeros((0, G_COLS)),
       z3, z3, z3,
       np.zeros((0, 6)), np.zeros((1, 8)), np.zeros(1), z3, z2, np.zeros((1, 1, N_COLUMNS)))
@@ -1202,7 +1628,7 @@ def run_kernel(scs: Sequence[SimScenario], plants: Sequence[Plant], record: bool
 
     ``plants`` are their fresh single plants (their events and encoder noise generators
     are used; the generators advance as the single runs' do). ``parallel``: None picks
-    by the number of robots (:data:`MIN_ROBOTS_PER_THREAD`).
+    by the number of robots (a group of :data:`LANES` for each thread).
 
     Raises:
         NumbaMissing: numba is not installed.
@@ -1274,7 +1700,7 @@ def run_kernel(scs: Sequence[SimScenario], plants: Sequence[Plant], record: bool
             _reference_table(kind, float(c.centre[0]), float(c.centre[1]),
                              float(c.amplitude_m), 2.0 * math.pi / c.period_s,
                              float(c.speed_m_s), k0, n_k, dt, ref)
-        f(threads, k0, n_k, dt, settle, law, kind, shared, record, int(substeps), prm, ist, st,
+        f(k0, n_k, dt, settle, law, kind, shared, record, int(substeps), prm, ist, st,
           gst, centres, weights, ring, pulses, coefs, pay_at, noise, ref,
           rec[k0:k0 + n_k] if rec is not None else rec_dummy)
     wall = time.perf_counter() - t0
