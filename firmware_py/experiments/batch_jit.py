@@ -94,11 +94,14 @@ operations in its order; its constants (a = dt/(tau + dt), the gate's informatio
 excitation^2 T) are formed as the single form forms them. The groups are split over the
 threads (``parallel``).
 
-Measured (lemniscate, the default law with the identifier, N = 200, this 2-core machine
-on one day): the robot-major kernel before it, each robot's period in scalar locals, ran
-412-443 ns per robot-period on one thread; the lanes 177 ns (RK4 and the odometry alone
-in lanes: 257-261; with the RBF units' exp and the identifier's tanh vectorised and no
-division checks: 202). At N = 1000 over 2 threads: 4.4e3 robot-s/s before, 1.5-1.9e4 now.
+Measured (lemniscate, the default law with the identifier, N = 1000, 2 s, this 2-core
+machine; the robot-major kernel before it, each robot's period in scalar locals, at
+04eaaf0; processes alternated, three rounds): one thread 236-246 ns per robot-period
+before, 94-139 (mostly 94-99) with the lanes; two threads 119-131 ns wall per
+robot-period before, 47-82 (mostly 47-52) now, i.e. about 8.4e3 robot-s/s before and
+2.0e4 now. Also tried and not adopted: the plant's rows indexed directly in one array
+of their own instead of views (``pz[Z_X, ln]``, which LLVM's vectoriser remarks asked
+for): one thread 100-109 against 93-96 ns, two threads 54-81 against 47-67.
 
 **Several robots in flight did not pay** (measured, not adopted, in the robot-major
 kernel before the lanes). To let the out-of-order core overlap independent robots'
@@ -800,10 +803,10 @@ def _group(b: int, m: int, k0: int, n_k: int, dt: float, settle: float, law: int
     over the lanes that need it, after the vector pass.
 
     Every lane array is a row of one of three buffers (floats, integers, flags), taken in
-    order by :func:`_lane` and :func:`_row`: rows of one object at constant distances, so
-    LLVM proves that the stages' loads and stores do not overlap. Separate arrays it
-    cannot tell apart, and a loop touching dozens of them would need more run-time alias
-    checks than LLVM makes; it then stays scalar."""
+    order by :func:`_lane` and :func:`_row`, rather than an array of its own: rows of one
+    object at constant distances, which LLVM's alias analysis can tell apart; separate
+    arrays it cannot, and a loop touching dozens of them needs more run-time alias
+    checks than it makes. (The module doc has the measured figures.)"""
     zf = np.empty((LANE_ROWS, LANES))
     zi = np.empty((LANE_INT_ROWS, LANES), dtype=np.int64)
     zb = np.empty((LANE_FLAG_ROWS, LANES), dtype=np.bool_)
