@@ -50,6 +50,10 @@ def run_batch_command(args: argparse.Namespace) -> int:
             res, scenario=dataclasses.replace(res.scenario, duration_s=args.duration),
             plant=dataclasses.replace(res.plant, config=dataclasses.replace(
                 res.plant.config, duration_s=args.duration)))
+    if args.engine != "numpy" and batch_jit.AVAILABLE:
+        note = batch_jit.compile_notice(args.robots)
+        if note is not None:
+            print(f"rbfbot batch: {note}", file=sys.stderr, flush=True)
     try:
         out = run_batch(spread(res, args.robots, args.seed), engine=args.engine)
     except (batch_jit.NumbaMissing, batch_jit.KernelUnsupported) as exc:

@@ -131,6 +131,7 @@ import math
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -158,7 +159,7 @@ except ImportError:  # pragma: no cover - exercised where numba is missing
     numba = None
 
 __all__ = ["AVAILABLE", "INSTALL", "KernelRun", "KernelUnsupported", "NumbaMissing",
-           "check_supported", "compile_kernel", "run_kernel"]
+           "check_supported", "compile_kernel", "compile_notice", "run_kernel", "warm"]
 
 #: numba imports: the kernel can run.
 AVAILABLE = numba is not None
@@ -1615,14 +1616,48 @@ def compile_kernel(parallel: bool = True) -> float:
     return time.perf_counter() - t0
 
 
+def _marker(f: Callable[..., None]) -> Path | None:
+    """The file that says ``f`` is in numba's cache (in the folder versioned by the
+    kernels' sources, :mod:`firmware_py.core.jit`), or None when nothing is cached."""
+    if numba is None or not jit.CACHE:
+        return None
+    from numba.core import config
+    return Path(config.CACHE_DIR) / f"rbfbot-{f.__name__}.compiled"
+
+
+def compile_notice(n_robots: int) -> str | None:
+    """A line for the user when the kernel that ``n_robots`` robots run on is not in the
+    cache yet (its first run compiles it: 1-2 min on this 2-core machine), else None."""
+    if numba is None:
+        return None
+    mark = _marker(_kernel(n_robots, None)[0])
+    if mark is None or mark.exists():
+        return None
+    return ("compiling the batch kernel: 1-2 min on its first run after an install or an "
+            "update, then loaded from the cache")
+
+
+def warm(n_robots: int) -> float:
+    """Compile (or load) the kernel that ``n_robots`` robots run on; returns the seconds
+    it took (for a parent process, so that its workers load it from the cache instead
+    of each compiling it)."""
+    return compile_kernel(parallel=_kernel(n_robots, None)[0] is _advance_parallel)
+
+
 def _call_empty(f: Callable[..., None]) -> None:
     """A call with no robot and no step: compiles for the kernel's one signature."""
     z2 = np.zeros((0, 1))
     z3 = np.zeros((1, 1, 2))
+    mark = _marker(f)
     f(0, 0, 1e-3, 0.0, 0, 0, False, False, 1, np.zeros((0, P_COLS)),
       np.zeros((0, I_COLS), dtype=np.int64), np.zeros((0, S_COLS)), np.zeros((0, G_COLS)),
       z3, z3, z3,
       np.zeros((0, 6)), np.zeros((1, 8)), np.zeros(1), z3, z2, np.zeros((1, 1, N_COLUMNS)))
+    if mark is not None and not mark.exists():
+        try:
+            mark.touch()
+        except OSError:  # a cache folder gone or read-only: only the notice is wrong
+            pass
 
 
 def run_kernel(scs: Sequence[SimScenario], plants: Sequence[Plant], record: bool = False,

@@ -25,6 +25,7 @@ import json
 import logging
 import math
 import random
+import sys
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -248,6 +249,17 @@ def summarise_rows(rows: list[dict[str, Any]], spec: SweepSpec) -> dict[str, Any
     return out
 
 
+def _warm_kernel(n_robots: int) -> None:
+    """Compile the batch kernel of a chunk in this process when it is not cached yet,
+    saying so on stderr (each local worker would otherwise compile it for itself)."""
+    from firmware_py.experiments import batch_jit
+
+    note = batch_jit.compile_notice(n_robots) if batch_jit.AVAILABLE else None
+    if note is not None:
+        print(f"rbfbot sweep: {note}", file=sys.stderr, flush=True)
+        batch_jit.warm(n_robots)
+
+
 def run_sweep(spec: SweepSpec, out_dir: Path, *, scheduler: str | None = None,
               workers: int = 2, fmt: str = "csv", resume: bool = False,
               max_chunks: int | None = None, progress: bool = True) -> dict[str, Any]:
@@ -273,6 +285,8 @@ def run_sweep(spec: SweepSpec, out_dir: Path, *, scheduler: str | None = None,
     # business unless they asked for debug logs.
     if not logging.getLogger().isEnabledFor(logging.DEBUG):
         logging.getLogger("distributed").setLevel(logging.WARNING)
+    if scheduler is None:  # compile once here, so that the local workers load it
+        _warm_kernel(spec.chunk)
     cluster = None if scheduler else LocalCluster(n_workers=workers, threads_per_worker=1,
                                                   processes=True, dashboard_address=None,
                                                   silence_logs=logging.WARNING)

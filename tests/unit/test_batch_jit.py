@@ -23,6 +23,7 @@ from batch_checks import TOL, assert_matches_single_runs, assert_same_record, se
 
 from firmware_py.cli.batch import add_batch_subparser
 from firmware_py.control.references import ReferenceSpec
+from firmware_py.core import jit
 from firmware_py.core.scenario_base import StartSpec
 from firmware_py.experiments import batch_jit
 from firmware_py.experiments.batch import run_batch, spread, variant
@@ -279,3 +280,28 @@ def test_batch_command_engine_option(tmp_path: Path, capsys: pytest.CaptureFixtu
     args = p.parse_args([*argv, "--engine", "jit"])
     assert args.func(args) == 2
     assert "pip install -e '.[fast]'" in capsys.readouterr().err
+
+
+@needs_numba
+@pytest.mark.timeout(240)
+def test_a_cold_cache_is_announced_once(tmp_path: Path, capsys: pytest.CaptureFixture[str],
+                                        monkeypatch: pytest.MonkeyPatch) -> None:
+    """Until the kernel is in the cache, ``rbfbot batch`` says on stderr that its first run
+    compiles it; the run leaves a marker in the cache folder, and the next run is silent.
+    (The folder is a fresh one; the kernel itself is already compiled in this process.)"""
+    from numba.core import config
+
+    if not jit.CACHE:
+        pytest.skip("numba's cache is not writable here: nothing to announce")
+    monkeypatch.setattr(config, "CACHE_DIR", str(tmp_path))
+    assert batch_jit.compile_notice(2) is not None
+    assert "1-2 min" in (batch_jit.compile_notice(2) or "")
+    p = argparse.ArgumentParser(prog="rbfbot")
+    add_batch_subparser(p.add_subparsers(dest="command"))
+    args = p.parse_args(["batch", "lemniscate_short", "-n", "2", "--duration", "0.05"])
+    assert args.func(args) == 0
+    assert "compiling the batch kernel" in capsys.readouterr().err
+    assert batch_jit.compile_notice(2) is None
+    assert list(tmp_path.glob("rbfbot-_advance_*.compiled"))
+    assert args.func(args) == 0
+    assert "compiling" not in capsys.readouterr().err
