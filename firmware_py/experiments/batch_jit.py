@@ -798,7 +798,9 @@ def _group(b: int, m: int, k0: int, n_k: int, dt: float, settle: float, law: int
     state is a lane array (one float per robot), loaded from the robots' rows, the
     periods run, stored back. One period is the pipeline of the module doc, stage by
     stage; each stage is a loop over the lanes with no branch that differs between lanes
-    (selects instead), so that LLVM vectorises it (four robots per AVX2 instruction).
+    (selects instead), so that LLVM vectorises it (four robots per AVX2 instruction); it
+    runs over m rounded up to a multiple of 4 lanes (a group of one robot computes 4, not
+    16: 523-551 against 1487-1620 ns per robot-period, N = 1; N = 1000 the same).
     What happens to one robot now and then (a payload change, a pulse, the identifier's
     block end or restart, the projection, a large heading increment) is a scalar pass
     over the lanes that need it, after the vector pass.
@@ -1047,11 +1049,12 @@ def _group(b: int, m: int, k0: int, n_k: int, dt: float, settle: float, law: int
     q += 9
     if q > LANE_ROWS or qi > LANE_INT_ROWS or qb > LANE_FLAG_ROWS:
         raise ValueError("the lane buffers are too small: raise LANE_ROWS and the others")
+    nl = -(-m // 4) * 4  # the lanes computed: m rounded up to whole AVX2 registers
     for j in range(n_k):
         k = k0 + j
         t = k * dt
         # read encoders: true wheel angles and speeds -> turns, filtered turns/s (+ noise)
-        for ln in range(LANES):
+        for ln in range(nl):
             om_r = (v[ln] + big_r_t[ln] * w[ln]) * inv_r_t[ln]
             om_l = (v[ln] - big_r_t[ln] * w[ln]) * inv_r_t[ln]
             pos_r[ln], vf_r[ln] = _encoder(pr[ln], om_r, sign_r[ln], cpr[ln], inv_cpr[ln],
@@ -1065,32 +1068,32 @@ def _group(b: int, m: int, k0: int, n_k: int, dt: float, settle: float, law: int
                     vel_r[ln] += noise[j, b + ln, 0]
                     vel_l[ln] += noise[j, b + ln, 1]
         # odometry (the series rotations; libm's for all lanes if one increment is large)
-        for ln in range(LANES):
+        for ln in range(nl):
             keep9[0, ln], keep9[1, ln], keep9[2, ln] = ox[ln], oy[ln], oth[ln]
             keep9[3, ln], keep9[4, ln] = c_th[ln], s_th[ln]
         large = 0
-        for ln in range(LANES):
+        for ln in range(nl):
             ox[ln], oy[ln], oth[ln], c_th[ln], s_th[ln], ov[ln], ow[ln], ok = _odometry(
                 pos_r[ln], pos_l[ln], vel_r[ln], vel_l[ln], prev_r[ln], prev_l[ln], ox[ln],
                 oy[ln], oth[ln], c_th[ln], s_th[ln], r_n[ln], inv_track[ln], k > 0, True)
             large += 0 if ok else 1
         if large:
-            for ln in range(LANES):
+            for ln in range(nl):
                 ox[ln], oy[ln], oth[ln], c_th[ln], s_th[ln], ov[ln], ow[ln], ok = _odometry(
                     pos_r[ln], pos_l[ln], vel_r[ln], vel_l[ln], prev_r[ln], prev_l[ln],
                     keep9[0, ln], keep9[1, ln], keep9[2, ln], keep9[3, ln], keep9[4, ln],
                     r_n[ln], inv_track[ln], k > 0, False)
-        for ln in range(LANES):
+        for ln in range(nl):
             prev_r[ln], prev_l[ln] = pos_r[ln], pos_l[ln]
         # the reference at t
         if shared_ref:
-            for ln in range(LANES):
+            for ln in range(nl):
                 rx[ln], ry[ln], vr[ln], turn[ln] = ref[j, F_X], ref[j, F_Y], ref[j, F_VR], \
                     ref[j, F_TURN]
                 heading[ln], ch[ln], sh[ln] = ref[j, F_HEADING], ref[j, F_COS_H], \
                     ref[j, F_SIN_H]
         else:
-            for ln in range(LANES):
+            for ln in range(nl):
                 i = b + ln if ln < m else b
                 rx[ln], ry[ln], rdx, rdy, rddx, rddy = _reference(
                     ref_kind, prm[i, P_CX], prm[i, P_CY], prm[i, P_AMP], prm[i, P_OMEGA],
@@ -1098,10 +1101,10 @@ def _group(b: int, m: int, k0: int, n_k: int, dt: float, settle: float, law: int
                 vr[ln], turn[ln], heading[ln], ch[ln], sh[ln] = _feedforward(rdx, rdy, rddx,
                                                                              rddy)
         if k % REANCHOR == 0:  # fresh cos, sin of the odometry's heading now and then
-            for ln in range(LANES):
+            for ln in range(nl):
                 c_th[ln], s_th[ln] = math.cos(oth[ln]), math.sin(oth[ln])
         # kinematic law, limits, X_d'
-        for ln in range(LANES):
+        for ln in range(nl):
             vd_, wd_, e_1[ln] = _kanayama(ox[ln], oy[ln], c_th[ln], s_th[ln], rx[ln], ry[ln],
                                           vr[ln], turn[ln], ch[ln], sh[ln], kx[ln], ky[ln],
                                           kth[ln])
@@ -1115,16 +1118,16 @@ def _group(b: int, m: int, k0: int, n_k: int, dt: float, settle: float, law: int
             ev[ln], ew[ln] = vd_ - ov[ln], wd_ - ow[ln]
         # torque law
         if law == LAW_RBF:
-            for ln in range(LANES):
+            for ln in range(nl):
                 adapt[ln] = math.isfinite(ov[ln] + ow[ln])
             if any_ident:  # the identifier takes X first, inside its gate
-                for ln in range(LANES):
+                for ln in range(nl):
                     z[ln] = ov[ln] / COULOMB_V_M_S
                     p_u[ln] = ow[ln] / COULOMB_W_RAD_S
-                tanh_lanes(z, tv, LANES, work)
-                tanh_lanes(p_u, tw, LANES, work)
+                tanh_lanes(z, tv, nl, work)
+                tanh_lanes(p_u, tw, nl, work)
                 n_restart = n_end = 0
-                for ln in range(LANES):
+                for ln in range(nl):
                     # GainIdentifier.step: restart (out of the gate before) or advance the
                     # filters and block sums, both formed and one selected per lane
                     gate = (is_ident[ln] & adapt[ln] & (abs(ev[ln]) < gate_v[ln])
@@ -1206,15 +1209,15 @@ def _group(b: int, m: int, k0: int, n_k: int, dt: float, settle: float, law: int
                             blk_h[ln] = blk_n[ln] = 0.0
                             rho_v[ln], rho_w[ln] = g[G_RHO_V], g[G_RHO_W]
             # RBF law, eq. (12), (22): the units one by one, the lanes in each
-            for ln in range(LANES):
+            for ln in range(nl):
                 acc0[ln] = acc1[ln] = m2[ln] = 0.0
             for u in range(n_units):
-                for ln in range(LANES):
+                for ln in range(nl):
                     zv = (ov[ln] - cen_v[u, ln]) * iv[ln]
                     zw = (ow[ln] - cen_w[u, ln]) * iw[ln]
                     z[ln] = (zv * zv + zw * zw) * -0.5
-                exp_lanes(z, p_u, LANES, work)
-                for ln in range(LANES):
+                exp_lanes(z, p_u, nl, work)
+                for ln in range(nl):
                     p = p_u[ln]
                     w0, w1 = w_v[u, ln], w_w[u, ln]
                     acc0[ln] += p * w0
@@ -1228,7 +1231,7 @@ def _group(b: int, m: int, k0: int, n_k: int, dt: float, settle: float, law: int
                     w_v[u, ln], w_w[u, ln] = w0, w1
                     m2[ln] += w0 * w0 + w1 * w1
             n_proj = 0
-            for ln in range(LANES):
+            for ln in range(nl):
                 n2[ln] = m2[ln] if adapt[ln] else n2[ln]
                 proj = adapt[ln] & (bound[ln] > 0.0) & (math.sqrt(n2[ln]) > bound[ln])
                 n_proj += 1 if proj else 0
@@ -1242,7 +1245,7 @@ def _group(b: int, m: int, k0: int, n_k: int, dt: float, settle: float, law: int
                             w1 = w_w[u, ln] = w_w[u, ln] * kq
                             s2 += w0 * w0 + w1 * w1
                         n2[ln] = s2
-            for ln in range(LANES):
+            for ln in range(nl):
                 y0[ln] = xd_da[ln] - acc0[ln]
                 y1[ln] = xd_db[ln] - acc1[ln]
                 a0 = rho_v[ln] * y0[ln] + k_v[ln] * ev[ln]
@@ -1251,13 +1254,13 @@ def _group(b: int, m: int, k0: int, n_k: int, dt: float, settle: float, law: int
                 tl[ln] = b10[ln] * a0 + b11[ln] * a1
                 updates[ln] += 1 if adapt[ln] else 0
             if any_ident:  # the torque acts over the next period
-                for ln in range(LANES):
+                for ln in range(nl):
                     a_v, a_w = _ident_applied(tr[ln], tl[ln], id_lim[ln], id_bv[ln],
                                               id_bw[ln])
                     uv[ln] = a_v if is_ident[ln] else uv[ln]
                     uw[ln] = a_w if is_ident[ln] else uw[ln]
             if any_grad:  # rho_hat' = Gamma e y, in the gate
-                for ln in range(LANES):
+                for ln in range(nl):
                     on = ((rho_law[ln] == RHO_GRADIENT) & adapt[ln]
                           & (abs(ev[ln]) < rho_gate_v[ln]) & (abs(ew[ln]) < rho_gate_w[ln]))
                     rv = rho_v[ln] + rho_gv[ln] * ev[ln] * y0[ln]
@@ -1268,7 +1271,7 @@ def _group(b: int, m: int, k0: int, n_k: int, dt: float, settle: float, law: int
                     rho_v[ln] = rv if on else rho_v[ln]
                     rho_w[ln] = rw if on else rho_w[ln]
         else:
-            for ln in range(LANES):
+            for ln in range(nl):
                 pd_da[ln], pd_db[ln] = _derivative(ev[ln], ew[ln], pd_pa[ln], pd_pb[ln],
                                                    pd_da[ln], pd_db[ln], tau_pd[ln],
                                                    inv_pd[ln], k > 0)
@@ -1277,7 +1280,7 @@ def _group(b: int, m: int, k0: int, n_k: int, dt: float, settle: float, law: int
                                      kw[ln], kwd[ln], law == LAW_PD_LITERAL)
         # guard; the streamed figures (as run_batch: squared position error, |torque|)
         after = t >= settle
-        for ln in range(LANES):
+        for ln in range(nl):
             tr[ln], tl[ln] = _guard(tr[ln], tl[ln], tau_lim[ln])
             ex, ey = rx[ln] - ox[ln], ry[ln] - oy[ln]
             e2 = ex * ex + ey * ey
@@ -1296,7 +1299,7 @@ def _group(b: int, m: int, k0: int, n_k: int, dt: float, settle: float, law: int
                                          x[ln], y[ln], th[ln]))
         # plant step: payloads due, delay line, motor limits, pulses, RK4
         due = 0
-        for ln in range(LANES):
+        for ln in range(nl):
             due += 1 if t_next_pay[ln] <= t_p[ln] + 1e-12 else 0
         if due:
             for ln in range(m):
@@ -1313,7 +1316,7 @@ def _group(b: int, m: int, k0: int, n_k: int, dt: float, settle: float, law: int
             for ln in range(m):
                 tr[ln], tl[ln], slot[ln] = _delay(tr[ln], tl[ln], ring, b + ln, slot[ln],
                                                   delay[ln])
-        for ln in range(LANES):
+        for ln in range(nl):
             tr[ln], tl[ln] = _clip(tr[ln], plant_lim[ln]), _clip(tl[ln], plant_lim[ln])
             app_r[ln], app_l[ln] = tr[ln], tl[ln]
             fl[ln] = ft[ln] = 0.0
@@ -1324,18 +1327,18 @@ def _group(b: int, m: int, k0: int, n_k: int, dt: float, settle: float, law: int
                                                      pulses)
                     tr[ln], tl[ln] = tr[ln] + xr, tl[ln] + xl
         if k % REANCHOR == 0:  # fresh cos, sin of the plant's heading now and then
-            for ln in range(LANES):
+            for ln in range(nl):
                 pc[ln], ps[ln] = math.cos(th[ln]), math.sin(th[ln])
-        for ln in range(LANES):
+        for ln in range(nl):
             keep9[0, ln], keep9[1, ln], keep9[2, ln] = x[ln], y[ln], th[ln]
             keep9[3, ln], keep9[4, ln], keep9[5, ln] = pc[ln], ps[ln], v[ln]
             keep9[6, ln], keep9[7, ln], keep9[8, ln] = w[ln], pr[ln], pl[ln]
         large = 0
-        for ln in range(LANES):
+        for ln in range(nl):
             u_v[ln], u_w[ln], dfl[ln] = _rk4_inputs(tr[ln], tl[ln], ft[ln], inv_r_t[ln],
                                                     big_r_t[ln], d_com[ln])
         for _ in range(substeps):
-            for ln in range(LANES):
+            for ln in range(nl):
                 (x[ln], y[ln], th[ln], pc[ln], ps[ln], v[ln], w[ln], pr[ln], pl[ln],
                  ok) = _rk4_step(x[ln], y[ln], th[ln], pc[ln], ps[ln], v[ln], w[ln], pr[ln],
                                  pl[ln], h, u_v[ln], u_w[ln], fl[ln], dfl[ln], inv_r_t[ln],
@@ -1343,14 +1346,14 @@ def _group(b: int, m: int, k0: int, n_k: int, dt: float, settle: float, law: int
                                  True)
                 large += 0 if ok else 1
         if large:  # again with libm's cos and sin where an increment is large
-            for ln in range(LANES):
+            for ln in range(nl):
                 (x[ln], y[ln], th[ln], pc[ln], ps[ln], v[ln], w[ln], pr[ln],
                  pl[ln]) = _rk4(keep9[0, ln], keep9[1, ln], keep9[2, ln], keep9[3, ln],
                                 keep9[4, ln], keep9[5, ln], keep9[6, ln], keep9[7, ln],
                                 keep9[8, ln], h, substeps, tr[ln], tl[ln], fl[ln], ft[ln],
                                 inv_r_t[ln], big_r_t[ln], inv_m[ln], inv_j[ln], fv[ln],
                                 fw[ln], md[ln], d_com[ln])
-        for ln in range(LANES):
+        for ln in range(nl):
             t_p[ln] += dt
     # the state back into the robots' rows
     _store(st, S_X, b, m, x)
