@@ -308,6 +308,12 @@ def run_sweep(spec: SweepSpec, out_dir: Path, *, scheduler: str | None = None,
                     w.writerows(rows)
                     f.flush()
                     bar.advance(task, len(rows))
+    except BaseException:
+        # an interrupt: the workers are busy in the kernel, so the nannies kill them, as
+        # they should; their warnings about it are not news to the user who pressed Ctrl-C
+        if not logging.getLogger().isEnabledFor(logging.DEBUG):
+            logging.getLogger("distributed").setLevel(logging.ERROR)
+        raise
     finally:
         client.close()
         if cluster is not None:
