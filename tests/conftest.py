@@ -61,3 +61,19 @@ def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item
     for item in items:
         if "paper" in Path(str(item.fspath)).parts:
             item.add_marker(pytest.mark.slow)
+
+
+def pytest_sessionstart(session: pytest.Session) -> None:
+    """Compile the batch kernels (or load them from numba's cache) once, before any test's
+    timeout runs: their first compile takes 1-2 min on a 2-core machine, longer than the
+    timeout of the first short test that happens to call them. With a warm cache this
+    costs a few hundredths of a second; without numba, nothing."""
+    from firmware_py.experiments import batch_jit
+
+    if not batch_jit.AVAILABLE:
+        return
+    if batch_jit.compile_notice(1) is not None or batch_jit.compile_notice(64) is not None:
+        print(f"\nconftest: {batch_jit.compile_notice(1) or batch_jit.compile_notice(64)}",
+              flush=True)
+    batch_jit.compile_kernel(parallel=False)
+    batch_jit.compile_kernel(parallel=True)

@@ -9,6 +9,7 @@ interpreter has imported, not by timing.
 from __future__ import annotations
 
 import json
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -30,6 +31,10 @@ def _loaded_after(code: str, tmp_path: Path) -> list[str]:
              f"print(json.dumps([m for m in {list(HEAVY)!r} if m in sys.modules]))")
     env = {"PATH": "/usr/bin:/bin", "XDG_RUNTIME_DIR": str(tmp_path),
            "PYTHONPATH": str(Path(__file__).resolve().parents[2])}
+    # the same numba cache as this process (the batch kernel compiled at the session's
+    # start, tests/conftest.py): a cold one would compile it here, for a minute or two
+    env.update({k: os.environ[k] for k in ("HOME", "NUMBA_CACHE_DIR", "XDG_CACHE_HOME")
+                if k in os.environ})
     out = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True,
                          timeout=50, env=env, cwd=tmp_path)
     assert out.returncode == 0, out.stderr
