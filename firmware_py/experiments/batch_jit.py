@@ -857,7 +857,7 @@ def _group(b: int, m: int, k0: int, n_k: int, dt: float, settle: float, law: int
     kw, q = _lane(zf, q, prm, P_KW, b, m)
     kwd, q = _lane(zf, q, prm, P_KWD, b, m)
     tau_pd, q = _lane(zf, q, prm, P_TAU_PD, b, m)
-    # formed from them, as the single modules form them (see _robot's history in git);
+    # formed from them, as the single modules form them;
     # reciprocals of the divisors constant over the run (see the module doc)
     inv_track, q = _row(zf, q)
     inv_cpr, q = _row(zf, q)
@@ -889,43 +889,22 @@ def _group(b: int, m: int, k0: int, n_k: int, dt: float, settle: float, law: int
     is_ident, qb = _row(zb, qb)
     for ln in range(LANES):
         is_ident[ln] = rho_law[ln] == RHO_IDENT
-    # the state, a lane array each
-    x, q = _lane(zf, q, st, S_X, b, m)
-    y, q = _lane(zf, q, st, S_Y, b, m)
-    th, q = _lane(zf, q, st, S_TH, b, m)
-    v, q = _lane(zf, q, st, S_V, b, m)
-    w, q = _lane(zf, q, st, S_W, b, m)
-    pr, q = _lane(zf, q, st, S_PR, b, m)
-    pl, q = _lane(zf, q, st, S_PL, b, m)
-    pc, q = _lane(zf, q, st, S_PCOS, b, m)
-    ps, q = _lane(zf, q, st, S_PSIN, b, m)
-    ox, q = _lane(zf, q, st, S_OX, b, m)
-    oy, q = _lane(zf, q, st, S_OY, b, m)
-    oth, q = _lane(zf, q, st, S_OTH, b, m)
-    c_th, q = _lane(zf, q, st, S_COS, b, m)
-    s_th, q = _lane(zf, q, st, S_SIN, b, m)
-    ov, q = _lane(zf, q, st, S_OV, b, m)
-    ow, q = _lane(zf, q, st, S_OW, b, m)
-    prev_r, q = _lane(zf, q, st, S_PREV_R, b, m)
-    prev_l, q = _lane(zf, q, st, S_PREV_L, b, m)
-    vf_r, q = _lane(zf, q, st, S_VF_R, b, m)
-    vf_l, q = _lane(zf, q, st, S_VF_L, b, m)
-    vd_prev, q = _lane(zf, q, st, S_VD_PREV, b, m)
-    xd_pa, q = _lane(zf, q, st, S_XD_PA, b, m)
-    xd_pb, q = _lane(zf, q, st, S_XD_PB, b, m)
-    xd_da, q = _lane(zf, q, st, S_XD_DA, b, m)
-    xd_db, q = _lane(zf, q, st, S_XD_DB, b, m)
-    pd_pa, q = _lane(zf, q, st, S_PD_PA, b, m)
-    pd_pb, q = _lane(zf, q, st, S_PD_PB, b, m)
-    pd_da, q = _lane(zf, q, st, S_PD_DA, b, m)
-    pd_db, q = _lane(zf, q, st, S_PD_DB, b, m)
-    n2, q = _lane(zf, q, st, S_N2, b, m)
-    t_p, q = _lane(zf, q, st, S_T_PLANT, b, m)
-    sq_sum, q = _lane(zf, q, st, S_SQ_SUM, b, m)
-    err_max, q = _lane(zf, q, st, S_ERR_MAX, b, m)
-    tau_max, q = _lane(zf, q, st, S_TAU_MAX, b, m)
-    app_r, q = _lane(zf, q, st, S_APPLIED_R, b, m)
-    app_l, q = _lane(zf, q, st, S_APPLIED_L, b, m)
+    # the state, every S_ column in its order, a lane array each (stored back at the end)
+    s0 = q
+    for col in range(S_COLS):
+        _, q = _lane(zf, q, st, col, b, m)
+    x, y, th = zf[s0 + S_X], zf[s0 + S_Y], zf[s0 + S_TH]
+    v, w, pr = zf[s0 + S_V], zf[s0 + S_W], zf[s0 + S_PR]
+    pl, pc, ps = zf[s0 + S_PL], zf[s0 + S_PCOS], zf[s0 + S_PSIN]
+    ox, oy, oth = zf[s0 + S_OX], zf[s0 + S_OY], zf[s0 + S_OTH]
+    c_th, s_th, ov = zf[s0 + S_COS], zf[s0 + S_SIN], zf[s0 + S_OV]
+    ow, prev_r, prev_l = zf[s0 + S_OW], zf[s0 + S_PREV_R], zf[s0 + S_PREV_L]
+    vf_r, vf_l, vd_prev = zf[s0 + S_VF_R], zf[s0 + S_VF_L], zf[s0 + S_VD_PREV]
+    xd_pa, xd_pb, xd_da = zf[s0 + S_XD_PA], zf[s0 + S_XD_PB], zf[s0 + S_XD_DA]
+    xd_db, pd_pa, pd_pb = zf[s0 + S_XD_DB], zf[s0 + S_PD_PA], zf[s0 + S_PD_PB]
+    pd_da, pd_db, n2 = zf[s0 + S_PD_DA], zf[s0 + S_PD_DB], zf[s0 + S_N2]
+    t_p, sq_sum, err_max = zf[s0 + S_T_PLANT], zf[s0 + S_SQ_SUM], zf[s0 + S_ERR_MAX]
+    tau_max, app_r, app_l = zf[s0 + S_TAU_MAX], zf[s0 + S_APPLIED_R], zf[s0 + S_APPLIED_L]
     slot, qi = _lane(zi, qi, ist, I_SLOT, b, m)
     delay, qi = _lane(zi, qi, ist, I_DELAY, b, m)
     payloads, qi = _lane(zi, qi, ist, I_PAYLOADS, b, m)
@@ -972,32 +951,19 @@ def _group(b: int, m: int, k0: int, n_k: int, dt: float, settle: float, law: int
     xw, q = _lane(zf, q, gst, G_XW, b, m)
     blk_h, q = _lane(zf, q, gst, G_H, b, m)
     blk_n, q = _lane(zf, q, gst, G_N, b, m)
-    ps0, q = _lane(zf, q, gst, G_P, b, m)
-    ps1, q = _lane(zf, q, gst, G_P + 1, b, m)
-    ps2, q = _lane(zf, q, gst, G_P + 2, b, m)
-    ps3, q = _lane(zf, q, gst, G_P + 3, b, m)
-    ps4, q = _lane(zf, q, gst, G_P + 4, b, m)
-    ps5, q = _lane(zf, q, gst, G_P + 5, b, m)
-    f0, q = _lane(zf, q, gst, G_Q, b, m)
-    f1, q = _lane(zf, q, gst, G_Q + 1, b, m)
-    f2, q = _lane(zf, q, gst, G_Q + 2, b, m)
-    f3, q = _lane(zf, q, gst, G_Q + 3, b, m)
-    f4, q = _lane(zf, q, gst, G_Q + 4, b, m)
-    f5, q = _lane(zf, q, gst, G_Q + 5, b, m)
-    f6, q = _lane(zf, q, gst, G_Q + 6, b, m)
-    f7, q = _lane(zf, q, gst, G_Q + 7, b, m)
-    f8, q = _lane(zf, q, gst, G_Q + 8, b, m)
-    sm0, q = _lane(zf, q, gst, G_SUM, b, m)
-    sm1, q = _lane(zf, q, gst, G_SUM + 1, b, m)
-    sm2, q = _lane(zf, q, gst, G_SUM + 2, b, m)
-    sm3, q = _lane(zf, q, gst, G_SUM + 3, b, m)
-    sm4, q = _lane(zf, q, gst, G_SUM + 4, b, m)
-    sm5, q = _lane(zf, q, gst, G_SUM + 5, b, m)
-    sm6, q = _lane(zf, q, gst, G_SUM + 6, b, m)
-    sm7, q = _lane(zf, q, gst, G_SUM + 7, b, m)
-    sm8, q = _lane(zf, q, gst, G_SUM + 8, b, m)
-    sm9, q = _lane(zf, q, gst, G_SUM + 9, b, m)
-    sm10, q = _lane(zf, q, gst, G_SUM + 10, b, m)
+    # psi at the last step (6), the filters (9) and the block sums (11): columns G_P ..
+    # G_P + 25 (G_Q = G_P + 6, G_SUM = G_Q + 9), stored back at the end
+    g0 = q
+    for col in range(G_P, G_SUM + 11):
+        _, q = _lane(zf, q, gst, col, b, m)
+    ps0, ps1, ps2, ps3, ps4, ps5 = zf[g0], zf[g0 + 1], zf[g0 + 2], zf[g0 + 3], zf[g0 + 4], \
+        zf[g0 + 5]
+    f0, f1, f2, f3, f4 = zf[g0 + 6], zf[g0 + 7], zf[g0 + 8], zf[g0 + 9], zf[g0 + 10]
+    f5, f6, f7, f8 = zf[g0 + 11], zf[g0 + 12], zf[g0 + 13], zf[g0 + 14]
+    sm0, sm1, sm2, sm3 = zf[g0 + 15], zf[g0 + 16], zf[g0 + 17], zf[g0 + 18]
+    sm4, sm5, sm6, sm7 = zf[g0 + 19], zf[g0 + 20], zf[g0 + 21], zf[g0 + 22]
+    sm8, sm9, sm10 = zf[g0 + 23], zf[g0 + 24], zf[g0 + 25]
+    sums = g0 + 15  # the row of sm0
     # the RBF network: centres and W, unit by unit
     n_units = centres.shape[1]
     net = np.empty((n_units, 4, LANES))  # per unit: centre (v, w), W (v, w)
@@ -1195,17 +1161,13 @@ def _group(b: int, m: int, k0: int, n_k: int, dt: float, settle: float, law: int
                     for ln in range(m):
                         if block_end[ln]:
                             g = gst[b + ln]
-                            (g[G_SUM], g[G_SUM + 1], g[G_SUM + 2], g[G_SUM + 3],
-                             g[G_SUM + 4], g[G_SUM + 5], g[G_SUM + 6], g[G_SUM + 7],
-                             g[G_SUM + 8], g[G_SUM + 9], g[G_SUM + 10]) = (
-                                sm0[ln], sm1[ln], sm2[ln], sm3[ln], sm4[ln], sm5[ln],
-                                sm6[ln], sm7[ln], sm8[ln], sm9[ln], sm10[ln])
+                            for col in range(11):
+                                g[G_SUM + col] = zf[sums + col, ln]
                             g[G_H], g[G_N] = blk_h[ln], blk_n[ln]
                             _ident_solve(g, prm[b + ln, P_ID_FORGET], prm[b + ln, P_ID_MIN_V],
                                          prm[b + ln, P_ID_MIN_W], rho_lo[ln], rho_hi[ln])
-                            sm0[ln] = sm1[ln] = sm2[ln] = sm3[ln] = sm4[ln] = 0.0
-                            sm5[ln] = sm6[ln] = sm7[ln] = sm8[ln] = sm9[ln] = 0.0
-                            sm10[ln] = 0.0
+                            for col in range(11):
+                                zf[sums + col, ln] = 0.0
                             blk_h[ln] = blk_n[ln] = 0.0
                             rho_v[ln], rho_w[ln] = g[G_RHO_V], g[G_RHO_W]
             # RBF law, eq. (12), (22): the units one by one, the lanes in each
@@ -1356,42 +1318,8 @@ def _group(b: int, m: int, k0: int, n_k: int, dt: float, settle: float, law: int
         for ln in range(nl):
             t_p[ln] += dt
     # the state back into the robots' rows
-    _store(st, S_X, b, m, x)
-    _store(st, S_Y, b, m, y)
-    _store(st, S_TH, b, m, th)
-    _store(st, S_V, b, m, v)
-    _store(st, S_W, b, m, w)
-    _store(st, S_PR, b, m, pr)
-    _store(st, S_PL, b, m, pl)
-    _store(st, S_PCOS, b, m, pc)
-    _store(st, S_PSIN, b, m, ps)
-    _store(st, S_OX, b, m, ox)
-    _store(st, S_OY, b, m, oy)
-    _store(st, S_OTH, b, m, oth)
-    _store(st, S_COS, b, m, c_th)
-    _store(st, S_SIN, b, m, s_th)
-    _store(st, S_OV, b, m, ov)
-    _store(st, S_OW, b, m, ow)
-    _store(st, S_PREV_R, b, m, prev_r)
-    _store(st, S_PREV_L, b, m, prev_l)
-    _store(st, S_VF_R, b, m, vf_r)
-    _store(st, S_VF_L, b, m, vf_l)
-    _store(st, S_VD_PREV, b, m, vd_prev)
-    _store(st, S_XD_PA, b, m, xd_pa)
-    _store(st, S_XD_PB, b, m, xd_pb)
-    _store(st, S_XD_DA, b, m, xd_da)
-    _store(st, S_XD_DB, b, m, xd_db)
-    _store(st, S_PD_PA, b, m, pd_pa)
-    _store(st, S_PD_PB, b, m, pd_pb)
-    _store(st, S_PD_DA, b, m, pd_da)
-    _store(st, S_PD_DB, b, m, pd_db)
-    _store(st, S_N2, b, m, n2)
-    _store(st, S_T_PLANT, b, m, t_p)
-    _store(st, S_SQ_SUM, b, m, sq_sum)
-    _store(st, S_ERR_MAX, b, m, err_max)
-    _store(st, S_TAU_MAX, b, m, tau_max)
-    _store(st, S_APPLIED_R, b, m, app_r)
-    _store(st, S_APPLIED_L, b, m, app_l)
+    for col in range(S_COLS):
+        _store(st, col, b, m, zf[s0 + col])
     _store(ist, I_SLOT, b, m, slot)
     _store(ist, I_PAYLOADS, b, m, payloads)
     _store(ist, I_UPDATES, b, m, updates)
@@ -1405,12 +1333,8 @@ def _group(b: int, m: int, k0: int, n_k: int, dt: float, settle: float, law: int
     _store(gst, G_XW, b, m, xw)
     _store(gst, G_H, b, m, blk_h)
     _store(gst, G_N, b, m, blk_n)
-    for col, lanes in enumerate((ps0, ps1, ps2, ps3, ps4, ps5)):
-        _store(gst, G_P + col, b, m, lanes)
-    for col, lanes in enumerate((f0, f1, f2, f3, f4, f5, f6, f7, f8)):
-        _store(gst, G_Q + col, b, m, lanes)
-    for col, lanes in enumerate((sm0, sm1, sm2, sm3, sm4, sm5, sm6, sm7, sm8, sm9, sm10)):
-        _store(gst, G_SUM + col, b, m, lanes)
+    for col in range(G_P, G_SUM + 11):
+        _store(gst, col, b, m, zf[g0 + col - G_P])
     for u in range(n_units):
         for ln in range(m):
             weights[b + ln, u, 0], weights[b + ln, u, 1] = w_v[u, ln], w_w[u, ln]
