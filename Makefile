@@ -23,22 +23,22 @@ test: $(STAMP)
 	$(BIN)/python -m pytest -q
 
 bench: $(STAMP)
-	$(BIN)/python -m firmware_py.experiments.bench
-	$(BIN)/python -m firmware_py.experiments.bench_sim
-	$(BIN)/python -m firmware_py.experiments.bench_daemon
-	$(BIN)/python -m firmware_py.experiments.bench_loop
-	$(BIN)/python -m firmware_py.experiments.bench_bus
-	$(BIN)/python -m firmware_py.experiments.bench_icount
+	$(BIN)/python -m tools.bench.bench
+	$(BIN)/python -m tools.bench.bench_sim
+	$(BIN)/python -m tools.bench.bench_daemon
+	$(BIN)/python -m tools.bench.bench_loop
+	$(BIN)/python -m tools.bench.bench_bus
+	$(BIN)/python -m tools.bench.bench_icount
 
 faults: $(STAMP)
-	$(BIN)/python -m firmware_py.experiments.fault_campaign
+	$(BIN)/python -m firmware_py.sil.fault_campaign
 
 # atheris on each parser of outside input (FUZZ_SECONDS each; the fuzz extra).
 FUZZ_SECONDS ?= 60
 fuzz: $(STAMP)
 	$(BIN)/python -m pip install --quiet -e '.[fuzz]'
 	for t in can ascii config command weights; do \
-	  $(BIN)/python -m firmware_py.experiments.fuzz $$t --seconds $(FUZZ_SECONDS) || exit 1; done
+	  $(BIN)/python -m tools.fuzz.fuzz $$t --seconds $(FUZZ_SECONDS) || exit 1; done
 
 clean:
 	rm -rf out .pytest_cache

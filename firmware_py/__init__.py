@@ -9,8 +9,12 @@ The controller's packages, each one idea (the layering is checked by import-lint
 * :mod:`firmware_py.scenario`: the controller's side of scenario files.
 * :mod:`firmware_py.persistence`: the RBF weights on disk.
 * :mod:`firmware_py.daemon`: the real-time controller process and its sockets.
-* :mod:`firmware_py.experiments`: runner, metrics, paper experiments, plots, SIL, benches.
+* :mod:`firmware_py.sim`: the simulation engine: single runs, metrics, batches, sweeps.
+* :mod:`firmware_py.paper`: the paper's experiments and figures.
+* :mod:`firmware_py.sil`: software-in-the-loop runs: the target, the daemon, fault links.
 * :mod:`firmware_py.cli`: the ``rbfbot`` command.
+
+Benchmarks and fuzz targets live outside the package, in ``tools/`` of the checkout.
 """
 
 from importlib.metadata import PackageNotFoundError, version

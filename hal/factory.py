@@ -50,5 +50,5 @@ def open_drives(bus: BusConfig, period_s: float, *, serial_port: str | None = No
     if transport == "inprocess":
         raise ValueError("transport 'inprocess' needs a plant object: construct "
                          "hal.inprocess.InProcessDrives(plant, period_s) directly "
-                         "(firmware_py.experiments.runner.make_inprocess does)")
+                         "(firmware_py.sim.runner.make_inprocess does)")
     raise ValueError(f"unknown transport {transport!r}; expected 'can', 'serial' or 'inprocess'")

@@ -68,7 +68,7 @@ def pytest_sessionstart(session: pytest.Session) -> None:
     timeout runs: their first compile takes 1-2 min on a 2-core machine, longer than the
     timeout of the first short test that happens to call them. With a warm cache this
     costs a few hundredths of a second; without numba, nothing."""
-    from firmware_py.experiments import batch_jit
+    from firmware_py.sim import batch_jit
 
     if not batch_jit.AVAILABLE:
         return

@@ -1,4 +1,4 @@
-"""``rbfbot batch SCENARIO -n N``: the command of :mod:`firmware_py.experiments.batch`
+"""``rbfbot batch SCENARIO -n N``: the command of :mod:`firmware_py.sim.batch`
 (imported when the command runs, not when the parser is built)."""
 
 from __future__ import annotations
@@ -12,14 +12,14 @@ from typing import Any
 
 __all__ = ["add_batch_subparser", "run_batch_command"]
 
-#: ``--engine`` choices (:data:`firmware_py.experiments.batch.ENGINES`; a test checks they
+#: ``--engine`` choices (:data:`firmware_py.sim.batch.ENGINES`; a test checks they
 #: agree).
 ENGINES = ("auto", "numpy", "jit")
 
 
 def add_batch_subparser(sub: Any) -> None:
     """``rbfbot batch SCENARIO -n N``: N robots spread around one scenario (see
-    :func:`~firmware_py.experiments.batch.spread`), in one batch; prints throughput and
+    :func:`~firmware_py.sim.batch.spread`), in one batch; prints throughput and
     the spread of the figures."""
     p = sub.add_parser("batch", help="run N robots of one scenario at once (numpy or the "
                        "compiled kernel)")
@@ -40,9 +40,9 @@ def run_batch_command(args: argparse.Namespace) -> int:
     """The ``rbfbot batch`` command."""
     import numpy as np
 
-    from firmware_py.experiments import batch_jit
-    from firmware_py.experiments.batch import run_batch, spread
-    from firmware_py.experiments.scenario import load_sim_scenario
+    from firmware_py.sim import batch_jit
+    from firmware_py.sim.batch import run_batch, spread
+    from firmware_py.sim.scenario import load_sim_scenario
 
     res = load_sim_scenario(args.scenario)
     if args.duration > 0.0:

@@ -44,8 +44,8 @@ def open_drives(cfg: DaemonConfig, res: Resolved, factory: DrivesFactory | None 
     bus = load_bus(cfg.bus) if cfg.bus else BusConfig(transport="inprocess")
     transport = cfg.transport or bus.transport
     if transport == "inprocess":  # the daemon on a simulated plant in its own process
-        from firmware_py.experiments.runner import make_inprocess
-        from firmware_py.experiments.scenario import load_sim_scenario
+        from firmware_py.sim.runner import make_inprocess
+        from firmware_py.sim.scenario import load_sim_scenario
 
         sim = resolve_for_daemon(cfg, load_sim_scenario(res.source))
         plant, drives = make_inprocess(sim)

@@ -43,9 +43,9 @@ def cmd_scenario(args: argparse.Namespace) -> int:
     from rich.console import Console
 
     from firmware_py.cli.report import check_plot, run_label, scenario_table, write_overview
-    from firmware_py.experiments.runner import run_scenario
-    from firmware_py.experiments.scenario import load_sim_scenario
     from firmware_py.persistence import weights_file
+    from firmware_py.sim.runner import run_scenario
+    from firmware_py.sim.scenario import load_sim_scenario
 
     if args.format == "parquet":
         require_module("pyarrow", "--format parquet", "pip install 'rbfbot[parquet]'")
@@ -77,7 +77,7 @@ def cmd_scenario(args: argparse.Namespace) -> int:
 
 def cmd_paper(args: argparse.Namespace) -> int:
     from firmware_py.cli.report import check_plot
-    from firmware_py.experiments.paper import run_paper
+    from firmware_py.paper.experiments import run_paper
 
     if not args.no_plot:
         check_plot()

@@ -9,7 +9,7 @@ from typing import TYPE_CHECKING
 from rich.table import Table
 
 if TYPE_CHECKING:
-    from firmware_py.experiments.runner import RunResult
+    from firmware_py.sim.runner import RunResult
 
 __all__ = ["check_plot", "run_label", "scenario_table", "write_overview"]
 
@@ -86,7 +86,7 @@ def scenario_table(summary: dict) -> Table:
 def write_overview(r: RunResult, out: Path) -> None:
     """``--plot``: the overview figure of a run (matplotlib is an optional extra)."""
     try:
-        from firmware_py.experiments import plots
+        from firmware_py.paper import plots
     except ImportError as exc:
         print(f"no plot: {exc} (pip install 'rbfbot[plot]')", file=sys.stderr)
     else:

@@ -1,5 +1,5 @@
 """``rbfbot sil``: a scenario over CAN or serial against a SIL target process (the
-orchestration is :mod:`firmware_py.experiments.sil`, imported when the command runs)."""
+orchestration is :mod:`firmware_py.sil.harness`, imported when the command runs)."""
 
 from __future__ import annotations
 
@@ -46,9 +46,9 @@ def cmd_sil(args: argparse.Namespace) -> int:
 
     from firmware_py.cli.report import check_plot, run_label, scenario_table, write_overview
     from firmware_py.core.config import check_path, resolve
-    from firmware_py.experiments.fault_link import load_link_faults
-    from firmware_py.experiments.scenario import load_sim_scenario
-    from firmware_py.experiments.sil import run_sil
+    from firmware_py.sil.fault_link import load_link_faults
+    from firmware_py.sil.harness import run_sil
+    from firmware_py.sim.scenario import load_sim_scenario
     from hal.bus_config import load_bus
 
     if args.plot:

@@ -1,4 +1,4 @@
-"""``rbfbot sweep SPEC``: the command of :mod:`firmware_py.experiments.sweep`."""
+"""``rbfbot sweep SPEC``: the command of :mod:`firmware_py.sim.sweep`."""
 
 from __future__ import annotations
 
@@ -29,8 +29,8 @@ def add_sweep_subparser(sub: Any) -> None:
 def cmd_sweep(args: argparse.Namespace) -> int:
     from rich.console import Console
 
-    from firmware_py.experiments.scenario import load_sim_scenario
-    from firmware_py.experiments.sweep import load_spec, run_sweep
+    from firmware_py.sim.scenario import load_sim_scenario
+    from firmware_py.sim.sweep import load_spec, run_sweep
 
     require_module("dask", "rbfbot sweep", "pip install 'rbfbot[sweep]'")
     if args.format == "parquet":

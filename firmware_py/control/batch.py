@@ -2,7 +2,7 @@
 
 The same laws as the single-robot modules, written on arrays of shape (N,) (one entry per
 robot, each with its own gains, nominal robot, RBF network and reference), for the batch
-runner (:mod:`firmware_py.experiments.batch`):
+runner (:mod:`firmware_py.sim.batch`):
 
     odometry (wheel encoders -> pose, body speeds)        :mod:`~firmware_py.control.odometry`
     reference sample at t                                 :mod:`~firmware_py.control.references`

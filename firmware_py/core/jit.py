@@ -62,7 +62,7 @@ def kernel_sources() -> list[Path]:
     ``firmware_py/core``, ``firmware_py/control`` and ``sim_target/physics`` (kernels, the
     kernels they call, the layout's positions) and the batch kernel."""
     pkg = Path(__file__).resolve().parents[1]
-    files = [pkg / "experiments" / "batch_jit.py"]
+    files = [pkg / "sim" / "batch_jit.py"]
     for folder in (pkg / "core", pkg / "control", pkg.parent / "sim_target" / "physics"):
         files.extend(sorted(folder.glob("*.py")))
     return [f for f in files if f.is_file()]

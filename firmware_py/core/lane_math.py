@@ -13,7 +13,7 @@ not touched), ``work`` an int64 array of at least ``m`` elements supplied by the
 (nothing is allocated per call; it is also viewed as float64). ``inp`` and ``out`` may be
 the same array (then LLVM's run-time alias check sends the loops to their scalar
 version: correct, slower). Compiled with ``numba.njit(fastmath={'contract'},
-inline='always')`` like :mod:`firmware_py.experiments.batch_jit`'s stages: fused
+inline='always')`` like :mod:`firmware_py.sim.batch_jit`'s stages: fused
 multiply-add allowed, nothing else of fastmath (NaN, inf, signed zeros keep their IEEE
 meaning). Without numba they are the same Python functions: correct and slow.
 
@@ -103,7 +103,7 @@ __all__ = ["exp_lanes", "tanh_lanes", "bench"]
 
 def _jit(**kw: Any) -> Callable[[Callable[..., Any]], Callable[..., Any]]:
     """numba.njit with ``kw`` and ``fastmath={'contract'}`` only (fused multiply-add), as
-    :mod:`firmware_py.experiments.batch_jit`; the plain function where numba is missing."""
+    :mod:`firmware_py.sim.batch_jit`; the plain function where numba is missing."""
     def wrap(f: Callable[..., Any]) -> Callable[..., Any]:
         if numba is None:
             return f

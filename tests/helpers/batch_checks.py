@@ -9,9 +9,9 @@ from collections.abc import Sequence
 import numpy as np
 import pytest
 
-from firmware_py.experiments.batch import BatchResult
-from firmware_py.experiments.runner import COLUMNS, run_scenario
-from firmware_py.experiments.scenario import SimScenario
+from firmware_py.sim.batch import BatchResult
+from firmware_py.sim.runner import COLUMNS, run_scenario
+from firmware_py.sim.scenario import SimScenario
 
 #: Agreement asked of a batch against the single runs, in every column.
 TOL = 1e-9

@@ -21,8 +21,8 @@ import numpy as np
 
 from firmware_py.daemon.loop import RUN_LOG_COLUMNS, STATE_CODES, read_run_log
 from firmware_py.daemon.monitor import fetch_snapshot
-from firmware_py.experiments import sil
-from firmware_py.experiments.sil import log_tail
+from firmware_py.sil import harness as sil
+from firmware_py.sil.harness import log_tail
 from hal.odrive import can_codec as codec
 
 REPO = Path(__file__).resolve().parents[2]
@@ -38,7 +38,7 @@ class DaemonRun:
     folder: Path
     tag: str
     proc: subprocess.Popen
-    target: Any  # firmware_py.experiments.sil.SilTarget
+    target: Any  # firmware_py.sil.harness.SilTarget
     cfg: dict[str, Any]
     returncode: int | None = field(default=None)
 
@@ -120,7 +120,7 @@ def sil_daemon(folder: Path, *, tag: str = "a", timing: str = "lockstep",
                clock: str = "simulated", faults: tuple[str, ...] = (),
                scenario: str = SCENARIO, rate_hz: float = RATE_HZ,
                **extra: Any) -> Iterator[DaemonRun]:
-    """:func:`firmware_py.experiments.sil.sil_daemon` with the test's helpers around it."""
+    """:func:`firmware_py.sil.harness.sil_daemon` with the test's helpers around it."""
     with sil.sil_daemon(folder, tag=tag, scenario=scenario, rate_hz=rate_hz, timing=timing,
                         clock=clock, faults=faults, **extra) as d:
         yield DaemonRun(folder, tag, d.proc, d.target, d.cfg)

@@ -23,7 +23,7 @@ from rig_common import no_leftovers  # noqa: F401  (autouse: no thread or child 
 
 from firmware_py.core.processes import die_with_parent
 from firmware_py.daemon.safety import SafetyState
-from firmware_py.experiments.bench_loop import CYCLICTEST_MISSING
+from tools.bench.bench_loop import CYCLICTEST_MISSING
 
 pytestmark = [pytest.mark.subprocess, pytest.mark.realtime, pytest.mark.slow]
 
@@ -37,7 +37,7 @@ def _run_bench(module: str, folder: Path, children: list[subprocess.Popen[bytes]
     env = {**os.environ, "TMPDIR": str(folder), "XDG_RUNTIME_DIR": str(folder)}
     log = folder / f"{module}.log"
     with open(log, "wb") as f:
-        proc = subprocess.Popen([sys.executable, "-m", f"firmware_py.experiments.{module}",
+        proc = subprocess.Popen([sys.executable, "-m", f"tools.bench.{module}",
                                  "--quick", "--out", str(out)], stdout=f,
                                 stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, env=env,
                                 preexec_fn=die_with_parent())

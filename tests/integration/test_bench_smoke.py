@@ -8,7 +8,7 @@ from pathlib import Path
 import pytest
 
 from firmware_py.core import jit
-from firmware_py.experiments import bench, bench_daemon
+from tools.bench import bench, bench_daemon
 
 
 def test_step_bench_prints_every_row(capsys: pytest.CaptureFixture[str]) -> None:

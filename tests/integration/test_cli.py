@@ -13,9 +13,9 @@ from pathlib import Path
 import pytest
 
 from firmware_py.cli.main import build_parser, main
-from firmware_py.experiments.runner import run_scenario
-from firmware_py.experiments.scenario import load_sim_scenario
 from firmware_py.persistence import weights_file
+from firmware_py.sim.runner import run_scenario
+from firmware_py.sim.scenario import load_sim_scenario
 
 SHORT = "lemniscate_short"
 

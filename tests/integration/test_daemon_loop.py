@@ -39,10 +39,10 @@ from firmware_py.daemon.monitor import fetch_snapshot
 from firmware_py.daemon.realtime import GcInSlack, apply_realtime, set_affinity
 from firmware_py.daemon.safety import FaultKind, SafetyConfig, SafetyState
 from firmware_py.daemon.telemetry import encode_line
-from firmware_py.experiments.runner import make_inprocess
-from firmware_py.experiments.scenario import load_sim_scenario
 from firmware_py.persistence import weights_file
 from firmware_py.persistence.checkpoint_store import CheckpointStore
+from firmware_py.sim.runner import make_inprocess
+from firmware_py.sim.scenario import load_sim_scenario
 from hal.inprocess import InProcessDrives
 from hal.odrive.can_codec import AxisState
 from sim_target.physics.plant import Plant

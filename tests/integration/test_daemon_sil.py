@@ -32,9 +32,9 @@ from firmware_py.core.config import resolve
 from firmware_py.daemon.command_socket import send_request
 from firmware_py.daemon.loop import RUN_LOG_COLUMNS
 from firmware_py.daemon.monitor import fetch_snapshot
-from firmware_py.experiments.sil import child_process, target_command, write_bus_file
 from firmware_py.persistence import weights_file
 from firmware_py.persistence.checkpoint_store import CheckpointStore
+from firmware_py.sil.harness import child_process, target_command, write_bus_file
 from hal.can_remote_server import RemoteBusServer
 from hal.odrive import can_codec as codec
 

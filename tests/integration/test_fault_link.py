@@ -8,10 +8,10 @@ from pathlib import Path
 import pytest
 
 from firmware_py.core.config import resolve
-from firmware_py.experiments import fault_campaign
-from firmware_py.experiments.fault_link import LinkFaults, config_from
-from firmware_py.experiments.scenario import load_sim_scenario
-from firmware_py.experiments.sil import run_sil
+from firmware_py.sil import fault_campaign
+from firmware_py.sil.fault_link import LinkFaults, config_from
+from firmware_py.sil.harness import run_sil
+from firmware_py.sim.scenario import load_sim_scenario
 from hal.bus_config import load_bus
 
 FRAME = bytes(range(8))

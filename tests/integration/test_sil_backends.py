@@ -10,9 +10,9 @@ from __future__ import annotations
 
 import pytest
 
-from firmware_py.experiments.runner import run_scenario
-from firmware_py.experiments.scenario import load_sim_scenario
-from firmware_py.experiments.sil import run_sil
+from firmware_py.sil.harness import run_sil
+from firmware_py.sim.runner import run_scenario
+from firmware_py.sim.scenario import load_sim_scenario
 from hal.bus_config import load_bus
 
 SCENARIO = "lemniscate_short"

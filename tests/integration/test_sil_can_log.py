@@ -26,8 +26,8 @@ import yaml
 
 from firmware_py.core.config import resolve
 from firmware_py.core.robot import body_from_wheels
-from firmware_py.experiments.scenario import load_sim_scenario
-from firmware_py.experiments.sil import run_sil
+from firmware_py.sil.harness import run_sil
+from firmware_py.sim.scenario import load_sim_scenario
 from hal.bus_config import load_bus
 
 OUR_DBC = Path(__file__).resolve().parents[2] / "hal" / "odrive" / "dbc" / "rbfbot_odrive.dbc"

@@ -21,8 +21,8 @@ from pathlib import Path
 import pytest
 
 from firmware_py.core.config import resolve
-from firmware_py.experiments.scenario import load_sim_scenario
-from firmware_py.experiments.sil import run_sil
+from firmware_py.sil.harness import run_sil
+from firmware_py.sim.scenario import load_sim_scenario
 from hal.bus_config import load_bus
 
 SCENARIO = "lemniscate_short"

@@ -11,8 +11,8 @@ import pytest
 pytest.importorskip("distributed", reason="the sweep extra (dask[distributed]) is missing")
 
 from firmware_py.core.config import build  # noqa: E402
-from firmware_py.experiments.scenario import load_sim_scenario  # noqa: E402
-from firmware_py.experiments.sweep import SweepSpec, plan, run_sweep  # noqa: E402
+from firmware_py.sim.scenario import load_sim_scenario  # noqa: E402
+from firmware_py.sim.sweep import SweepSpec, plan, run_sweep  # noqa: E402
 
 pytestmark = [pytest.mark.subprocess, pytest.mark.slow, pytest.mark.timeout(240)]
 

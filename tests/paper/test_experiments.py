@@ -11,10 +11,10 @@ import math
 import numpy as np
 import pytest
 
-from firmware_py.experiments import paper
-from firmware_py.experiments.runner import run_scenario
-from firmware_py.experiments.scenario import load_sim_scenario
+from firmware_py.paper import experiments as paper
 from firmware_py.persistence import weights_file
+from firmware_py.sim.runner import run_scenario
+from firmware_py.sim.scenario import load_sim_scenario
 
 
 @pytest.fixture(scope="module")
@@ -127,7 +127,7 @@ def test_runs_are_deterministic():
 def test_warm_start_shows_its_worth_with_a_payload():
     """On the path from t = 0, carrying a payload: the weights of a previous run of the same
     robot cut the velocity error of the first 10 s (bar: warm <= 0.8 x cold)."""
-    from firmware_py.experiments.paper import exp_warm_payload
+    from firmware_py.paper.experiments import exp_warm_payload
 
     s, runs = exp_warm_payload()
     # rho_hat learnt by the cold run is carried with the weights (the robot is heavier)

@@ -17,9 +17,9 @@ import pytest
 from python_kernels import use_python_kernels
 
 from firmware_py.control import gain_identifier as gi
-from firmware_py.experiments import paper
-from firmware_py.experiments.runner import run_scenario
-from firmware_py.experiments.scenario import load_sim_scenario
+from firmware_py.paper import experiments as paper
+from firmware_py.sim.runner import run_scenario
+from firmware_py.sim.scenario import load_sim_scenario
 
 pytestmark = pytest.mark.slow
 BAR = 1.3

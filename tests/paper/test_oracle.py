@@ -2,8 +2,8 @@
 
 from __future__ import annotations
 
-from firmware_py.experiments.runner import run_scenario
-from firmware_py.experiments.scenario import load_sim_scenario
+from firmware_py.sim.runner import run_scenario
+from firmware_py.sim.scenario import load_sim_scenario
 
 
 def test_the_oracle_follows_a_payload_change() -> None:

@@ -10,9 +10,9 @@ import pytest
 
 pytest.importorskip("matplotlib")
 
-from firmware_py.experiments import plots  # noqa: E402
-from firmware_py.experiments.runner import run_scenario  # noqa: E402
-from firmware_py.experiments.scenario import load_sim_scenario  # noqa: E402
+from firmware_py.paper import plots  # noqa: E402
+from firmware_py.sim.runner import run_scenario  # noqa: E402
+from firmware_py.sim.scenario import load_sim_scenario  # noqa: E402
 
 
 def _png_size(path: Path) -> tuple[int, int]:

@@ -9,9 +9,9 @@ from pathlib import Path
 
 import pytest
 
-from firmware_py.experiments import paper
-from firmware_py.experiments.runner import RunResult, run_scenario
-from firmware_py.experiments.scenario import load_sim_scenario
+from firmware_py.paper import experiments as paper
+from firmware_py.sim.runner import RunResult, run_scenario
+from firmware_py.sim.scenario import load_sim_scenario
 
 pytestmark = pytest.mark.timeout(300)
 

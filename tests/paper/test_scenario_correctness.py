@@ -13,9 +13,9 @@ import pytest
 from firmware_py.control.references import Reference, ReferenceSpec
 from firmware_py.core.config import ConfigError
 from firmware_py.core.robot import RobotParams
-from firmware_py.experiments.runner import run_scenario
-from firmware_py.experiments.scenario import load_sim_scenario
 from firmware_py.scenario.spec import check_followable, load_controller
+from firmware_py.sim.runner import run_scenario
+from firmware_py.sim.scenario import load_sim_scenario
 
 BASE = "name: s\nduration_s: 4\nreference: {kind: lemniscate, amplitude_m: 1.0, period_s: 30}\n"
 

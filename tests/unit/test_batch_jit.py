@@ -1,4 +1,4 @@
-"""The batch runner's compiled kernel (firmware_py.experiments.batch_jit) against single runs.
+"""The batch runner's compiled kernel (firmware_py.sim.batch_jit) against single runs.
 
 Robot i of a jit batch must give the numbers of ``run_scenario`` on robot i's scenario:
 every column of the full-rate record within 1e-9, over robots that differ in mass and
@@ -25,14 +25,14 @@ from firmware_py.cli.batch import add_batch_subparser
 from firmware_py.control.references import ReferenceSpec
 from firmware_py.core import jit
 from firmware_py.core.scenario_base import StartSpec
-from firmware_py.experiments import batch_jit
-from firmware_py.experiments.batch import run_batch, spread, variant
-from firmware_py.experiments.bench_sim import shortened
-from firmware_py.experiments.runner import COLUMNS, RunResult, run_scenario
-from firmware_py.experiments.scenario import SimScenario, load_sim_scenario
+from firmware_py.sim import batch_jit
+from firmware_py.sim.batch import run_batch, spread, variant
+from firmware_py.sim.runner import COLUMNS, RunResult, run_scenario
+from firmware_py.sim.scenario import SimScenario, load_sim_scenario
 from sim_target.physics.encoder import EncoderSpec
 from sim_target.physics.events import EventSpec
 from sim_target.physics.plant import PlantOptions
+from tools.bench.bench_sim import shortened
 
 needs_numba = pytest.mark.skipif(
     not batch_jit.AVAILABLE, reason=f"numba is not installed ({batch_jit.INSTALL})")

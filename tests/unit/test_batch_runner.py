@@ -1,4 +1,4 @@
-"""The batch runner (firmware_py.experiments.batch) against N single runs (issue 12, item 2).
+"""The batch runner (firmware_py.sim.batch) against N single runs (issue 12, item 2).
 
 Each robot of a batch has its own true robot, events (push, wheel torque pulse, payload),
 encoder (resolution, filter, noise seed), start, RBF settings; robot i of the batch must
@@ -21,12 +21,12 @@ from batch_checks import assert_matches_single_runs, assert_same_record, settle_
 from firmware_py.cli.batch import add_batch_subparser
 from firmware_py.control.references import ReferenceSpec
 from firmware_py.core.scenario_base import StartSpec
-from firmware_py.experiments.batch import run_batch, spread, variant
-from firmware_py.experiments.bench_sim import shortened
-from firmware_py.experiments.runner import COLUMNS, run_scenario
-from firmware_py.experiments.scenario import SimScenario, load_sim_scenario
+from firmware_py.sim.batch import run_batch, spread, variant
+from firmware_py.sim.runner import COLUMNS, run_scenario
+from firmware_py.sim.scenario import SimScenario, load_sim_scenario
 from sim_target.physics.encoder import EncoderSpec
 from sim_target.physics.events import EventSpec
+from tools.bench.bench_sim import shortened
 
 
 def _robots(res: SimScenario) -> list[SimScenario]:

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import pytest
 
-from firmware_py.experiments import bench_icount
+from tools.bench import bench_icount
 
 
 @pytest.mark.parametrize("row", bench_icount.ROWS)

@@ -1,4 +1,4 @@
-"""The simulation bench (firmware_py.experiments.bench_sim) runs once, tiny. Benchmarks are
+"""The simulation bench (tools.bench.bench_sim) runs once, tiny. Benchmarks are
 not tests: nothing here is timed; it proves every row runs and the peers' closed loop is the
 same as ours (their paths within the bench's tolerance)."""
 
@@ -10,7 +10,8 @@ from pathlib import Path
 
 import pytest
 
-from firmware_py.experiments import batch_jit, bench_sim
+from firmware_py.sim import batch_jit
+from tools.bench import bench_sim
 
 _MISSING = [m for m in ("scipy", "control") if importlib.util.find_spec(m) is None]
 

@@ -22,7 +22,7 @@ pytestmark = pytest.mark.timeout(60)
 #: command needs: none of them may be loaded by a client command.
 HEAVY = ("numba", "numpy", "can", "serial", "scipy", "firmware_py.control.stack",
          "firmware_py.control.registry", "firmware_py.daemon.loop", "sim_target.main",
-         "sim_target.physics.plant", "firmware_py.experiments.runner")
+         "sim_target.physics.plant", "firmware_py.sim.runner")
 
 
 def _loaded_after(code: str, tmp_path: Path) -> list[str]:
@@ -69,11 +69,11 @@ def test_the_simulation_commands_still_get_their_modules(tmp_path: Path) -> None
             "'--duration', '0.01'])\n"
             "assert a.func(a) == 0")
     loaded = _loaded_after(code, tmp_path)
-    assert "firmware_py.experiments.runner" in loaded and "numpy" in loaded
+    assert "firmware_py.sim.runner" in loaded and "numpy" in loaded
 
 
 def test_batch_engine_choices_are_the_runners() -> None:
     from firmware_py.cli import batch as cli_batch
-    from firmware_py.experiments import batch
+    from firmware_py.sim import batch
 
     assert cli_batch.ENGINES == batch.ENGINES

@@ -19,8 +19,8 @@ import yaml
 from firmware_py.control.stack import ControllerConfig
 from firmware_py.core.config import CONFIG_DIR, ConfigError, load, read_yaml
 from firmware_py.core.robot import RobotParams
-from firmware_py.experiments.scenario import load_sim_scenario
 from firmware_py.scenario.spec import load_controller, load_robot
+from firmware_py.sim.scenario import load_sim_scenario
 
 SCENARIO = CONFIG_DIR / "scenario" / "lemniscate.yaml"
 CONTROLLER = CONFIG_DIR / "controller" / "default.yaml"

@@ -20,8 +20,8 @@ from firmware_py.daemon.command_socket import DisarmRequest, RearmRequest
 from firmware_py.daemon.daemon_config import DaemonConfig
 from firmware_py.daemon.loop import ControlDaemon, resolve_for_daemon
 from firmware_py.daemon.safety import FaultKind, SafetyConfig, SafetySupervisor
-from firmware_py.experiments.runner import make_inprocess
-from firmware_py.experiments.scenario import load_sim_scenario
+from firmware_py.sim.runner import make_inprocess
+from firmware_py.sim.scenario import load_sim_scenario
 from hal.interface import DriveSet
 
 #: Bytes the latest figures of a cycle may hold (the floats its objects keep, 32 B each),

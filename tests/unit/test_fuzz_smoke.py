@@ -1,6 +1,6 @@
-"""Smoke tests of the atheris fuzz module (firmware_py.experiments.fuzz).
+"""Smoke tests of the atheris fuzz module (tools.fuzz.fuzz).
 
-The long runs are ``python -m firmware_py.experiments.fuzz TARGET --seconds S`` by hand or
+The long runs are ``python -m tools.fuzz.fuzz TARGET --seconds S`` by hand or
 ``make fuzz``; here one target runs a few hundred inputs when atheris is installed (the
 ``fuzz`` extra), and the targets and the CLI's paths that need no atheris always run.
 """
@@ -14,7 +14,7 @@ from pathlib import Path
 
 import pytest
 
-from firmware_py.experiments import fuzz
+from tools.fuzz import fuzz
 
 HAVE_ATHERIS = importlib.util.find_spec("atheris") is not None
 
@@ -26,7 +26,7 @@ HAVE_ATHERIS = importlib.util.find_spec("atheris") is not None
 def test_a_target_runs_a_few_hundred_inputs(tmp_path: Path, target: str) -> None:
     art = tmp_path / "artifacts"
     res = subprocess.run(
-        [sys.executable, "-m", "firmware_py.experiments.fuzz", target, "--runs", "400",
+        [sys.executable, "-m", "tools.fuzz.fuzz", target, "--runs", "400",
          "--artifacts", str(art)],
         cwd=tmp_path, capture_output=True, text=True, timeout=100)
     assert res.returncode == 0, res.stderr[-2000:]

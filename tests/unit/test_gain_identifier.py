@@ -18,7 +18,7 @@ from firmware_py.control import gain_identifier as gi
 from firmware_py.control.rbf_torque import RbfConfig, RbfTorqueController
 from firmware_py.core.config import CONFIG_DIR, ConfigError
 from firmware_py.core.robot import RobotParams
-from firmware_py.experiments.scenario import load_sim_scenario
+from firmware_py.sim.scenario import load_sim_scenario
 
 pytestmark = pytest.mark.timeout(60)
 

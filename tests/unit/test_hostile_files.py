@@ -11,7 +11,7 @@ import pytest
 from firmware_py.cli.main import main
 from firmware_py.core.config import ConfigError, read_yaml
 from firmware_py.daemon.daemon_config import load_daemon_config
-from firmware_py.experiments.scenario import load_sim_scenario
+from firmware_py.sim.scenario import load_sim_scenario
 
 BASE = ("name: s\nduration_s: 1\nreference: {kind: setpoint}\n"
         "metrics: {settle_s: 0, vel_settle_s: 0}\n")

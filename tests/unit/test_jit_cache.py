@@ -27,7 +27,7 @@ def test_the_fingerprint_covers_every_module_compiled_into_a_kernel() -> None:
                    "firmware_py/control/kanayama.py", "firmware_py/control/cycle.py",
                    "firmware_py/core/dynamics.py", "firmware_py/core/pymath.py",
                    "sim_target/physics/plant.py", "sim_target/physics/encoder.py",
-                   "firmware_py/experiments/batch_jit.py"):
+                   "firmware_py/sim/batch_jit.py"):
         assert needed in names
 
 

@@ -16,7 +16,8 @@ PROBE = """
 import importlib, json, sys
 importlib.import_module(sys.argv[1])
 print(json.dumps(sorted(m for m in sys.modules if m.split('.')[0] == 'sim_target'
-                        or m.startswith('firmware_py.experiments'))))
+                        or m.split('.')[:2] in (['firmware_py', 'sim'], ['firmware_py', 'sil'],
+                                                ['firmware_py', 'paper']))))
 """
 
 
@@ -30,7 +31,7 @@ def test_production_modules_load_no_simulator(module: str) -> None:
 
 
 def test_the_probe_sees_the_simulator_where_it_is_loaded() -> None:
-    out = subprocess.run([sys.executable, "-c", PROBE, "firmware_py.experiments.runner"],
+    out = subprocess.run([sys.executable, "-c", PROBE, "firmware_py.sim.runner"],
                          capture_output=True, text=True, timeout=60, check=True).stdout
     assert "sim_target.physics.plant" in json.loads(out)
 

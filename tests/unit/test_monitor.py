@@ -26,8 +26,8 @@ from firmware_py.daemon.monitor import (
     torque_bar,
 )
 from firmware_py.daemon.telemetry import TelemetryPublisher, jsonable
-from firmware_py.experiments.runner import make_inprocess
-from firmware_py.experiments.scenario import load_sim_scenario
+from firmware_py.sim.runner import make_inprocess
+from firmware_py.sim.scenario import load_sim_scenario
 
 
 def text_of(renderable: Any, width: int = 80) -> str:

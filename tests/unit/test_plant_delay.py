@@ -11,10 +11,10 @@ import pytest
 
 from firmware_py.core.config import ConfigError, build
 from firmware_py.core.robot import load_robot
-from firmware_py.experiments.batch import run_batch, variant
-from firmware_py.experiments.runner import run_scenario
-from firmware_py.experiments.scenario import load_sim_scenario
-from firmware_py.experiments.sweep import SweepSpec, make_variant
+from firmware_py.sim.batch import run_batch, variant
+from firmware_py.sim.runner import run_scenario
+from firmware_py.sim.scenario import load_sim_scenario
+from firmware_py.sim.sweep import SweepSpec, make_variant
 from sim_target.physics.batch_plant import BatchPlant
 from sim_target.physics.plant import Plant, PlantOptions
 

@@ -28,10 +28,10 @@ import numpy as np
 from rich.console import Console
 from rich.table import Table
 
-from firmware_py.experiments.metrics import rms_pos
-from firmware_py.experiments.runner import RunResult, run_scenario
-from firmware_py.experiments.scenario import load_sim_scenario
 from firmware_py.persistence import weights_file
+from firmware_py.sim.metrics import rms_pos
+from firmware_py.sim.runner import RunResult, run_scenario
+from firmware_py.sim.scenario import load_sim_scenario
 
 
 def _first_below(t: np.ndarray, err: np.ndarray, band: float) -> float | None:
@@ -437,7 +437,7 @@ def run_paper(out_dir: Path, plot: bool = True, console: Console | None = None) 
     console.print(results_table(summary))
     if plot:
         try:
-            from firmware_py.experiments import plots
+            from firmware_py.paper import plots
         except ImportError as exc:  # matplotlib is the optional extra `plot`
             console.print(f"[yellow]no figures: {exc} (pip install 'rbfbot[plot]')[/]")
         else:

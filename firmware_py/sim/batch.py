@@ -1,8 +1,8 @@
 """Batch simulation: N independent robots advanced together, numpy over the batch axis.
 
 :func:`run_batch` runs N scenarios of one shape (same duration, rate, laws, reference
-kind, RBF size, plant substeps) as the in-process runner (:mod:`firmware_py.experiments.
-runner`) runs one, but with each period done once for all N robots:
+kind, RBF size, plant substeps) as the in-process runner (:mod:`firmware_py.sim.runner`)
+runs one, but with each period done once for all N robots:
 
     read encoders -> odometry -> reference at t -> kinematic law (Kanayama or the
     positioning PD, eq. 4-6) -> limits -> torque law (RBF eq. 12, 22, PD or computed
@@ -15,7 +15,7 @@ are :mod:`firmware_py.control.batch`, the plant :mod:`sim_target.physics.batch_p
 Throughput is reported in robot-seconds of simulated time per wall-clock second.
 
 Two engines run a batch: ``numpy`` (the above, every law) and ``jit``, the compiled kernel
-of :mod:`firmware_py.experiments.batch_jit` (numba, the ``fast`` extra: one fused loop per
+of :mod:`firmware_py.sim.batch_jit` (numba, the ``fast`` extra: one fused loop per
 robot, the robots on every core; Kanayama with RBF or PD). ``engine="auto"`` (the
 default) takes the kernel when numba imports and the kernel implements the scenarios, and
 numpy otherwise; :attr:`BatchResult.engine` says which ran and, after a fall-back, why.
@@ -35,10 +35,10 @@ import numpy as np
 from firmware_py.control.batch import BatchControl
 from firmware_py.core.robot import RobotParams
 from firmware_py.core.scenario_base import StartSpec
-from firmware_py.experiments import batch_jit
-from firmware_py.experiments.metrics import summarise
-from firmware_py.experiments.runner import COLUMNS
-from firmware_py.experiments.scenario import SimScenario
+from firmware_py.sim import batch_jit
+from firmware_py.sim.metrics import summarise
+from firmware_py.sim.runner import COLUMNS
+from firmware_py.sim.scenario import SimScenario
 from sim_target.physics.batch_plant import BatchPlant
 from sim_target.physics.encoder import EncoderSpec
 from sim_target.physics.events import EventSpec
@@ -126,11 +126,11 @@ def run_batch(scenarios: Sequence[SimScenario], record: bool = False,
 
     ``record`` keeps the full-rate time series of every robot ((steps, N, 20) floats:
     for small N) and gives each robot the runner's summary
-    (:func:`~firmware_py.experiments.metrics.summarise`); without it, each summary has the
+    (:func:`~firmware_py.sim.metrics.summarise`); without it, each summary has the
     streamed figures only: RMS position error after ``settle_s`` (m), maximum position
     error (m), peak |torque| (Nm), final |W|_F.
 
-    ``engine``: "numpy", "jit" (the compiled kernel, :mod:`~firmware_py.experiments.
+    ``engine``: "numpy", "jit" (the compiled kernel, :mod:`~firmware_py.sim.
     batch_jit`) or "auto" (the kernel if numba imports and it implements the scenarios,
     else numpy, logging why). ``wall_s`` counts the steps only: not the set-up, nor the
     kernel's compilation (``compile_s``).

@@ -9,7 +9,7 @@ telemetry. The safety limits on stale feedback, overruns, missed deadlines and t
 period are widened to 50 ms so that a run goes through and its timing is measured (the
 daemon would otherwise stop the robot at the first long stall, as it should).
 
-Run: ``python -m firmware_py.experiments.bench_daemon [--seconds S] [--quick]`` (``--quick``:
+Run: ``python -m tools.bench.bench_daemon [--seconds S] [--quick]`` (``--quick``:
 one short run at 500 Hz with the normal scheduler, to prove it works).
 """
 
@@ -22,7 +22,7 @@ import time
 from pathlib import Path
 
 from firmware_py.daemon.monitor import fetch_snapshot
-from firmware_py.experiments.sil import sil_daemon
+from firmware_py.sil.harness import sil_daemon
 
 
 def measure(rate_hz: float, fifo: int, seconds: float) -> dict:
@@ -56,7 +56,7 @@ def measure(rate_hz: float, fifo: int, seconds: float) -> dict:
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog="python -m firmware_py.experiments.bench_daemon")
+    p = argparse.ArgumentParser(prog="python -m tools.bench.bench_daemon")
     p.add_argument("--seconds", type=float, default=8.0, help="measured time per run, s")
     p.add_argument("--quick", action="store_true",
                    help="one 500 Hz run with the normal scheduler only")

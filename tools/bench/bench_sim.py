@@ -13,13 +13,13 @@ sensors, so the trajectories must agree within ``TOLERANCE_M`` in position.
 Every row is measured in the same process beside a baseline: a bare Python loop of the
 same length (one empty call per period), so the ratios compare across machines. The batch
 rows run each batch size on both engines of the batch runner: ``numpy`` and ``jit`` (the
-compiled kernel, :mod:`firmware_py.experiments.batch_jit`; a note instead when numba is
+compiled kernel, :mod:`firmware_py.sim.batch_jit`; a note instead when numba is
 not installed), after the kernel's first call (its compilation, or the load of numba's
 cache, is reported as ``jit_compile_s``).
 Prints a table and writes ``out/bench/sim.json``. Needs the ``bench`` extra (scipy,
 python-control) for the peer rows; without them those rows say so.
 
-Run: ``python -m firmware_py.experiments.bench_sim`` (``--quick``: a 1 s scenario and tiny
+Run: ``python -m tools.bench.bench_sim`` (``--quick``: a 1 s scenario and tiny
 batches, to prove it works; the figures then mean nothing).
 """
 
@@ -41,10 +41,10 @@ from firmware_py.control.kanayama import Kanayama
 from firmware_py.control.references import Reference, RefSample
 from firmware_py.core.dynamics import Dynamics
 from firmware_py.core.jsonable import jsonable
-from firmware_py.experiments import batch_jit
-from firmware_py.experiments.batch import run_batch, spread
-from firmware_py.experiments.runner import run_scenario
-from firmware_py.experiments.scenario import SimScenario, load_sim_scenario
+from firmware_py.sim import batch_jit
+from firmware_py.sim.batch import run_batch, spread
+from firmware_py.sim.runner import run_scenario
+from firmware_py.sim.scenario import SimScenario, load_sim_scenario
 
 __all__ = ["TOLERANCE_M", "ClosedLoopOde", "main", "run_bench"]
 
@@ -323,7 +323,7 @@ def print_table(doc: dict[str, Any]) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog="python -m firmware_py.experiments.bench_sim")
+    p = argparse.ArgumentParser(prog="python -m tools.bench.bench_sim")
     p.add_argument("--quick", action="store_true",
                    help="1 s scenario, batches of 1 and 2: proves it runs, measures nothing")
     p.add_argument("--out", type=Path, default=None,

@@ -1,6 +1,6 @@
 """Coverage-guided fuzzing (atheris, libFuzzer) of everything that parses outside input.
 
-Run: ``python -m firmware_py.experiments.fuzz TARGET [--runs N | --seconds S]
+Run: ``python -m tools.fuzz.fuzz TARGET [--runs N | --seconds S]
 [--corpus DIR] [--artifacts DIR] [--seed K]``, or ``--replay FILE...`` to run saved inputs
 (a crash file) through a target without atheris.
 
@@ -202,7 +202,7 @@ def _replay(name: str, files: list[Path]) -> int:
 
 
 def _parse_args(argv: list[str] | None) -> argparse.Namespace:
-    p = argparse.ArgumentParser(prog="python -m firmware_py.experiments.fuzz",
+    p = argparse.ArgumentParser(prog="python -m tools.fuzz.fuzz",
                                 description="Fuzz a parser with atheris (libFuzzer).")
     p.add_argument("target", choices=sorted(TARGETS), help="what to fuzz")
     g = p.add_mutually_exclusive_group()
@@ -267,7 +267,7 @@ def main(argv: list[str] | None = None) -> int:
             args.artifacts.mkdir(parents=True, exist_ok=True)
             flags.append(f"-artifact_prefix={args.artifacts.resolve()}{os.sep}")
         flags.append(str(corpus))
-        cmd = [sys.executable, "-m", "firmware_py.experiments.fuzz", args.target,
+        cmd = [sys.executable, "-m", "tools.fuzz.fuzz", args.target,
                "--libfuzzer=" + "\x1f".join(flags)]
         runs, seconds = 0, 0
         env = {**os.environ, _TMP_ENV: tmp}

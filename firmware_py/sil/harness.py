@@ -23,14 +23,14 @@ import yaml
 
 from firmware_py.core.config import resolve
 from firmware_py.core.processes import die_with_parent
-from firmware_py.experiments.fault_link import (
+from firmware_py.sil.fault_link import (
     CanFaultRelay,
     LinkFaults,
     LinkFaultsConfig,
     SerialFaultRelay,
 )
-from firmware_py.experiments.runner import RunResult, run_scenario
-from firmware_py.experiments.scenario import SimScenario
+from firmware_py.sim.runner import RunResult, run_scenario
+from firmware_py.sim.scenario import SimScenario
 from hal.bus_config import BusConfig, load_bus
 from hal.errors import HalError
 from hal.factory import open_drives
@@ -131,7 +131,7 @@ def sil_target(bus: BusConfig, bus_path: str, scenario_arg: str, workdir: Path, 
     CAN with ``interface: remote``: a python-can-remote server on a free 127.0.0.1 port
     first. Serial: waits for the target to publish its pty. ``workdir`` holds the target's
     log (and the pty file). ``rate_hz`` overrides the scenario's control rate.
-    ``link_faults``: a fault-injecting link (:mod:`firmware_py.experiments.fault_link`)
+    ``link_faults``: a fault-injecting link (:mod:`firmware_py.sil.fault_link`)
     between the host and the target: on CAN a second bus server for the host, bridged to
     the target's; on serial a pty of its own in front of the target's.
     """

@@ -24,7 +24,7 @@ Three tables, each row beside its limit measured or computed in the same run:
 
 Every daemon row says the state the daemon ended in and why.
 
-Run: ``python -m firmware_py.experiments.bench_bus [--seconds S] [--out DIR] [--quick]``
+Run: ``python -m tools.bench.bench_bus [--seconds S] [--out DIR] [--quick]``
 (``--quick``: 0.5 s trials, few round trips, one rate: proves it runs, measures nothing).
 Writes ``bus.json`` into ``--out`` (default ``out/bench``).
 """
@@ -45,7 +45,7 @@ from typing import Any
 import numpy as np
 
 from firmware_py.core.jsonable import jsonable
-from firmware_py.experiments.bench_loop import (
+from tools.bench.bench_loop import (
     BACKENDS,
     FIFO_PRIORITY,
     daemon_row,
@@ -78,8 +78,8 @@ def _stats_us(samples_s: list[float]) -> dict[str, Any]:
 
 
 def _rt_inprocess(n: int) -> dict[str, Any]:
-    from firmware_py.experiments.runner import make_inprocess
-    from firmware_py.experiments.scenario import load_sim_scenario
+    from firmware_py.sim.runner import make_inprocess
+    from firmware_py.sim.scenario import load_sim_scenario
 
     _, drives = make_inprocess(load_sim_scenario("lemniscate"))
     drives.connect(1.0)
@@ -100,7 +100,7 @@ def _rt_can(n: int, folder: Path) -> dict[str, Any]:
     import can
 
     from firmware_py.core.config import resolve
-    from firmware_py.experiments.sil import sil_target
+    from firmware_py.sil.harness import sil_target
     from hal.bus_config import load_bus
     from hal.odrive import can_codec as codec
 
@@ -148,7 +148,7 @@ def _rt_serial(n: int, folder: Path) -> dict[str, Any]:
     import serial
 
     from firmware_py.core.config import resolve
-    from firmware_py.experiments.sil import sil_target
+    from firmware_py.sil.harness import sil_target
     from hal.bus_config import load_bus
     from hal.odrive import ascii_codec as ac
 
@@ -368,7 +368,7 @@ def print_tables(doc: dict[str, Any]) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog="python -m firmware_py.experiments.bench_bus")
+    p = argparse.ArgumentParser(prog="python -m tools.bench.bench_bus")
     p.add_argument("--seconds", type=float, default=3.0, help="measured time per trial, s")
     p.add_argument("--round-trips", type=int, default=300, help="round trips per backend")
     p.add_argument("--quick", action="store_true",

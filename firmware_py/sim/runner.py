@@ -24,10 +24,10 @@ from firmware_py.control.stack import ControlStack
 from firmware_py.core.jsonable import jsonable
 from firmware_py.daemon.clock import MonotonicClock
 from firmware_py.daemon.scheduler import FixedRateScheduler
-from firmware_py.experiments.metrics import gain_figures, summarise
-from firmware_py.experiments.scenario import SimScenario
 from firmware_py.persistence import weights_file
 from firmware_py.persistence.health import Health
+from firmware_py.sim.metrics import gain_figures, summarise
+from firmware_py.sim.scenario import SimScenario
 from hal.inprocess import InProcessDrives
 from hal.interface import WheelDrives
 from sim_target.physics.plant import Plant

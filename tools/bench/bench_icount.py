@@ -10,7 +10,7 @@ odometry, control, record), and a daemon cycle in-process (plant included, simul
 clock, no sockets). The baseline row is an empty Python call with the step's 7
 arguments, counted the same way.
 
-Run: ``python -m firmware_py.experiments.bench_icount [--n 2000] [--out out/bench]``
+Run: ``python -m tools.bench.bench_icount [--n 2000] [--out out/bench]``
 (``--quick``: n = 500, to prove it works). Needs valgrind (Debian: ``apt install
 valgrind``); without it, it says so and exits 2.
 """
@@ -48,7 +48,7 @@ def _child(what: str, n: int) -> None:
 
     from firmware_py.control.references import Reference, RefSample
     from firmware_py.control.stack import ControlStack
-    from firmware_py.experiments.scenario import load_sim_scenario
+    from firmware_py.sim.scenario import load_sim_scenario
 
     res = load_sim_scenario("lemniscate")
     rs = Reference(res.scenario.reference).sample(3.0, RefSample())
@@ -69,7 +69,7 @@ def _child(what: str, n: int) -> None:
         for _ in range(n):
             p.step(0.1, 0.1, 1e-3)
     elif what == "scenario_period":
-        from firmware_py.experiments.runner import run_scenario
+        from firmware_py.sim.runner import run_scenario
 
         r = load_sim_scenario("lemniscate_short")
         run_scenario(replace(r, scenario=replace(r.scenario, duration_s=(n + 200) / 1e3)))
@@ -77,7 +77,7 @@ def _child(what: str, n: int) -> None:
         from firmware_py.daemon.clock import SimClock
         from firmware_py.daemon.daemon_config import DaemonConfig
         from firmware_py.daemon.loop import ControlDaemon, resolve_for_daemon
-        from firmware_py.experiments.runner import make_inprocess
+        from firmware_py.sim.runner import make_inprocess
 
         logging.getLogger("rbfbot").setLevel(logging.ERROR)
         with tempfile.TemporaryDirectory() as tmp:
@@ -102,7 +102,7 @@ def _count(what: str, n: int) -> int:
         out = Path(tmp) / "cg.out"
         proc = subprocess.run(
             ["valgrind", "--tool=callgrind", f"--callgrind-out-file={out}", sys.executable,
-             "-m", "firmware_py.experiments.bench_icount", "--child", what, str(n)],
+             "-m", "tools.bench.bench_icount", "--child", what, str(n)],
             capture_output=True, text=True, timeout=1800,
             env={**os.environ, "PYTHONHASHSEED": "0"})
         m = re.search(r"Collected\s*:\s*(\d+)", proc.stderr)
@@ -118,7 +118,7 @@ def measure(n: int, n0: int = 0) -> dict[str, float]:
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog="python -m firmware_py.experiments.bench_icount")
+    p = argparse.ArgumentParser(prog="python -m tools.bench.bench_icount")
     p.add_argument("--n", type=int, default=2000, help="repetitions per row (default 2000)")
     p.add_argument("--quick", action="store_true", help="n = 500: proves it runs")
     p.add_argument("--out", type=Path, default=Path("out/bench"),

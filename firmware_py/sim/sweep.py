@@ -5,7 +5,7 @@ A spec (``config/sweeps/*.yaml``, :class:`SweepSpec`) names a base scenario, the
 to compare, the parameters to vary (a uniform range or a list of values each) and the bars
 a run must meet. The runs are cut into chunks of one torque law; each chunk is one Dask
 task that builds its robots (:func:`make_variant`) and advances them together with
-:func:`firmware_py.experiments.batch.run_batch`. A local cluster is started by default;
+:func:`firmware_py.sim.batch.run_batch`. A local cluster is started by default;
 ``--scheduler ADDRESS`` uses any Dask scheduler.
 
 Every finished chunk is appended to ``rows.csv`` at once, so an interrupted sweep loses at
@@ -32,7 +32,7 @@ from typing import Any
 
 from firmware_py.core.config import ConfigError, choice, load, resolve, rng
 from firmware_py.core.scenario_base import StartSpec
-from firmware_py.experiments.scenario import SimScenario, load_sim_scenario
+from firmware_py.sim.scenario import SimScenario, load_sim_scenario
 
 __all__ = ["PARAMS", "SweepSpec", "load_spec", "make_variant", "plan", "run_sweep"]
 
@@ -136,7 +136,7 @@ def plan(spec: SweepSpec) -> list[dict[str, Any]]:
 
 def make_variant(base: SimScenario, run: dict[str, Any]) -> SimScenario:
     """One run's robot: the base scenario with the run's parameters applied."""
-    from firmware_py.experiments.batch import variant
+    from firmware_py.sim.batch import variant
     from sim_target.physics.events import EventSpec
 
     true = base.plant.true_robot
@@ -178,7 +178,7 @@ def make_variant(base: SimScenario, run: dict[str, Any]) -> SimScenario:
 def run_chunk(scenario: str, runs: list[dict[str, Any]], bars: dict[str, float]
               ) -> list[dict[str, Any]]:
     """One Dask task: the runs (one torque law) as one batch; a row per run."""
-    from firmware_py.experiments.batch import run_batch
+    from firmware_py.sim.batch import run_batch
 
     base = load_sim_scenario(scenario)
     result = run_batch([make_variant(base, r) for r in runs], engine="auto")
@@ -252,7 +252,7 @@ def summarise_rows(rows: list[dict[str, Any]], spec: SweepSpec) -> dict[str, Any
 def _warm_kernel(n_robots: int) -> None:
     """Compile the batch kernel of a chunk in this process when it is not cached yet,
     saying so on stderr (each local worker would otherwise compile it for itself)."""
-    from firmware_py.experiments import batch_jit
+    from firmware_py.sim import batch_jit
 
     note = batch_jit.compile_notice(n_robots) if batch_jit.AVAILABLE else None
     if note is not None:

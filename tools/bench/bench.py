@@ -4,8 +4,8 @@ Prints microseconds per call (best of 5 repeats) and the ratio to the stable PD 
 law's full stack step, so figures compare across machines, and a second baseline: a bare
 Python call with the step's arguments. Writes ``out/bench/steps.json``. The simulation
 rows (our runner against scipy and python-control) are
-:mod:`firmware_py.experiments.bench_sim`.
-Run: ``python -m firmware_py.experiments.bench`` (``--quick``: a few calls each, to prove it
+:mod:`tools.bench.bench_sim`.
+Run: ``python -m tools.bench.bench`` (``--quick``: a few calls each, to prove it
 works; the figures then mean nothing).
 """
 
@@ -23,7 +23,7 @@ from typing import TYPE_CHECKING
 from firmware_py.control.references import Reference, RefSample
 from firmware_py.control.stack import ControlStack
 from firmware_py.core import dynamics, jit
-from firmware_py.experiments.scenario import SimScenario, load_sim_scenario
+from firmware_py.sim.scenario import SimScenario, load_sim_scenario
 from hal.odrive import can_codec as codec
 from sim_target.physics import plant as plant_mod
 from sim_target.physics.plant import Plant
@@ -87,7 +87,7 @@ def _started_daemon(tmp: Path, sockets: bool) -> ControlDaemon:
     from firmware_py.daemon.clock import SimClock
     from firmware_py.daemon.daemon_config import DaemonConfig
     from firmware_py.daemon.loop import ControlDaemon, resolve_for_daemon
-    from firmware_py.experiments.runner import make_inprocess
+    from firmware_py.sim.runner import make_inprocess
 
     tag = "s" if sockets else "n"
     cfg = DaemonConfig(scenario="lemniscate", transport="inprocess", bus="", rate_hz=1000.0,
@@ -105,7 +105,7 @@ def _started_daemon(tmp: Path, sockets: bool) -> ControlDaemon:
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog="python -m firmware_py.experiments.bench")
+    p = argparse.ArgumentParser(prog="python -m tools.bench.bench")
     p.add_argument("--quick", action="store_true",
                    help="a few calls per row: proves the bench runs, measures nothing")
     p.add_argument("--out", type=Path, default=None,

@@ -22,7 +22,7 @@ stage, each stage one function below and the module it mirrors:
       pulses, payloads, RK4 of eq. (7)-(10)     :mod:`firmware_py.core.dynamics`
       with the offset terms
 
-and the streamed figures of :func:`~firmware_py.experiments.batch.run_batch` (RMS
+and the streamed figures of :func:`~firmware_py.sim.batch.run_batch` (RMS
 position error after settling, maximum error, peak torque) or the full record.
 
 Where it departs from the single modules' arithmetic (each by a few ulp per operation;
@@ -149,7 +149,7 @@ from firmware_py.control.stack import LimitsConfig
 from firmware_py.core import jit
 from firmware_py.core.dynamics import Dynamics
 from firmware_py.core.lane_math import exp_lanes, tanh_lanes
-from firmware_py.experiments.scenario import SimScenario
+from firmware_py.sim.scenario import SimScenario
 from sim_target.physics.encoder import EncoderSpec
 from sim_target.physics.plant import Plant, PlantOptions
 
@@ -230,7 +230,7 @@ G_D = G_L + 15
 G_COLS = G_D + 5
 # The learnt input gain's laws as the kernel's codes (P_RHO_LAW).
 RHO_OFF, RHO_IDENT, RHO_GRADIENT = 0, 1, 2
-#: Record columns (:data:`firmware_py.experiments.runner.COLUMNS`): 20.
+#: Record columns (:data:`firmware_py.sim.runner.COLUMNS`): 20.
 N_COLUMNS = 20
 
 

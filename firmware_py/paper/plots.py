@@ -11,8 +11,8 @@ import numpy as np
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
-from firmware_py.experiments.metrics import rms_trend  # noqa: E402
-from firmware_py.experiments.runner import RunResult  # noqa: E402
+from firmware_py.sim.metrics import rms_trend  # noqa: E402
+from firmware_py.sim.runner import RunResult  # noqa: E402
 
 
 def _save(fig: Any, path: Path) -> Path:

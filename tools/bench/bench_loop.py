@@ -24,7 +24,7 @@ safety limits on overruns, missed deadlines, long periods and stale feedback are
 the state the daemon ended in and why. The clock does not spin (``spin_us: 0``, like
 cyclictest; the shipped daemon files spin the last 200 us: ``--spin-us``).
 
-Run: ``python -m firmware_py.experiments.bench_loop [--seconds S] [--out DIR] [--quick]``
+Run: ``python -m tools.bench.bench_loop [--seconds S] [--out DIR] [--quick]``
 (``--quick``: 0.5 s per row at 500 Hz only, to prove it works; the figures then mean
 nothing). Writes ``loop.json`` into ``--out`` (default ``out/bench``).
 """
@@ -274,9 +274,9 @@ def _daemon_worker(spec: dict[str, Any]) -> dict[str, Any]:
     from firmware_py.daemon.loop import ControlDaemon, resolve_for_daemon
     from firmware_py.daemon.realtime import GcInSlack, apply_realtime, freeze_gc, unfreeze_gc
     from firmware_py.daemon.safety import SafetyState
-    from firmware_py.experiments.runner import make_inprocess
-    from firmware_py.experiments.scenario import load_sim_scenario
     from firmware_py.scenario.spec import load_scenario
+    from firmware_py.sim.runner import make_inprocess
+    from firmware_py.sim.scenario import load_sim_scenario
     from hal.bus_config import load_bus
     from hal.factory import open_drives
 
@@ -377,13 +377,13 @@ def _worker_main(spec_path: str) -> int:
 def _run_worker(spec: dict[str, Any], folder: Path, tag: str,
                 timeout_s: float) -> dict[str, Any]:
     """One ``--worker`` child (reaped whatever happens); its result, or why there is none."""
-    from firmware_py.experiments.sil import child_process, log_tail
+    from firmware_py.sil.harness import child_process, log_tail
 
     spec = {**spec, "result": str(folder / f"{tag}.result.json")}
     spec_path = folder / f"{tag}.spec.json"
     spec_path.write_text(json.dumps(spec))
     log_path = folder / f"{tag}.log"
-    cmd = [sys.executable, "-m", "firmware_py.experiments.bench_loop", "--worker",
+    cmd = [sys.executable, "-m", "tools.bench.bench_loop", "--worker",
            str(spec_path)]
     with child_process(cmd, log_path) as proc:
         try:
@@ -436,7 +436,7 @@ def _backend(backend: str, rate_hz: float, folder: Path,
         yield "", "in-process"
         return
     from firmware_py.core.config import resolve
-    from firmware_py.experiments.sil import sil_target
+    from firmware_py.sil.harness import sil_target
     from hal.bus_config import load_bus
 
     bus_path = str(resolve("can_remote" if backend == "can" else "serial_pty", "bus"))
@@ -605,7 +605,7 @@ def _progress(row: dict[str, Any]) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog="python -m firmware_py.experiments.bench_loop")
+    p = argparse.ArgumentParser(prog="python -m tools.bench.bench_loop")
     p.add_argument("--seconds", type=float, default=4.0, help="measured time per row, s")
     p.add_argument("--quick", action="store_true",
                    help="0.5 s per row at 500 Hz only: proves the bench runs, measures nothing")

@@ -2,12 +2,12 @@
 
 For each fault kind and rate, the control daemon (a real process) drives the SIL target
 (another) over the cross-process virtual CAN bus through
-:class:`~firmware_py.experiments.fault_link.CanFaultRelay`, in lockstep on plant time, for
+:class:`~firmware_py.sil.fault_link.CanFaultRelay`, in lockstep on plant time, for
 a few seconds of the lemniscate. From the daemon's own CAN log and telemetry each row
 says: the state it ended in and the faults it raised, the last tracking error seen while
 RUNNING, and what went on the wire: the largest torque and whether any torque was non-
 finite or over the limit (it must never be).
-Run: ``python -m firmware_py.experiments.fault_campaign
+Run: ``python -m firmware_py.sil.fault_campaign
 [--quick] [--seconds S] [--out DIR]``.
 """
 
@@ -31,8 +31,8 @@ import can
 
 from firmware_py.core.processes import die_with_parent
 from firmware_py.daemon.monitor import fetch_snapshot
-from firmware_py.experiments.fault_link import config_from
-from firmware_py.experiments.sil import sil_daemon
+from firmware_py.sil.fault_link import config_from
+from firmware_py.sil.harness import sil_daemon
 from hal.odrive import can_codec as codec
 
 __all__ = ["main", "run_row", "stress_row"]
@@ -170,7 +170,7 @@ def stress_row(load: str | None, seconds: float) -> dict[str, Any]:
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog="python -m firmware_py.experiments.fault_campaign")
+    p = argparse.ArgumentParser(prog="python -m firmware_py.sil.fault_campaign")
     p.add_argument("--quick", action="store_true",
                    help="one family at two rates (what make test runs)")
     p.add_argument("--seconds", type=float, default=12.0,

@@ -1,0 +1,1 @@
+"""The paper's experiments (Section VI), their results table and figures."""
