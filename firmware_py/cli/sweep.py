@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import sys
 from pathlib import Path
 from typing import Any
 
@@ -29,14 +30,20 @@ def add_sweep_subparser(sub: Any) -> None:
 def cmd_sweep(args: argparse.Namespace) -> int:
     from rich.console import Console
 
+    from firmware_py.sim.batch_jit import KernelUnsupported
     from firmware_py.sim.scenario import load_sim_scenario
-    from firmware_py.sim.sweep import load_spec, run_sweep
+    from firmware_py.sim.sweep import check_engine, load_spec, run_sweep
 
     require_module("dask", "rbfbot sweep", "pip install 'rbfbot[sweep]'")
     if args.format == "parquet":
         require_module("pyarrow", "--format parquet", "pip install 'rbfbot[parquet]'")
     spec = load_spec(args.spec)
     load_sim_scenario(spec.scenario)  # a bad base scenario fails before any work
+    try:
+        check_engine(spec)
+    except KernelUnsupported as exc:
+        print(f"rbfbot sweep: {exc}", file=sys.stderr)
+        return 2
     out = Path(args.out) if args.out else Path("out") / "sweep" / spec.name
     s = run_sweep(spec, out, scheduler=args.scheduler, workers=args.workers, fmt=args.format,
                   resume=args.resume)

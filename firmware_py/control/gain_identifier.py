@@ -50,17 +50,14 @@ I_beta >= excitation^2 T: the data of a forgetting window carry at least the RMS
 rho_hat holds its last value.
 
 Pure: floats in, floats out; no clock (dt comes in), no I/O. :class:`GainIdentifier` is
-the single-robot form (plain floats on one preallocated flat block, no allocation per
-step; its kernels compiled with numba when installed);
-:class:`BatchGainIdentifier` the same operations, in the same order, on arrays of N robots.
+the law's object (plain floats on one preallocated flat block, no allocation per step;
+its kernels compiled with numba when installed).
 """
 
 from __future__ import annotations
 
 import math
 from typing import Any
-
-import numpy as np
 
 from firmware_py.control.layout import (
     G_BV,
@@ -124,7 +121,7 @@ from firmware_py.core import jit
 from firmware_py.core.jit import compiled
 
 __all__ = ["COULOMB_V_M_S", "COULOMB_W_RAD_S", "N_PARAMS", "RIDGE",
-           "SOLVE_PERIOD_S", "BatchGainIdentifier", "GainIdentifier", "channel_tick",
+           "SOLVE_PERIOD_S", "GainIdentifier", "channel_tick",
            "identifier_applied", "identifier_step"]
 
 #: Smoothing speed of the Coulomb regressor tanh(v / .), m/s.
@@ -465,188 +462,3 @@ class GainIdentifier:
         (outside the gate, learning frozen) restarts the filters instead."""
         identifier_step(self._s, v, w, dt_s, evidence)
 
-
-class BatchGainIdentifier:
-    """:class:`GainIdentifier` for N robots at once, arrays of shape (N,): the same
-    operations in the same order (so the same numbers, up to the last bits of exp and
-    tanh), for :class:`~firmware_py.control.batch.BatchControl`. Robots outside
-    ``active`` are never changed (rho_hat stays 1).
-
-    Args: as :class:`GainIdentifier`, one value per robot (arrays of shape (N,)).
-    """
-
-    def __init__(self, active: np.ndarray, tau_s: np.ndarray, forget_s: np.ndarray,
-                 excitation_v: np.ndarray, excitation_w: np.ndarray, rho_min: np.ndarray,
-                 rho_max: np.ndarray, b_v: np.ndarray, b_w: np.ndarray,
-                 torque_limit_nm: np.ndarray) -> None:
-        n = len(active)
-        self.active = np.asarray(active, dtype=bool)
-        self._tau, self._forget = tau_s, forget_s
-        self._min_info_v = excitation_v ** 2 * forget_s
-        self._min_info_w = excitation_w ** 2 * forget_s
-        self._lo, self._hi = rho_min, rho_max
-        self._bv, self._bw, self._lim = b_v, b_w, torque_limit_nm
-        self.rho_v = np.ones(n)
-        self.rho_w = np.ones(n)
-        m = N_PARAMS * (N_PARAMS + 1) // 2
-        self.r_v, self.r_w = np.zeros((m, n)), np.zeros((m, n))
-        for i in _DIAG:
-            self.r_v[i] = RIDGE
-            self.r_w[i] = RIDGE
-        self.theta_v, self.theta_w = np.zeros((N_PARAMS, n)), np.zeros((N_PARAMS, n))
-        self.theta_v[-1] = 1.0
-        self.theta_w[-1] = 1.0
-        self.info_v, self.info_w = np.full(n, RIDGE), np.full(n, RIDGE)
-        self._primed = np.zeros(n, dtype=bool)
-        self._uv, self._uw = np.zeros(n), np.zeros(n)
-        self._xv, self._xw = np.zeros(n), np.zeros(n)
-        self._p = np.zeros((6, n))
-        self._q = np.zeros((9, n))
-        self._sum = np.zeros((11, n))
-        self._h = np.zeros(n)
-        self._n = np.zeros(n)
-        self._pend = np.zeros((11, n))
-        self._pend_h = np.zeros(n)
-        self._pend_n = np.zeros(n)
-
-    def applied(self, tau_r: np.ndarray, tau_l: np.ndarray) -> None:
-        """:meth:`GainIdentifier.applied` for the active robots."""
-        ok = np.isfinite(tau_r) & np.isfinite(tau_l)
-        lim = self._lim
-        tr = np.clip(np.where(ok, tau_r, 0.0), -lim, lim)
-        tl = np.clip(np.where(ok, tau_l, 0.0), -lim, lim)
-        act = self.active
-        self._uv = np.where(act, self._bv * (tr + tl), self._uv)
-        self._uw = np.where(act, self._bw * (tr - tl), self._uw)
-
-    def step(self, v: np.ndarray, w: np.ndarray, dt_s: float, evidence: np.ndarray) -> None:
-        """:meth:`GainIdentifier.step` for the active robots."""
-        act = self.active
-        ev = act & evidence
-        run = ev & self._primed  # filters and sums advance
-        prime = ev & ~self._primed  # restart at zero state
-        self._primed = np.where(act, ev, self._primed)
-        p, q, s = self._p, self._q, self._sum
-        if prime.any():
-            psi = np.stack((v, w * w, np.tanh(v / COULOMB_V_M_S), w, v * w,
-                            np.tanh(w / COULOMB_W_RAD_S)))
-            p[:, prime] = psi[:, prime]
-            q[:, prime] = 0.0
-            s[:, prime] = 0.0
-            self._xv = np.where(prime, v, self._xv)
-            self._xw = np.where(prime, w, self._xw)
-            self._h = np.where(prime, 0.0, self._h)
-            self._n = np.where(prime, 0.0, self._n)
-            self._pend_n = np.where(prime, 0.0, self._pend_n)
-        if not run.any():
-            return
-        tau = self._tau
-        a = dt_s / (tau + dt_s)
-        inv = 1.0 / (tau + dt_s)
-        yv = (v - self._xv) * inv
-        yw = (w - self._xw) * inv
-        self._xv = np.where(run, self._xv + a * (v - self._xv), self._xv)
-        self._xw = np.where(run, self._xw + a * (w - self._xw), self._xw)
-        w2, tv, vw, tw = w * w, np.tanh(v / COULOMB_V_M_S), v * w, np.tanh(
-            w / COULOMB_W_RAD_S)
-        new = np.empty_like(q)
-        new[0] = q[0] + a * (0.5 * (p[0] + v) - q[0])
-        new[1] = q[1] + a * (0.5 * (p[1] + w2) - q[1])
-        new[2] = q[2] + a * (0.5 * (p[2] + tv) - q[2])
-        new[3] = q[3] + a * (0.5 * (p[3] + w) - q[3])
-        new[4] = q[4] + a * (0.5 * (p[4] + vw) - q[4])
-        new[5] = q[5] + a * (0.5 * (p[5] + tw) - q[5])
-        new[6] = q[6] + a * (1.0 - q[6])
-        new[7] = q[7] + a * (self._uv - q[7])
-        new[8] = q[8] + a * (self._uw - q[8])
-        q[:, run] = new[:, run]
-        psi = np.stack((v, w2, tv, w, vw, tw))
-        p[:, run] = psi[:, run]
-        s[:9, run] += q[:, run]
-        s[9, run] += yv[run]
-        s[10, run] += yw[run]
-        self._n = np.where(run, self._n + 1.0, self._n)
-        self._h = np.where(run, self._h + dt_s, self._h)
-        end = run & (self._h >= SOLVE_PERIOD_S)
-        if end.any():
-            due = end & (self._pend_n > 0.0)
-            if due.any():
-                self._solve(due)
-            pend = self._pend
-            pend[:, end] = s[:, end]
-            s[:, end] = 0.0
-            self._pend_h = np.where(end, self._h, self._pend_h)
-            self._pend_n = np.where(end, self._n, self._pend_n)
-            self._h = np.where(end, 0.0, self._h)
-            self._n = np.where(end, 0.0, self._n)
-
-    def _solve(self, due: np.ndarray) -> None:
-        s, h = self._pend, self._pend_h
-        with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
-            m = 1.0 / np.where(due, self._pend_n, 1.0)
-            lam = np.exp(-h / self._forget)
-            c = s[6] * m
-            self.info_v = _tick(self.r_v, self.theta_v, self.info_v, due, s[0] * m, s[1] * m,
-                                c, s[2] * m, s[7] * m, s[9] * m, h, lam)
-            self.info_w = _tick(self.r_w, self.theta_w, self.info_w, due, s[3] * m, s[4] * m,
-                                c, s[5] * m, s[8] * m, s[10] * m, h, lam)
-            lo, hi = self._lo, self._hi
-            b = self.theta_v[-1]
-            take = due & (self.info_v >= self._min_info_v) & (b > 0.0)
-            r = 1.0 / np.where(take, b, 1.0)
-            self.rho_v = np.where(take, np.where(r < lo, lo, np.where(r > hi, hi, r)),
-                                  self.rho_v)
-            b = self.theta_w[-1]
-            take = due & (self.info_w >= self._min_info_w) & (b > 0.0)
-            r = 1.0 / np.where(take, b, 1.0)
-            self.rho_w = np.where(take, np.where(r < lo, lo, np.where(r > hi, hi, r)),
-                                  self.rho_w)
-
-
-def _tick(r: np.ndarray, th: np.ndarray, info: np.ndarray, due: np.ndarray,
-          z0: np.ndarray, z1: np.ndarray, z2: np.ndarray, z3: np.ndarray, z4: np.ndarray,
-          y: np.ndarray, h: np.ndarray, lam: np.ndarray) -> np.ndarray:
-    """:meth:`_Channel.tick` on the robots in ``due`` (r and th in place); returns the new
-    I_beta (the old one where not due or where a pivot fails)."""
-    eps = y - (z0 * th[0] + z1 * th[1] + z2 * th[2] + z3 * th[3] + z4 * th[4])
-    prior = (1.0 - lam) * RIDGE
-    he = h * eps
-    z = (z0, z1, z2, z3, z4)
-    new = np.empty_like(r)
-    for i in range(N_PARAMS):
-        for j in range(i + 1):
-            k = _TRI[i][j]
-            new[k] = lam * r[k] + h * z[i] * z[j] + (prior if i == j else 0.0)
-    # the single form adds ``prior`` only on the diagonal: x + 0.0 == x, bit for bit
-    r[:, due] = new[:, due]
-    d = [he * z0 - prior * th[0], he * z1 - prior * th[1], he * z2 - prior * th[2],
-         he * z3 - prior * th[3], he * z4 + prior * (1.0 - th[4])]
-    L = np.zeros_like(r)
-    ok = due.copy()
-    for i in range(N_PARAMS):
-        ti = _TRI[i]
-        for j in range(i + 1):
-            tj = _TRI[j]
-            s = r[ti[j]].copy()
-            for k in range(j):
-                s = s - L[ti[k]] * L[tj[k]]
-            if j == i:
-                ok &= s > 0.0
-                L[ti[i]] = np.sqrt(np.where(s > 0.0, s, 1.0))
-            else:
-                L[ti[j]] = s / L[tj[j]]
-    for i in range(N_PARAMS):
-        ti = _TRI[i]
-        s = d[i]
-        for k in range(i):
-            s = s - L[ti[k]] * d[k]
-        d[i] = s / L[ti[i]]
-    for i in range(N_PARAMS - 1, -1, -1):
-        s = d[i]
-        for k in range(i + 1, N_PARAMS):
-            s = s - L[_TRI[k][i]] * d[k]
-        d[i] = s / L[_TRI[i][i]]
-    for i in range(N_PARAMS):
-        th[i] = np.where(ok, th[i] + d[i], th[i])
-    last = L[_DIAG[-1]]
-    return np.where(ok, last * last, info)

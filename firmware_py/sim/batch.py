@@ -1,24 +1,22 @@
-"""Batch simulation: N independent robots advanced together, numpy over the batch axis.
+"""Batch simulation: N independent robots of one scenario shape, run together.
 
-:func:`run_batch` runs N scenarios of one shape (same duration, rate, laws, reference
-kind, RBF size, plant substeps) as the in-process runner (:mod:`firmware_py.sim.runner`)
-runs one, but with each period done once for all N robots:
+:func:`run_batch` runs N scenarios of one shape (the same duration, control rate, settle
+time, laws and reference kind) and gives each robot's record or streamed figures. Two
+engines, both running the laws' one source:
 
-    read encoders -> odometry -> reference at t -> kinematic law (Kanayama or the
-    positioning PD, eq. 4-6) -> limits -> torque law (RBF eq. 12, 22, PD or computed
-    torque) -> guard -> plant step (RK4, eq. 7-10 with the offset terms)
+- ``jit``: the compiled lanes kernel of :mod:`firmware_py.sim.batch_jit` (numba, the
+  ``fast`` extra), robots in groups of 16 lanes on every core; it runs the laws whose
+  registry entry says it has a lanes form (:attr:`firmware_py.control.registry.LawEntry.
+  lanes`). Robot i gives the numbers of ``run_scenario(scenarios[i])`` to 1e-9.
+- ``serial``: robot by robot, each robot's single run (:func:`~firmware_py.sim.runner.
+  run_scenario`: the same control cycle and plant as every single run, compiled with
+  numba when installed, Python without). Every registered law runs on it.
 
-Each robot keeps its own true and nominal parameters, gains, events (pushes, wheel
-torque pulses, payload changes) and encoder seed, so robot i gives the numbers of
-``run_scenario(scenarios[i])`` (``tests/unit/test_batch_runner.py``: to 1e-9). The laws
-are :mod:`firmware_py.control.batch`, the plant :mod:`sim_target.physics.batch_plant`.
-Throughput is reported in robot-seconds of simulated time per wall-clock second.
-
-Two engines run a batch: ``numpy`` (the above, every law) and ``jit``, the compiled kernel
-of :mod:`firmware_py.sim.batch_jit` (numba, the ``fast`` extra: one fused loop per
-robot, the robots on every core; Kanayama with RBF or PD). ``engine="auto"`` (the
-default) takes the kernel when numba imports and the kernel implements the scenarios, and
-numpy otherwise; :attr:`BatchResult.engine` says which ran and, after a fall-back, why.
+``engine="auto"`` (the default) is ``jit`` when numba is installed and ``serial`` when it
+is not (:attr:`BatchResult.note` says so). A law without a lanes form is refused by
+``jit`` and ``auto`` with :class:`~firmware_py.sim.batch_jit.KernelUnsupported` naming the
+law, never run on another engine behind the caller's back. Throughput is reported in
+robot-seconds of simulated time per wall-clock second.
 """
 
 from __future__ import annotations
@@ -32,24 +30,24 @@ from typing import Any
 
 import numpy as np
 
-from firmware_py.control.batch import BatchControl
 from firmware_py.core.robot import RobotParams
 from firmware_py.core.scenario_base import StartSpec
 from firmware_py.sim import batch_jit
 from firmware_py.sim.metrics import summarise
-from firmware_py.sim.runner import COLUMNS
+from firmware_py.sim.runner import COLUMNS, run_scenario
 from firmware_py.sim.scenario import SimScenario
-from sim_target.physics.batch_plant import BatchPlant
 from sim_target.physics.encoder import EncoderSpec
 from sim_target.physics.events import EventSpec
 from sim_target.physics.plant import PlantOptions
 
-__all__ = ["ENGINES", "BatchResult", "run_batch", "spread", "variant"]
+__all__ = ["ENGINES", "STREAMED", "BatchResult", "run_batch", "spread", "variant"]
 
 log = logging.getLogger(__name__)
 
 #: What ``run_batch(engine=...)`` accepts.
-ENGINES = ("auto", "numpy", "jit")
+ENGINES = ("auto", "jit", "serial")
+#: The figures a batch without ``record`` keeps of each robot.
+STREAMED = ("rms_pos_err_after_settle_m", "max_pos_err_m", "peak_torque_nm")
 
 
 def variant(res: SimScenario, *, true_robot: RobotParams | None = None,
@@ -74,21 +72,30 @@ def variant(res: SimScenario, *, true_robot: RobotParams | None = None,
 
 @dataclass
 class BatchResult:
-    """What :func:`run_batch` gives back."""
+    """What :func:`run_batch` gives back: per robot, its record or figures and the final
+    learnt state of its torque law."""
 
     scenarios: list[SimScenario]
     #: (steps, N, len(COLUMNS)) full-rate records (the runner's columns), or None.
     data: np.ndarray | None
-    #: Per robot: the runner's summary (with ``record``) or the streamed figures.
+    #: Per robot: the runner's summary (with ``record``) or the :data:`STREAMED` figures,
+    #: with the scenario, the laws and the final |W|_F.
     summaries: list[dict[str, Any]]
-    control: BatchControl
-    plant: BatchPlant
+    #: (N, n_units, 2) the final RBF weights W (n_units = 0 without an RBF law).
+    weights: np.ndarray
+    #: (N,) updates of W each robot's law made.
+    update_count: np.ndarray
+    #: (N, 2) rho_hat = (rho_v, rho_w), the learnt input gain (ones where it is off).
+    gain_estimate: np.ndarray
+    #: Each robot's true parameters at the end (after its payload changes).
+    true_params: list[RobotParams]
+    #: Wall time of the steps, s (not the set-up, nor the kernel's compilation).
     wall_s: float
-    #: The engine that ran: "numpy" or "jit".
-    engine: str = "numpy"
-    #: Why ``engine="auto"`` fell back to numpy (None: it did not).
-    fallback_reason: str | None = None
-    #: The kernel's first call (compiling, or loading the cache), s; 0 for numpy.
+    #: The engine that ran: "jit" or "serial".
+    engine: str
+    #: Why ``engine="auto"`` took the engine it did, when that is worth saying.
+    note: str | None = None
+    #: The kernel's first call (compiling, or loading the cache), s; 0 for serial.
     compile_s: float = 0.0
 
     @property
@@ -108,21 +115,29 @@ class BatchResult:
 
 
 def _check_shape(scs: Sequence[SimScenario]) -> None:
+    """The robots share what makes a batch one shape: duration, rate, settle time, the
+    laws and the reference kind (ValueError naming the first robot that differs)."""
     first = scs[0]
     for i, s in enumerate(scs):
         for what, a, b in (("duration_s", s.scenario.duration_s, first.scenario.duration_s),
                            ("control_rate_hz", s.scenario.control_rate_hz,
                             first.scenario.control_rate_hz),
                            ("settle_s", s.scenario.metrics.settle_s,
-                            first.scenario.metrics.settle_s)):
+                            first.scenario.metrics.settle_s),
+                           ("torque law", s.controller.torque, first.controller.torque),
+                           ("kinematic law", s.controller.kinematic,
+                            first.controller.kinematic),
+                           ("reference kind", s.scenario.reference.kind,
+                            first.scenario.reference.kind)):
             if a != b:
-                raise ValueError(f"batch robot {i}: {what} {a} differs from robot 0's {b}")
+                raise ValueError(f"batch robot {i}: {what} {a!r} differs from robot 0's "
+                                 f"{b!r} (a batch is of one kind)")
 
 
 def run_batch(scenarios: Sequence[SimScenario], record: bool = False,
               torque: str | None = None, kinematic: str | None = None,
               engine: str = "auto") -> BatchResult:
-    """Run N scenarios together, in lockstep, in-process.
+    """Run N scenarios of one shape (module doc).
 
     ``record`` keeps the full-rate time series of every robot ((steps, N, 20) floats:
     for small N) and gives each robot the runner's summary
@@ -130,17 +145,11 @@ def run_batch(scenarios: Sequence[SimScenario], record: bool = False,
     streamed figures only: RMS position error after ``settle_s`` (m), maximum position
     error (m), peak |torque| (Nm), final |W|_F.
 
-    ``engine``: "numpy", "jit" (the compiled kernel, :mod:`~firmware_py.sim.
-    batch_jit`) or "auto" (the kernel if numba imports and it implements the scenarios,
-    else numpy, logging why). ``wall_s`` counts the steps only: not the set-up, nor the
-    kernel's compilation (``compile_s``).
-
     Raises:
-        ValueError: the scenarios differ in shape, use a law without a batch form, or an
-            unknown engine.
+        ValueError: the scenarios differ in shape, or an unknown engine.
         batch_jit.NumbaMissing: ``engine="jit"`` without numba (an ImportError).
-        batch_jit.KernelUnsupported: ``engine="jit"`` and the kernel does not implement
-            the scenarios (a ValueError).
+        batch_jit.KernelUnsupported: ``engine`` "jit" or "auto" (with numba) and a law or
+            setting without a lanes form (a ValueError naming it).
     """
     if engine not in ENGINES:
         raise ValueError(f"engine {engine!r}: one of {', '.join(ENGINES)}")
@@ -150,41 +159,55 @@ def run_batch(scenarios: Sequence[SimScenario], record: bool = False,
     if not scs:
         raise ValueError("run_batch needs at least one scenario")
     _check_shape(scs)
-    first = scs[0]
-    offsets = {s.plant.config.plant.offset_terms for s in scs}
-    ctl = BatchControl([s.controller for s in scs], [s.nominal for s in scs],
-                       [s.scenario.reference for s in scs],
-                       [s.scenario.start.pose_rad for s in scs],
-                       truths=[s.true_robot for s in scs], offset_terms=offsets.pop())
-    plants = [s.plant.make_plant() for s in scs]
-    plant = BatchPlant(plants)
-    reason = None
+    note = None
     if engine == "auto":
-        reason = _kernel_refusal(scs)
-        if reason is not None:
-            log.info("batch of %d: numpy engine: %s", len(scs), reason)
-    if engine == "jit" or (engine == "auto" and reason is None):
-        run = batch_jit.run_kernel(scs, plants, record=record)
-        _take_kernel_state(run, ctl, plant)
-        summaries = _summaries(scs, run.rec, run.sq_sum, _steps_after(first), run.err_max,
-                               run.tau_max, run.weight_norm)
-        return BatchResult(scs, run.rec, summaries, ctl, plant, run.wall_s, engine="jit",
-                           compile_s=run.compile_s)
-    rec, sq_sum, n_after, err_max, tau_max, wall = _run_numpy(scs, ctl, plant, record)
-    summaries = _summaries(scs, rec, sq_sum, n_after, err_max, tau_max, ctl.weight_norm)
-    return BatchResult(scs, rec, summaries, ctl, plant, wall, engine="numpy",
-                       fallback_reason=reason)
+        engine = "jit" if batch_jit.AVAILABLE else "serial"
+        if engine == "serial":
+            note = f"numba is not installed ({batch_jit.INSTALL}): robot by robot"
+            log.info("batch of %d: %s", len(scs), note)
+    if engine == "serial":
+        return _run_serial(scs, record, note)
+    run = batch_jit.run_kernel(scs, [s.plant.make_plant() for s in scs], record=record)
+    summaries = _summaries(scs, run.rec, run.sq_sum, _steps_after(scs[0]), run.err_max,
+                           run.tau_max, run.weight_norm)
+    return BatchResult(scs, run.rec, summaries, run.weights, run.update_count,
+                       run.gain_estimate, list(run.true_params), run.wall_s, engine="jit",
+                       compile_s=run.compile_s)
 
 
-def _kernel_refusal(scs: Sequence[SimScenario]) -> str | None:
-    """Why the kernel cannot run ``scs`` (None: it can)."""
-    if not batch_jit.AVAILABLE:
-        return f"numba is not installed ({batch_jit.INSTALL})"
-    try:
-        batch_jit.check_supported(scs)
-    except batch_jit.KernelUnsupported as exc:
-        return f"the jit kernel does not implement {exc}"
-    return None
+def _run_serial(scs: Sequence[SimScenario], record: bool, note: str | None) -> BatchResult:
+    """The serial engine: each robot's single run, one after the other."""
+    n = len(scs)
+    data = None
+    summaries: list[dict[str, Any]] = []
+    weights: list[np.ndarray] = []
+    counts = np.zeros(n, dtype=np.int64)
+    rho = np.ones((n, 2))
+    params: list[RobotParams] = []
+    wall = 0.0
+    for i, sc in enumerate(scs):
+        t0 = time.perf_counter()
+        one = run_scenario(sc)
+        wall += time.perf_counter() - t0
+        if record:
+            if data is None:
+                data = np.full((one.data.shape[0], n, len(COLUMNS)), np.nan)
+            data[:, i, :] = one.data
+        rbf = one.stack.rbf
+        norm = rbf.weight_norm if rbf is not None else 0.0
+        summ = dict(one.summary) if record else {k: one.summary[k] for k in STREAMED}
+        summ.update(scenario=sc.scenario.name, torque_law=sc.controller.torque,
+                    kinematic_law=sc.controller.kinematic, final_weight_norm=float(norm))
+        summaries.append(summ)
+        params.append(one.plant.params if one.plant is not None else sc.true_robot)
+        if rbf is not None:
+            weights.append(np.array(rbf.weights))
+            counts[i] = rbf.update_count
+            rho[i] = rbf.gain_estimate
+        else:
+            weights.append(np.zeros((0, 2)))
+    return BatchResult(list(scs), data, summaries, np.array(weights), counts, rho, params,
+                       wall, engine="serial", note=note)
 
 
 def _steps_after(first: SimScenario) -> int:
@@ -194,72 +217,11 @@ def _steps_after(first: SimScenario) -> int:
     return sum(1 for k in range(int(round(first.scenario.duration_s / dt))) if k * dt >= settle)
 
 
-def _take_kernel_state(run: batch_jit.KernelRun, ctl: BatchControl, plant: BatchPlant
-                       ) -> None:
-    """The kernel's final state into the batch objects of the result (their public
-    state: odometry, weights, the learnt input gain, the plant's state, clock and
-    parameters)."""
-    ctl.x, ctl.y, ctl.theta, ctl.v, ctl.w = (row.copy() for row in run.odometry)
-    if ctl.torque_law == "rbf":
-        for i in range(ctl.n):
-            ctl.load_weights(i, run.weights[i], int(run.update_count[i]))
-        ctl.rho_v = run.gain_estimate[:, 0].copy()  # rho_hat: ctl.gain_estimate
-        ctl.rho_w = run.gain_estimate[:, 1].copy()
-    plant.state = run.plant_state
-    plant.t_s = run.plant_t_s
-    plant.params = list(run.true_params)
-    plant.payload_changes = int(run.payloads_applied.sum())
-    plant.applied_torque_nm = (run.applied_torque_nm[0], run.applied_torque_nm[1])
-
-
-def _run_numpy(scs: Sequence[SimScenario], ctl: BatchControl, plant: BatchPlant,
-               record: bool) -> tuple[np.ndarray | None, np.ndarray, int, np.ndarray,
-                                      np.ndarray, float]:
-    """The numpy engine: every period once for all robots. Returns the record (or None),
-    the sum of squared position errors after settling, the steps summed, the maximum
-    squared error, the peak |torque| and the wall time of the steps."""
-    first = scs[0]
-    dt = first.period_s
-    n_steps = int(round(first.scenario.duration_s / dt))
-    n = len(scs)
-    rec = np.full((n_steps, n, len(COLUMNS)), np.nan) if record else None
-    settle = first.scenario.metrics.settle_s
-    sq_sum = np.zeros(n)
-    n_after = 0
-    err_max = np.zeros(n)
-    tau_max = np.zeros(n)
-    t0 = time.perf_counter()
-    changes = plant.payload_changes
-    for k in range(n_steps):
-        t = k * dt
-        if plant.payload_changes != changes:  # the oracle follows the plant's payloads
-            changes = plant.payload_changes
-            ctl.follow(plant.params)
-        pos, vel = plant.read_encoders(dt)
-        ctl.observe(pos[0], pos[1], vel[0], vel[1], t)
-        o = ctl.act(dt)
-        ex, ey = ctl.rx - ctl.x, ctl.ry - ctl.y
-        e2 = ex * ex + ey * ey
-        np.maximum(err_max, e2, out=err_max)
-        if t >= settle:
-            sq_sum += e2
-            n_after += 1
-        np.maximum(tau_max, np.maximum(np.abs(o.tau_r), np.abs(o.tau_l)), out=tau_max)
-        if rec is not None:
-            px, py, pth = plant.pose
-            row = rec[k]
-            for j, col in enumerate((t, ctl.x, ctl.y, ctl.theta, ctl.rx, ctl.ry, ex, ey,
-                                     ctl.v, ctl.w, o.vd, o.wd, o.tau_r, o.tau_l, o.e_1,
-                                     o.e_theta, ctl.weight_norm, px, py, pth)):
-                row[:, j] = col
-        plant.step(o.tau_r, o.tau_l, dt)
-    return rec, sq_sum, n_after, err_max, tau_max, time.perf_counter() - t0
-
-
 def _summaries(scs: Sequence[SimScenario], rec: np.ndarray | None, sq_sum: np.ndarray,
                n_after: int, err_max: np.ndarray, tau_max: np.ndarray, norms: np.ndarray
                ) -> list[dict[str, Any]]:
-    """Per robot: the runner's summary of the record, or the streamed figures."""
+    """Per robot of the kernel: the runner's summary of the record, or the streamed
+    figures."""
     summaries: list[dict[str, Any]] = []
     for i, s in enumerate(scs):
         if rec is not None:

@@ -145,6 +145,7 @@ from firmware_py.control.gain_identifier import (
 from firmware_py.control.kanayama import KanayamaGains
 from firmware_py.control.pd_torque import PdConfig
 from firmware_py.control.rbf_torque import RbfConfig
+from firmware_py.control.registry import KINEMATIC_LAWS, TORQUE_LAWS
 from firmware_py.control.stack import LimitsConfig
 from firmware_py.core import jit
 from firmware_py.core.dynamics import Dynamics
@@ -235,7 +236,8 @@ N_COLUMNS = 20
 
 
 class KernelUnsupported(ValueError):
-    """The scenarios use something the kernel does not implement (numpy can run them)."""
+    """The scenarios use something the kernel does not implement (the serial engine runs
+    them)."""
 
 
 class NumbaMissing(ImportError):
@@ -250,7 +252,7 @@ class NumbaMissing(ImportError):
 # ------------------------------------------------------------------------------------------
 _KNOWN = {
     # settings the kernel implements, per settings class; any other field must be at its
-    # default (so a new option of a law falls back to numpy instead of being ignored)
+    # default (so a new option of a law is refused by name instead of being ignored)
     RbfConfig: {"gain_k", "centres", "widths", "learning_rate", "initial_weight", "sigma",
                 "weight_bound", "paper_sign", "gain_adapt", "gain_rate_v", "gain_rate_w",
                 "gain_min", "gain_max", "gain_gate_v_m_s", "gain_gate_w_rad_s", "gain_law",
@@ -262,10 +264,26 @@ _KNOWN = {
     PlantOptions: {"offset_terms", "substeps", "delay_steps"},
     EncoderSpec: {"counts_per_rev", "vel_noise_turns_s", "vel_filter_tau_s", "seed"},
 }
-#: Top-level fields of a controller file the kernel reads or may ignore (other laws'
-#: sections are ignored: only the chosen laws act).
-_CONTROLLER_KNOWN = {"kinematic", "torque", "xd_dot_tau_s", "kanayama", "positioning_pd",
-                     "rbf", "pd", "ct", "limits"}
+#: Top-level fields of a controller file that are not a law's section.
+_CONTROLLER_OWN = {"kinematic", "torque", "xd_dot_tau_s", "limits"}
+
+
+def _controller_known() -> set[str]:
+    """The fields of a controller file the kernel reads or may ignore: its own, and every
+    registered law's section (only the chosen laws act), read from the registry."""
+    sections = {e.section for e in (*KINEMATIC_LAWS.values(), *TORQUE_LAWS.values())}
+    return _CONTROLLER_OWN | sections
+
+
+def lanes_refusal(kinematic: str, torque: str) -> str | None:
+    """Why the kernel cannot run these laws (None: it can), from the registry's ``lanes``."""
+    for kind, name, table in (("kinematic", kinematic, KINEMATIC_LAWS),
+                              ("torque", torque, TORQUE_LAWS)):
+        if not table[name].lanes:
+            have = ", ".join(n for n, e in table.items() if e.lanes)
+            return (f"{kind} law {name!r} has no lanes kernel (it has {have}); "
+                    f"--engine serial runs it robot by robot")
+    return None
 
 
 def _check_known(obj: Any, what: str) -> None:
@@ -288,24 +306,19 @@ def check_supported(scs: Sequence[SimScenario]) -> None:
     """Raise :class:`KernelUnsupported` unless the kernel implements every robot's laws,
     settings, reference kind and plant options (the robots' shared shape is checked by
     the batch runner)."""
+    known = _controller_known()
     for i, s in enumerate(scs):
         c = s.controller
         where = f"robot {i}"
-        if c.kinematic != "kanayama":
-            raise KernelUnsupported(f"{where}: kinematic law {c.kinematic!r} (the kernel "
-                                    f"has kanayama)")
-        if c.torque not in ("rbf", "pd"):
-            raise KernelUnsupported(f"{where}: torque law {c.torque!r} (the kernel has rbf "
-                                    f"and pd)")
+        why = lanes_refusal(c.kinematic, c.torque)
+        if why is not None:
+            raise KernelUnsupported(f"{where}: {why}")
         for f in dataclasses.fields(c):
-            if f.name not in _CONTROLLER_KNOWN:
+            if f.name not in known:
                 raise KernelUnsupported(f"{where}: controller setting {f.name!r}")
-        _check_known(c.kanayama, f"{where}: kanayama")
+        for entry in (KINEMATIC_LAWS[c.kinematic], TORQUE_LAWS[c.torque]):
+            _check_known(getattr(c, entry.section), f"{where}: {entry.section}")
         _check_known(c.limits, f"{where}: limits")
-        if c.torque == "rbf":
-            _check_known(c.rbf, f"{where}: rbf")
-        else:
-            _check_known(c.pd, f"{where}: pd")
         if s.scenario.reference.kind not in REF_KINDS:
             raise KernelUnsupported(f"{where}: reference kind {s.scenario.reference.kind!r}")
         _check_known(s.plant.config.plant, f"{where}: plant")

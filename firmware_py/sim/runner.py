@@ -47,6 +47,8 @@ class RunResult:
     stack: ControlStack
     has_truth: bool
     wall_s: float
+    #: The in-process plant at the end of the run (None over real drives).
+    plant: Plant | None = None
 
     def col(self, name: str) -> np.ndarray:
         return self.data[:, COLUMNS.index(name)]
@@ -260,6 +262,7 @@ def run_scenario(res: SimScenario, torque: str | None = None, kinematic: str | N
     truth = None
     true_params = None
     truth_buffer = None
+    plant: Plant | None = None
     if drives is None:
         plant, drives = make_inprocess(res)
         drives.connect(1.0)
@@ -303,4 +306,4 @@ def run_scenario(res: SimScenario, torque: str | None = None, kinematic: str | N
                 est, res.nominal, true_params() if true_params is not None else res.true_robot)
     if not math.isfinite(summary["rms_pos_err_m"]):
         summary["diverged"] = True
-    return RunResult(res, res.controller.torque, rec, summary, stack, has_truth, wall)
+    return RunResult(res, res.controller.torque, rec, summary, stack, has_truth, wall, plant)

@@ -105,6 +105,14 @@ class SweepSpec:
     params: tuple[ParamSpec, ...] = ()
     bars: BarsSpec = BarsSpec()
 
+    def validate(self, source: str, prefix: str) -> None:
+        from firmware_py.control.law_names import TORQUE
+
+        for i, law in enumerate(self.torque_laws):
+            if law not in TORQUE:
+                raise ConfigError(source, (f"{prefix}." if prefix else "") + f"torque_laws[{i}]",
+                                  f"{law!r} is not a torque law: one of {', '.join(TORQUE)}")
+
 
 def load_spec(name_or_path: str) -> SweepSpec:
     """A sweep file: a name in ``sweeps/`` of the config folders, or a path."""
@@ -247,6 +255,22 @@ def summarise_rows(rows: list[dict[str, Any]], spec: SweepSpec) -> dict[str, Any
                                           key=lambda kv: -kv[1]["separation"])),
         }
     return out
+
+
+def check_engine(spec: SweepSpec) -> None:
+    """Refuse, before any work, a torque law the batch kernel has no lanes form of (each
+    chunk is one batch on the default engine, :func:`~firmware_py.sim.batch.run_batch`):
+    :class:`~firmware_py.sim.batch_jit.KernelUnsupported` naming the law. Without numba
+    every law runs robot by robot."""
+    from firmware_py.sim import batch_jit
+
+    if not batch_jit.AVAILABLE:
+        return
+    base = load_sim_scenario(spec.scenario)
+    for law in spec.torque_laws:
+        why = batch_jit.lanes_refusal(base.controller.kinematic, law)
+        if why is not None:
+            raise batch_jit.KernelUnsupported(f"sweep {spec.name!r}: {why.split(';')[0]}")
 
 
 def _warm_kernel(n_robots: int) -> None:

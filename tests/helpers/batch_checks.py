@@ -1,4 +1,4 @@
-"""Checks shared by the batch runner's tests (numpy and compiled engines): robot i of a
+"""Checks shared by the batch runner's tests (the compiled and serial engines): robot i of a
 batch against ``run_scenario`` on robot i's scenario."""
 
 from __future__ import annotations
@@ -46,7 +46,7 @@ def assert_matches_single_runs(batch: BatchResult, robots: Sequence[SimScenario]
                                                             abs=1e-12), (i, key)
         rbf = single.stack.rbf
         assert rbf is not None
-        np.testing.assert_allclose(batch.control.weights[i], rbf.weights, rtol=0, atol=TOL)
-        assert batch.control.update_count[i] == rbf.update_count
-        np.testing.assert_allclose(batch.control.gain_estimate[i], rbf.gain_estimate,
+        np.testing.assert_allclose(batch.weights[i], rbf.weights, rtol=0, atol=TOL)
+        assert batch.update_count[i] == rbf.update_count
+        np.testing.assert_allclose(batch.gain_estimate[i], rbf.gain_estimate,
                                    rtol=0, atol=TOL, err_msg=f"robot {i}")

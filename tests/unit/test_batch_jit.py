@@ -6,8 +6,8 @@ inertia, start, encoder (resolution, filter, noise seed), events (push, wheel to
 pulse, payload), transport delay, limits and RBF settings; with the RBF and PD laws and a
 shared and per-robot reference; the RBF law with and without the learnt input gain
 (``gain_adapt``: the least-squares identifier, the gradient law), whose final rho_hat must
-agree too. What the kernel does not implement falls back to numpy under
-``engine="auto"`` and says so. Runs are short (the first test compiles the kernel,
+agree too. A law the kernel has no lanes form of is refused by name (the serial engine
+runs it). Runs are short (the first test compiles the kernel,
 or loads it from numba's cache).
 """
 
@@ -88,16 +88,17 @@ def test_jit_equals_single_runs_rbf() -> None:
     res = settle_at(shortened(load_sim_scenario("lemniscate_short"), 2.0), 1.0)
     robots = _varied(_gain(res, False))
     batch = run_batch(robots, record=True, engine="jit")
-    assert batch.engine == "jit" and batch.fallback_reason is None
+    assert batch.engine == "jit" and batch.note is None
     assert batch.data is not None and batch.data.shape == (2000, 4, len(COLUMNS))
     assert_matches_single_runs(batch, robots)
-    assert np.all(batch.control.gain_estimate == 1.0)  # gain_adapt off: rho_hat = 1
+    assert np.all(batch.gain_estimate == 1.0)  # gain_adapt off: rho_hat = 1
     # the robots really differ, the projection acted on robot 2, robot 1's payload counted
     finals = batch.data[-1, :, COLUMNS.index("x_true_m")]
     assert len({round(float(x), 6) for x in finals}) == 4
     assert batch.col("weight_norm")[:, 2].max() == pytest.approx(0.05, rel=1e-9)
-    assert batch.plant.payload_changes == 1
-    assert batch.plant.params[1].mass_kg == pytest.approx(8.5)
+    changed = [p != s.true_robot for p, s in zip(batch.true_params, robots)]
+    assert changed == [False, True, False, False]  # robot 1's payload, and only it
+    assert batch.true_params[1].mass_kg == pytest.approx(8.5)
 
 
 @needs_numba
@@ -123,26 +124,27 @@ def test_jit_equals_single_runs_with_the_gain_identifier() -> None:
     assert all(r.controller.rbf.gain_adapt and r.controller.rbf.gain_law == "identifier"
                for r in robots)
     batch = run_batch(robots, record=True, engine="jit")
-    assert batch.engine == "jit" and batch.fallback_reason is None
+    assert batch.engine == "jit" and batch.note is None
     assert batch.data is not None
     for i, sc in enumerate(robots):
         single = run_scenario(sc)
         assert_same_record(batch.data[:, i, :], single.data, i)
-        _assert_same_gain(batch.control.gain_estimate[i], single, i)
+        _assert_same_gain(batch.gain_estimate[i], single, i)
         for key in ("rms_pos_err_after_settle_m", "max_pos_err_m", "peak_torque_nm",
                     "final_weight_norm"):
             assert batch.summaries[i][key] == pytest.approx(single.summary[key], rel=1e-9,
                                                             abs=1e-12), key
         assert single.stack.rbf is not None and single.stack.rbf.identifier is not None
-        np.testing.assert_allclose(batch.control.weights[i], single.stack.rbf.weights,
+        np.testing.assert_allclose(batch.weights[i], single.stack.rbf.weights,
                                    rtol=0, atol=TOL)
     # the identifier acted: rho_hat moved off 1 on the robots unlike their nominal one
     # (the heavy ones' rho_v well above), and stayed near 1 on the nominal robot
-    rho = batch.control.gain_estimate
+    rho = batch.gain_estimate
     assert np.all(np.abs(rho[[1, 3, 4, 5]] - 1.0).max(axis=1) > 0.05)
     assert rho[1, 0] > 1.2 and rho[4, 0] > 1.2
     assert np.all(np.abs(rho[0] - 1.0) < 0.01)
-    assert batch.plant.payload_changes == 3
+    changed = [p != s.true_robot for p, s in zip(batch.true_params, robots)]
+    assert sum(changed) == 3  # the payload of _varied's robot 1 and of both heavy ones
 
 
 @needs_numba
@@ -156,8 +158,8 @@ def test_jit_equals_single_runs_with_the_gradient_gain_law() -> None:
     for i, sc in enumerate(robots):
         single = run_scenario(sc)
         assert_same_record(batch.data[:, i, :], single.data, i)
-        _assert_same_gain(batch.control.gain_estimate[i], single, i)
-    assert np.all(np.abs(batch.control.gain_estimate - 1.0).max(axis=1) > 1e-4)
+        _assert_same_gain(batch.gain_estimate[i], single, i)
+    assert np.all(np.abs(batch.gain_estimate - 1.0).max(axis=1) > 1e-4)
 
 
 @needs_numba
@@ -206,22 +208,23 @@ def test_jit_equals_single_runs_with_a_reference_per_robot() -> None:
 @needs_numba
 @pytest.mark.timeout(120)
 @pytest.mark.parametrize("gain_adapt", [False, True])
-def test_jit_and_numpy_engines_agree_and_parallel_equals_serial(gain_adapt: bool) -> None:
-    """Streamed figures and rho_hat of both engines; the threaded kernel's numbers equal
-    the serial's (long enough for the identifier to take a rho_hat)."""
+def test_jit_and_serial_engines_agree_and_parallel_equals_serial(gain_adapt: bool) -> None:
+    """Streamed figures, W and rho_hat of the kernel against the serial engine (each
+    robot's single run); the threaded kernel's numbers equal the one-thread kernel's (long
+    enough for the identifier to take a rho_hat)."""
     res = settle_at(shortened(load_sim_scenario("lemniscate_short"), 1.5), 0.5)
     robots = spread(_gain(res, gain_adapt), 20, seed=3)
-    jit, num = run_batch(robots, engine="jit"), run_batch(robots, engine="numpy")
-    assert (jit.engine, num.engine) == ("jit", "numpy") and jit.data is None
-    for a, b in zip(jit.summaries, num.summaries):
+    fast, one_by_one = run_batch(robots, engine="jit"), run_batch(robots, engine="serial")
+    assert (fast.engine, one_by_one.engine) == ("jit", "serial") and fast.data is None
+    for a, b in zip(fast.summaries, one_by_one.summaries):
         for key in ("rms_pos_err_after_settle_m", "max_pos_err_m", "peak_torque_nm",
                     "final_weight_norm"):
             assert a[key] == pytest.approx(b[key], rel=1e-9), key
-    np.testing.assert_allclose(jit.plant.state, num.plant.state, rtol=0, atol=TOL)
-    np.testing.assert_allclose(jit.control.weights, num.control.weights, rtol=0, atol=TOL)
-    np.testing.assert_allclose(jit.control.gain_estimate, num.control.gain_estimate, rtol=0,
+    np.testing.assert_allclose(fast.weights, one_by_one.weights, rtol=0, atol=TOL)
+    np.testing.assert_array_equal(fast.update_count, one_by_one.update_count)
+    np.testing.assert_allclose(fast.gain_estimate, one_by_one.gain_estimate, rtol=0,
                                atol=TOL)
-    assert (jit.control.gain_estimate != 1.0).any() == gain_adapt
+    assert (fast.gain_estimate != 1.0).any() == gain_adapt
     runs = [batch_jit.run_kernel(robots, [s.plant.make_plant() for s in robots],
                                  parallel=par) for par in (False, True)]
     assert runs[1].threads >= 1
@@ -232,31 +235,32 @@ def test_jit_and_numpy_engines_agree_and_parallel_equals_serial(gain_adapt: bool
 
 @needs_numba
 @pytest.mark.timeout(60)
-def test_auto_falls_back_to_numpy_and_says_why() -> None:
+def test_a_law_without_lanes_is_refused_by_name_never_run_elsewhere() -> None:
     res = shortened(load_sim_scenario("lemniscate_short"), 0.05)
     cases = (([res.with_laws("ct")], "torque law 'ct'"),
              ([res.with_laws(kinematic="positioning_pd")], "kinematic law 'positioning_pd'"))
     for robots, why in cases:
-        out = run_batch(robots)
-        assert out.engine == "numpy", why
-        assert out.fallback_reason is not None and why in out.fallback_reason
-        with pytest.raises(batch_jit.KernelUnsupported, match=why):
-            run_batch(robots, engine="jit")
+        for engine in ("auto", "jit"):
+            with pytest.raises(batch_jit.KernelUnsupported, match=why) as e:
+                run_batch(robots, engine=engine)
+            assert "--engine serial" in str(e.value) and "\n" not in str(e.value)
+        assert run_batch(robots, engine="serial").engine == "serial"
     assert run_batch([res]).engine == "jit"  # supported: auto takes the kernel
     # the learnt input gain, both laws, with the old law beside it
     mixed = [_gain(res, False), _gain(res, True), _gain(res, True, "gradient")]
     assert run_batch(mixed).engine == "jit"
 
 
-def test_jit_without_numba_fails_at_once(monkeypatch: pytest.MonkeyPatch) -> None:
+def test_without_numba_jit_fails_at_once_and_auto_runs_robot_by_robot(
+        monkeypatch: pytest.MonkeyPatch) -> None:
     """Without numba: engine="jit" fails before any work, naming the install command;
-    "auto" runs numpy and says why."""
+    "auto" runs the serial engine and says so."""
     monkeypatch.setattr(batch_jit, "AVAILABLE", False)
     res = shortened(load_sim_scenario("lemniscate_short"), 0.02)
     with pytest.raises(batch_jit.NumbaMissing, match=r"pip install -e '\.\[fast\]'"):
         run_batch([res], engine="jit")
-    out = run_batch([res])
-    assert out.engine == "numpy" and "numba is not installed" in (out.fallback_reason or "")
+    out = run_batch([res, res])
+    assert out.engine == "serial" and "numba is not installed" in (out.note or "")
     with pytest.raises(ValueError, match="engine"):
         run_batch([res], engine="fortran")
 
@@ -269,9 +273,9 @@ def test_batch_command_engine_option(tmp_path: Path, capsys: pytest.CaptureFixtu
     p = argparse.ArgumentParser(prog="rbfbot")
     add_batch_subparser(p.add_subparsers(dest="command"))
     argv = ["batch", "lemniscate_short", "-n", "2", "--duration", "0.05"]
-    args = p.parse_args([*argv, "--engine", "numpy"])
+    args = p.parse_args([*argv, "--engine", "serial"])
     assert args.func(args) == 0
-    assert "(numpy)" in capsys.readouterr().out
+    assert "(serial)" in capsys.readouterr().out
     if batch_jit.AVAILABLE:
         args = p.parse_args([*argv, "--engine", "jit", "--json", str(tmp_path / "b.json")])
         assert args.func(args) == 0

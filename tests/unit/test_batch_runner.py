@@ -61,7 +61,7 @@ def test_batch_equals_single_runs_rbf() -> None:
     assert batch.data is not None and batch.data.shape == (4000, 4, len(COLUMNS))
     assert_matches_single_runs(batch, robots)
     # the learnt input gain moved (robot 2) and stayed 1 where it is off (robot 3)
-    rho = batch.control.gain_estimate
+    rho = batch.gain_estimate
     assert np.all(np.abs(rho[2] - 1.0) > 1e-4) and np.all(rho[3] == 1.0)
     # the robots really differ (each its own parameters, events, seed)
     finals = batch.data[-1, :, COLUMNS.index("x_true_m")]
@@ -95,9 +95,10 @@ def test_streamed_summary_equals_the_recorded_one() -> None:
 
 
 @pytest.mark.timeout(120)
-def test_batch_equals_single_runs_positioning_pd_set_point() -> None:
-    """The positioning PD (eq. 4-6) with RBF to a set point: robots stop inside the 1 cm
-    radius (filters reset per robot) at different times."""
+def test_the_serial_engine_runs_a_law_without_lanes_robot_by_robot() -> None:
+    """The positioning PD (eq. 4-6) with RBF to a set point, robot by robot: each robot's
+    record is its own single run's (robots stop inside the 1 cm radius at different
+    times; one is pushed out of it and resumes)."""
     res = settle_at(shortened(load_sim_scenario("setpoint"), 25.0), 5.0)
     starts = [StartSpec(pose=p, velocity=(0.0, 0.0)) for p in
               ((2.0, 2.0, 0.0), (-1.0, -2.0, 90.0), (0.05, 0.0, 45.0))]
@@ -105,23 +106,17 @@ def test_batch_equals_single_runs_positioning_pd_set_point() -> None:
                       duration_s=0.1),)  # pushes the stopped robot 2 out of the radius
     robots = [variant(res, start=st, events=push) for st in starts]
     assert {r.controller.kinematic for r in robots} == {"positioning_pd"}
-    batch = run_batch(robots, record=True)
-    assert batch.data is not None
+    batch = run_batch(robots, record=True, engine="serial")
+    assert batch.data is not None and batch.engine == "serial"
     for i, sc in enumerate(robots):
-        assert_same_record(batch.data[:, i, :], run_scenario(sc).data, i)
+        np.testing.assert_array_equal(batch.data[:, i, :], run_scenario(sc).data)
     stopped = batch.col("vd_m_s")[:, 2] == 0.0
     assert np.count_nonzero(np.diff(stopped.astype(int))) >= 2  # stopped, pushed, resumed
-
-
-@pytest.mark.timeout(120)
-def test_batch_equals_single_runs_computed_torque_with_a_payload() -> None:
-    res = variant(shortened(load_sim_scenario("lemniscate_short"), 2.0).with_laws("ct"),
-                  events=(EventSpec(at_s=1.0, kind="payload", mass_kg=3.0),))
-    robots = [res, variant(res, true_robot=dataclasses.replace(res.true_robot, mass_kg=6.0))]
-    batch = run_batch(robots, record=True)
-    assert batch.data is not None
-    for i, sc in enumerate(robots):
-        assert_same_record(batch.data[:, i, :], run_scenario(sc).data, i)
+    lean = run_batch(robots, engine="serial")
+    assert lean.data is None
+    for a, b in zip(batch.summaries, lean.summaries):
+        assert b["max_pos_err_m"] == a["max_pos_err_m"]
+        assert b["final_weight_norm"] == a["final_weight_norm"] > 0.0
 
 
 def test_batch_refuses_what_it_cannot_batch() -> None:

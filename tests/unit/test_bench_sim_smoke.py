@@ -23,7 +23,7 @@ def test_sim_bench_runs_every_row_and_writes_json(tmp_path: Path,
                                                   capsys: pytest.CaptureFixture[str]) -> None:
     assert bench_sim.main(["--quick", "--out", str(tmp_path)]) == 0
     out = capsys.readouterr().out
-    engines = ["numpy", "jit"] if batch_jit.AVAILABLE else ["numpy"]
+    engines = ["serial", "jit"] if batch_jit.AVAILABLE else ["serial"]
     for row in ("rbfbot runner, single", "scipy solve_ivp RK45", "scipy solve_ivp LSODA",
                 "python-control nlsys", *(f"rbfbot batch runner ({e}), N = 1"
                                           for e in engines)):

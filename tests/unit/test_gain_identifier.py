@@ -135,43 +135,6 @@ def test_reset_forgets_everything() -> None:
     assert ident.ch_v.r == fresh.ch_v.r and ident.ch_v.theta == fresh.ch_v.theta
 
 
-def test_batch_form_equals_single_form() -> None:
-    """Three robots with their own settings and gate patterns, on noisy random data."""
-    settings = [dict(tau_s=0.5, forget_s=5.0, excitation=(0.004, 0.004)),
-                dict(tau_s=0.2, forget_s=20.0, excitation=(0.01, 0.002)),
-                dict(tau_s=1.0, forget_s=2.0, excitation=(0.0, 0.0))]
-    singles = [_ident(**s) for s in settings]
-    col = np.array
-    batch = gi.BatchGainIdentifier(
-        col([True, True, True]), col([s["tau_s"] for s in settings]),
-        col([s["forget_s"] for s in settings]),
-        col([s["excitation"][0] for s in settings]),
-        col([s["excitation"][1] for s in settings]), col([0.5] * 3), col([3.0] * 3),
-        col([BV] * 3), col([BW] * 3), col([2.0] * 3))
-    rng = np.random.default_rng(5)
-    v, w = np.full(3, 0.1), np.zeros(3)
-    for k in range(6000):
-        t = k * 1e-3
-        evidence = rng.random(3) > 0.002  # the gate closes now and then
-        tr = np.array([_torques(t + i)[0] for i in range(3)]) + 0.01 * rng.standard_normal(3)
-        tl = np.array([_torques(t + i)[1] for i in range(3)])
-        batch.step(v, w, 1e-3, evidence)
-        batch.applied(tr, tl)
-        for i, s in enumerate(singles):
-            s.step(float(v[i]), float(w[i]), 1e-3, bool(evidence[i]))
-            s.applied(float(tr[i]), float(tl[i]))
-        av = BV * (tr + tl) / RHO[0] - 0.2 * v + 1e-3 * rng.standard_normal(3)
-        aw = BW * (tr - tl) / RHO[1] - 0.4 * w
-        v, w = v + 1e-3 * av, w + 1e-3 * aw
-    for i, s in enumerate(singles):
-        assert batch.rho_v[i] == pytest.approx(s.rho_v, rel=1e-10, abs=1e-12)
-        assert batch.rho_w[i] == pytest.approx(s.rho_w, rel=1e-10, abs=1e-12)
-        np.testing.assert_allclose(batch.theta_v[:, i], s.ch_v.theta, rtol=1e-9, atol=1e-12)
-        np.testing.assert_allclose(batch.theta_w[:, i], s.ch_w.theta, rtol=1e-9, atol=1e-12)
-        assert batch.info_v[i] == pytest.approx(s.information[0], rel=1e-9)
-    assert len({round(float(r), 6) for r in batch.rho_v}) == 3  # they really differ
-
-
 def test_the_gradient_law_stays_selectable() -> None:
     """``gain_law: gradient`` is rho' = gamma e y (docs/paper.md), one step."""
     cfg = RbfConfig(gain_adapt=True, gain_law="gradient", gain_gate_v_m_s=0.0,

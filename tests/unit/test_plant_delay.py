@@ -1,12 +1,11 @@
 """The plant's transport delay (``plant.delay_steps``): torques act d steps late, in the
-single plant, the batch plant (each robot its own d) and the sweep's ``delay_periods``."""
+single plant, a batch (each robot its own d) and the sweep's ``delay_periods``."""
 
 from __future__ import annotations
 
 import dataclasses
 import random
 
-import numpy as np
 import pytest
 
 from firmware_py.core.config import ConfigError, build
@@ -15,7 +14,6 @@ from firmware_py.sim.batch import run_batch, variant
 from firmware_py.sim.runner import run_scenario
 from firmware_py.sim.scenario import load_sim_scenario
 from firmware_py.sim.sweep import SweepSpec, make_variant
-from sim_target.physics.batch_plant import BatchPlant
 from sim_target.physics.plant import Plant, PlantOptions
 
 DT = 1e-3
@@ -43,24 +41,6 @@ def test_a_delayed_plant_is_the_plain_plant_fed_d_steps_late(d: int) -> None:
     for k in range(200):
         direct.step(*u[k], DT)
     assert direct.state != delayed.state
-
-
-def test_the_batch_plant_delays_each_robot_by_its_own_steps() -> None:
-    robot = load_robot("paper")
-    delays = (0, 1, 3, 2)
-    singles = [Plant(robot, PlantOptions(delay_steps=d)) for d in delays]
-    batch = BatchPlant([Plant(robot, PlantOptions(delay_steps=d)) for d in delays])
-    u = [_torques(150, seed=10 + i) for i in range(len(delays))]
-    for k in range(150):
-        for i, p in enumerate(singles):
-            p.step(*u[i][k], DT)
-        batch.step(np.array([u[i][k][0] for i in range(len(delays))]),
-                   np.array([u[i][k][1] for i in range(len(delays))]), DT)
-        want = np.array([p.state for p in singles]).T
-        np.testing.assert_allclose(batch.state, want, rtol=1e-12, atol=1e-12)
-        np.testing.assert_allclose(batch.applied_torque_nm,
-                                   np.array([p.applied_torque_nm for p in singles]).T,
-                                   rtol=0, atol=0)
 
 
 @pytest.mark.parametrize("law", ["pd", "rbf"])

@@ -12,10 +12,11 @@ sensors, so the trajectories must agree within ``TOLERANCE_M`` in position.
 
 Every row is measured in the same process beside a baseline: a bare Python loop of the
 same length (one empty call per period), so the ratios compare across machines. The batch
-rows run each batch size on both engines of the batch runner: ``numpy`` and ``jit`` (the
-compiled kernel, :mod:`firmware_py.sim.batch_jit`; a note instead when numba is
-not installed), after the kernel's first call (its compilation, or the load of numba's
-cache, is reported as ``jit_compile_s``).
+rows run each batch size on both engines of the batch runner: ``serial`` (robot by robot,
+each robot's single run) and ``jit`` (the compiled lanes kernel,
+:mod:`firmware_py.sim.batch_jit`; a note instead when numba is not installed), after the
+kernel's first call (its compilation, or the load of numba's cache, is reported as
+``jit_compile_s``).
 Prints a table and writes ``out/bench/sim.json``. Needs the ``bench`` extra (scipy,
 python-control) for the peer rows; without them those rows say so.
 
@@ -210,7 +211,7 @@ def run_bench(duration_s: float | None = None, batch_sizes: tuple[int, ...] = (1
     bres = shortened(res, min(batch_duration_s, sim_s))
     b_sim = bres.scenario.duration_s
     k = int(round(b_sim / dt))
-    engines = ("numpy", "jit") if batch_jit.AVAILABLE else ("numpy",)
+    engines = ("serial", "jit") if batch_jit.AVAILABLE else ("serial",)
     compile_s: dict[str, float] = {}
     if batch_jit.AVAILABLE:  # the first calls: compile, or load numba's cache
         compile_s = {"serial": batch_jit.compile_kernel(parallel=False),
