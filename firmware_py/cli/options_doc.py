@@ -1,7 +1,8 @@
-"""The README's "Commands and options" section, generated from the parsers.
+"""docs/options.md, every option of every ``rbfbot`` command, generated from the parsers.
 
-``python -m firmware_py.cli.options_doc`` prints it; ``tests/integration/test_cli.py``
-checks that README.md holds exactly this text, so the list cannot drift from the code.
+``python -m firmware_py.cli.options_doc > docs/options.md`` writes it;
+``tests/integration/test_cli.py`` checks that docs/options.md is exactly this text, so the
+list cannot drift from the code.
 """
 
 from __future__ import annotations
@@ -13,7 +14,7 @@ from firmware_py.cli.main import build_parser
 
 __all__ = ["markdown"]
 
-HEADING = "## Commands and options"
+HEADING = "# Commands and options"
 
 
 def _walk(parser: argparse.ArgumentParser, path: str = "rbfbot"
@@ -32,8 +33,9 @@ def _name(action: argparse.Action) -> str:
 
 
 def markdown() -> str:
-    """The section, heading included, ending with a newline."""
-    lines = [HEADING, "", "Generated from the parsers by `python -m firmware_py.cli.options_doc`"
+    """The whole of docs/options.md, heading included, ending with a newline."""
+    lines = [HEADING, "", "Generated from the parsers by"
+             " `python -m firmware_py.cli.options_doc > docs/options.md`"
              " (`rbfbot COMMAND --help` says the same).", ""]
     for path, parser in _walk(build_parser()):
         opts = [f"  - `{_name(a)}`: {a.help}" for a in parser._actions

@@ -173,8 +173,9 @@ def test_ctl_into_a_closed_pipe_exits_141_quietly(short_dir: Path) -> None:
         srv.close()
 
 
-def test_readme_lists_every_option() -> None:
+def test_docs_list_every_option() -> None:
     from firmware_py.cli.options_doc import markdown
 
-    readme = (Path(__file__).resolve().parents[2] / "README.md").read_text()
-    assert markdown() in readme, "regenerate: python -m firmware_py.cli.options_doc"
+    options = (Path(__file__).resolve().parents[2] / "docs" / "options.md").read_text()
+    assert options == markdown(), \
+        "regenerate: python -m firmware_py.cli.options_doc > docs/options.md"
