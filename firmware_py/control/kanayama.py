@@ -6,7 +6,7 @@ Law:
     v_d = v_r cos(e_th) + kx e_x
     w_d = w_r + v_r (ky e_y + kth sin(e_th))
 where v_r, w_r, th_r come from the reference's own derivatives. Not in the paper: it
-removes the positioning PD's lag on a moving reference (PAPER_NOTES.md).
+removes the positioning PD's lag on a moving reference (docs/paper.md, Errata, E10).
 """
 
 from __future__ import annotations

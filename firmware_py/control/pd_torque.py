@@ -2,7 +2,7 @@
 
 Literal, as printed:  tau_R = kv e_v + kvd e_v',  tau_L = kw e_w + kwd e_w'.
 With the paper's parameters that loop has a pole near +10.7 1/s (a larger tau_L lowers w):
-it is unstable and kept only to show it (PAPER_NOTES.md).
+it is unstable and kept only to show it (docs/paper.md, Errata, E11).
 Stable reading: the two PD outputs are a "forward" and a "turn" torque mapped through the
 wheel map, tv = kv e_v + kvd e_v', tw = kw e_w + kwd e_w', tau_R = (tv + tw)/2,
 tau_L = (tv - tw)/2.

@@ -8,7 +8,7 @@ State X = [v, w], desired X_d = [v_d, w_d] from the kinematic controller, e = X_
     W <- W - F dt phi e^T                                    eq. (22), with the time step
 
 Bu is built from the *nominal* robot parameters (g(X) of eq. 11); f(X) is learnt.
-The printed sign (+F phi e^T) makes V of eq. (16) grow (PAPER_NOTES.md); it stays
+The printed sign (+F phi e^T) makes V of eq. (16) grow (docs/paper.md, Errata, E1); it stays
 selectable as ``paper_sign`` for the Lyapunov test. Options beyond the paper:
 sigma-modification W' = -F (phi e^T + sigma W), and projection of W onto |W|_F <= bound.
 

@@ -9,7 +9,7 @@ rolling constraints gives (reduced to the body speeds v of A in m/s and w in rad
 with M' = M + 2 I0/r^2, J' = I_A + M d^2 + 2 R^2 I0/r^2. Multiplying by r^2/2 and
 r^2/(2 R^2) gives exactly the decoupled form of the paper's eq. (7)-(10) with
 A + B and A - B, plus the offset terms ``M d w^2`` and ``-M d v w`` the paper drops
-(PAPER_NOTES.md). Those two terms do no work (v M d w^2 - w M d v w = 0), which the
+(docs/paper.md, Errata, E5). Those two terms do no work (v M d w^2 - w M d v w = 0), which the
 energy-balance test checks. F_long and F_lat are an external force at C, in N, along and
 across the heading.
 

@@ -8,7 +8,7 @@ Conventions: r is the wheel RADIUS in m, D the track width in m, R = D/2 the hal
 d the distance of the mass centre C ahead of the axle centre A in m. Wheel speeds are in
 rad/s, body speeds v in m/s and w in rad/s, torques in Nm. ``I_A`` follows the paper's
 eq. (9), where ``I_A + M d^2`` is the yaw inertia about A: so ``I_A`` is the yaw inertia
-about C (see PAPER_NOTES.md).
+about C (docs/paper.md, Errata, E6).
 """
 
 from __future__ import annotations

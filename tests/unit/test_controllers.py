@@ -260,7 +260,7 @@ def test_pd_literal_form_closed_loop_has_a_positive_pole() -> None:
     m = np.eye(2) + bu @ kd
     a = np.diag([ax_v, ax_w]) - bu @ kp
     poles = np.linalg.eigvals(np.linalg.solve(m, a))
-    assert max(poles.real) > 5.0  # PAPER_NOTES: near +10.7 1/s
+    assert max(poles.real) > 5.0  # docs/paper.md, Errata, E11: near +10.7 1/s
     assert max(poles.real) == pytest.approx(10.7, abs=0.2)
     stable = np.array([[0.5, 0.5], [0.5, -0.5]])
     poles_s = np.linalg.eigvals(np.linalg.solve(np.eye(2) + bu @ stable @ kd,

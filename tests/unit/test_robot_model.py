@@ -19,7 +19,7 @@ def paper() -> RobotParams:
     return load(RobotParams, PAPER_YAML)
 
 
-# --- the paper's numbers (Section VI.A, eq. 9-10, PAPER_NOTES.md) ---------------------------
+# --- the paper's numbers (Section VI.A, eq. 9-10; docs/paper.md, Errata, E6) ------------
 
 
 def test_paper_yaml_holds_the_papers_parameters(paper: RobotParams) -> None:
