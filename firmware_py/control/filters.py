@@ -6,24 +6,31 @@ from typing import Any
 
 from firmware_py.control.layout import D_DA, D_DB, D_END, D_PA, D_PB, D_PRIMED, D_TAU
 from firmware_py.core import jit
-from firmware_py.core.jit import compiled
+from firmware_py.core.jit import compiled, equation
+
+
+@equation
+def filtered_derivative(u: float, u_prev: float, d_prev: float, tau_s: float, den: float
+                        ) -> float:
+    """One step of the filtered derivative s/(tau s + 1), backward Euler:
+    d_k = (tau d_{k-1} + (u_k - u_{k-1})) / (tau + dt), with den = tau + dt (s)."""
+    return (tau_s * d_prev + (u - u_prev)) / den
 
 
 @compiled("UniTuple(float64, 2)(float64[::1], float64, float64, float64)")
 def derivative_pair(s: Any, a: float, b: float, dt_s: float) -> tuple[float, float]:
     """:meth:`FilteredDerivativePair.update` on the pair's block of ``s`` (the ``D_``
     positions of :mod:`~firmware_py.control.layout`): (a', b') for the new samples ``a``,
-    ``b`` after ``dt_s`` s, d_k = (tau d_{k-1} + (u_k - u_{k-1})) / (tau + dt); compiled
-    with numba when installed, the same function as Python on a list
-    (:mod:`firmware_py.core.jit`)."""
+    ``b`` after ``dt_s`` s, each :func:`filtered_derivative`; compiled with numba when
+    installed, the same function as Python on a list (:mod:`firmware_py.core.jit`)."""
     if s[D_PRIMED] == 0.0 or dt_s <= 0.0:
         s[D_PA], s[D_PB] = a, b
         s[D_PRIMED] = 1.0
         return s[D_DA], s[D_DB]
     tau = s[D_TAU]
     den = tau + dt_s
-    da = s[D_DA] = (tau * s[D_DA] + (a - s[D_PA])) / den
-    db = s[D_DB] = (tau * s[D_DB] + (b - s[D_PB])) / den
+    da = s[D_DA] = filtered_derivative(a, s[D_PA], s[D_DA], tau, den)
+    db = s[D_DB] = filtered_derivative(b, s[D_PB], s[D_DB], tau, den)
     s[D_PA], s[D_PB] = a, b
     return da, db
 

@@ -19,7 +19,7 @@ from firmware_py.control.layout import K_END, K_ETH, K_EX, K_EY, K_KTH, K_KX, K_
 from firmware_py.control.references import RefSample
 from firmware_py.core import jit
 from firmware_py.core.config import rng
-from firmware_py.core.jit import compiled
+from firmware_py.core.jit import compiled, equation
 from firmware_py.core.robot import wrap_angle_kernel
 
 
@@ -30,30 +30,51 @@ class KanayamaGains:
     kth: float = field(default=3.0, metadata=rng(0.0, 100.0, doc="1/m"))
 
 
+@equation
+def reference_feedforward(rdx: float, rdy: float, rddx: float, rddy: float, vr: float
+                          ) -> tuple[float, float]:
+    """(theta_r rad, w_r rad/s) of a reference sample with velocity (rdx, rdy) m/s,
+    acceleration (rddx, rddy) m/s^2 and speed vr = |r'| m/s: theta_r = atan2(r') (0 when
+    standing, vr <= 1e-9), w_r = (r'_x r''_y - r'_y r''_x) / |r'|^2 (0 below 1e-12)."""
+    heading = math.atan2(rdy, rdx) if vr > 1e-9 else 0.0
+    v2 = rdx * rdx + rdy * rdy
+    turn = (rdx * rddy - rdy * rddx) / v2 if v2 > 1e-12 else 0.0
+    return heading, turn
+
+
+@equation
+def kanayama_speeds(dx: float, dy: float, c: float, sn: float, ce: float, se: float,
+                    vr: float, wr: float, kx: float, ky: float, kth: float
+                    ) -> tuple[float, float, float, float]:
+    """The law of the module doc: (v_d m/s, w_d rad/s, e_x m, e_y m) for the position error
+    (dx, dy) = r - p in the world frame (m), (c, sn) = (cos theta, sin theta) of the
+    robot's heading, (ce, se) = (cos e_th, sin e_th) of the heading error, the reference's
+    speed vr m/s and turn rate wr rad/s, and the gains kx 1/s, ky 1/m^2, kth 1/m."""
+    ex, ey = c * dx + sn * dy, -sn * dx + c * dy
+    vd = vr * ce + kx * ex
+    return vd, wr + vr * (ky * ey + kth * se), ex, ey
+
+
 @compiled("UniTuple(float64, 2)(float64[::1], float64, float64, float64, float64, "
           "float64, float64, float64, float64, float64, float64)")
 def kanayama_law(s: Any, x: float, y: float, theta: float, rx: float, ry: float,
                  rdx: float, rdy: float, rddx: float, rddy: float, vr: float
                  ) -> tuple[float, float]:
-    """The law above on the law's block of ``s`` (the ``K_`` positions of
+    """:func:`kanayama_speeds` on the law's block of ``s`` (the ``K_`` positions of
     :mod:`~firmware_py.control.layout`; the errors are stored there): (v_d m/s,
     w_d rad/s) for the pose (x m, y m, theta rad) and the reference's point (rx, ry) m,
-    velocity (rdx, rdy) m/s and acceleration (rddx, rddy) m/s^2. ``vr`` = |r'| =
+    velocity (rdx, rdy) m/s and acceleration (rddx, rddy) m/s^2, with theta_r and w_r
+    from :func:`reference_feedforward` and e_th = wrap(theta_r - theta). ``vr`` = |r'| =
     math.hypot(rdx, rdy) comes in formed: CPython's hypot and the libm one numba calls
-    differ in the last bit now and then. theta_r = atan2(r'),
-    w_r = (r'_x r''_y - r'_y r''_x) / |r'|^2 (RefSample's heading and turn_rate).
-    Compiled with numba when installed, the same function as Python on a list
-    (:mod:`firmware_py.core.jit`)."""
-    dx, dy = rx - x, ry - y
-    c, sn = math.cos(theta), math.sin(theta)
-    ex, ey = c * dx + sn * dy, -sn * dx + c * dy
-    heading = math.atan2(rdy, rdx) if vr > 1e-9 else 0.0
-    v2 = rdx * rdx + rdy * rdy
-    turn = (rdx * rddy - rdy * rddx) / v2 if v2 > 1e-12 else 0.0
+    differ in the last bit now and then. Compiled with numba when installed, the same
+    function as Python on a list (:mod:`firmware_py.core.jit`)."""
+    heading, turn = reference_feedforward(rdx, rdy, rddx, rddy, vr)
     eth = wrap_angle_kernel(heading - theta)
+    vd, wd, ex, ey = kanayama_speeds(rx - x, ry - y, math.cos(theta), math.sin(theta),
+                                     math.cos(eth), math.sin(eth), vr, turn, s[K_KX],
+                                     s[K_KY], s[K_KTH])
     s[K_EX], s[K_EY], s[K_ETH] = ex, ey, eth
-    vd = vr * math.cos(eth) + s[K_KX] * ex
-    return vd, turn + vr * (s[K_KY] * ey + s[K_KTH] * math.sin(eth))
+    return vd, wd
 
 
 class Kanayama:

@@ -14,6 +14,24 @@ from dataclasses import dataclass, field
 
 from firmware_py.control.filters import FilteredDerivativePair, derivative_pair
 from firmware_py.core.config import choice, rng
+from firmware_py.core.jit import equation, python_of
+
+
+@equation
+def pd_torques(ev: float, ew: float, dev: float, dew: float, kv: float, kvd: float,
+               kw: float, kwd: float, literal: bool) -> tuple[float, float]:
+    """(tau_R Nm, tau_L Nm) of the module doc for the errors e_v m/s, e_w rad/s and their
+    filtered derivatives: tv = kv e_v + kvd e_v', tw = kw e_w + kwd e_w'; literal
+    (tv, tw), stable ((tv + tw)/2, (tv - tw)/2)."""
+    tv = kv * ev + kvd * dev
+    tw = kw * ew + kwd * dew
+    if literal:
+        return tv, tw
+    return 0.5 * (tv + tw), 0.5 * (tv - tw)
+
+
+#: :func:`pd_torques` for Python callers (the law's object).
+_pd_torques = python_of(pd_torques)
 
 
 @dataclass(frozen=True, slots=True)
@@ -41,8 +59,5 @@ class PdTorqueController:
         """(tau_R, tau_L) in Nm; X_d' and ``adapt`` are unused (same signature as RBF)."""
         ev, ew = vd - v, wd - w
         dev, dew = derivative_pair(self._de.state, ev, ew, dt_s)  # self._de.update's kernel
-        tv = self._kv * ev + self._kvd * dev
-        tw = self._kw * ew + self._kwd * dew
-        if self._literal:
-            return tv, tw
-        return 0.5 * (tv + tw), 0.5 * (tv - tw)
+        return _pd_torques(ev, ew, dev, dew, self._kv, self._kvd, self._kw, self._kwd,
+                           self._literal)

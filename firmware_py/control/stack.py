@@ -41,7 +41,7 @@ from firmware_py.control.registry import (
 from firmware_py.control.torque_guard import guard_kernel, guard_torques
 from firmware_py.core import jit
 from firmware_py.core.config import choice, rng
-from firmware_py.core.jit import compiled
+from firmware_py.core.jit import compiled, equation
 from firmware_py.core.robot import RobotParams
 
 __all__ = ["ControlStack", "ControllerConfig", "LimitsConfig", "StepOut"]
@@ -94,24 +94,33 @@ class StepOut:
     ok: bool = True
 
 
-@compiled("UniTuple(float64, 2)(float64[::1], float64, float64, float64)")
-def limit_xd(s: Any, vd: float, wd: float, dt_s: float) -> tuple[float, float]:
-    """(v_d, w_d) scaled together so that neither wheel's speed (|v_d +- R w_d| / r) exceeds
-    the limit S_WHEEL_MAX rad/s, then v_d rate-limited to S_ACCEL m/s^2 (0 = off) against
-    the last v_d (S_VD_PREV, updated)."""
-    rw = s[S_BIG_R] * wd
+@equation
+def limit_speeds(vd: float, wd: float, vd_prev: float, r: float, big_r: float,
+                 wheel_max: float, accel: float, dt_s: float) -> tuple[float, float]:
+    """(v_d m/s, w_d rad/s) scaled together so that neither wheel's speed
+    |v_d +- R w_d| / r (r the wheel radius m, R the half track m) exceeds wheel_max
+    rad/s, then v_d rate-limited to accel m/s^2 (0 = off) against the last v_d,
+    vd_prev m/s."""
+    rw = big_r * wd
     a, b = abs(vd + rw), abs(vd - rw)
-    wmax = (a if a > b else b) / s[S_R]
-    wheel_max = s[S_WHEEL_MAX]
+    wmax = (a if a > b else b) / r
     if wmax > wheel_max:
         k = wheel_max / wmax
         vd, wd = vd * k, wd * k
-    accel = s[S_ACCEL]
     if accel > 0.0 and dt_s > 0.0:
         dv = accel * dt_s
-        lo, hi = s[S_VD_PREV] - dv, s[S_VD_PREV] + dv
+        lo, hi = vd_prev - dv, vd_prev + dv
         vd = lo if lo > vd else vd  # max(vd, lo), then min(., hi), as Python's builtins
         vd = hi if hi < vd else vd
+    return vd, wd
+
+
+@compiled("UniTuple(float64, 2)(float64[::1], float64, float64, float64)")
+def limit_xd(s: Any, vd: float, wd: float, dt_s: float) -> tuple[float, float]:
+    """:func:`limit_speeds` on the stack's block (the ``S_`` positions): the limits
+    S_WHEEL_MAX and S_ACCEL, the last v_d S_VD_PREV (updated)."""
+    vd, wd = limit_speeds(vd, wd, s[S_VD_PREV], s[S_R], s[S_BIG_R], s[S_WHEEL_MAX],
+                          s[S_ACCEL], dt_s)
     s[S_VD_PREV] = vd
     return vd, wd
 

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import math
 
-from firmware_py.core.jit import compiled
+from firmware_py.core.jit import compiled, equation
 
 
 def guard_torques(tau_r: float, tau_l: float, limit_nm: float) -> tuple[float, float, bool]:
@@ -17,6 +17,9 @@ def guard_torques(tau_r: float, tau_l: float, limit_nm: float) -> tuple[float, f
     tau_l = lim if tau_l > lim else -lim if tau_l < -lim else tau_l
     return tau_r, tau_l, True
 
+
+#: :func:`guard_torques` for kernels that inline the laws' equations (the batch's lanes).
+guard_equation = equation(guard_torques)
 
 #: :func:`guard_torques` compiled for the control step's kernel
 #: (:func:`firmware_py.control.stack.stack_step`); the same function without numba.

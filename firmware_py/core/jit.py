@@ -38,8 +38,8 @@ from collections.abc import Callable, Iterable
 from pathlib import Path
 from typing import Any, TypeVar
 
-__all__ = ["CACHE", "ENABLED", "buffer_for", "compiled", "is_compiled", "kernel_fingerprint",
-           "python_of"]
+__all__ = ["CACHE", "ENABLED", "buffer_for", "compiled", "equation", "is_compiled",
+           "kernel_fingerprint", "python_of"]
 
 #: Cache folders of other fingerprints kept (other checkouts, the last versions).
 KEEP_CACHES = 6
@@ -130,6 +130,20 @@ def compiled(signature: str) -> Callable[[F], F]:
             return fn
         return _NJIT(signature, cache=CACHE)(fn)  # type: ignore[no-any-return]
     return wrap
+
+
+def equation(fn: F) -> F:
+    """Decorator for a law's equations: a pure function of floats that every kernel calls,
+    the single robot's compiled step and the batch's lanes kernel alike, so that the
+    mathematics is written once. With numba it is inlined into each compiled caller
+    (``inline='always'``: it takes the caller's compile options, so the lanes kernel's
+    loop over robots still vectorises); without numba it is the function itself.
+
+    Call it from kernels only. Python code calls ``python_of(fn)`` (a dispatcher called
+    from Python would compile on its first call, uncached)."""
+    if _NJIT is None:
+        return fn
+    return _NJIT(inline="always")(fn)  # type: ignore[no-any-return]
 
 
 def is_compiled(fn: Callable[..., Any]) -> bool:

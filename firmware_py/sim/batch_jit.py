@@ -136,17 +136,19 @@ from typing import Any
 
 import numpy as np
 
+from firmware_py.control.filters import filtered_derivative
 from firmware_py.control.gain_identifier import (
     COULOMB_V_M_S,
     COULOMB_W_RAD_S,
     RIDGE,
     SOLVE_PERIOD_S,
 )
-from firmware_py.control.kanayama import KanayamaGains
-from firmware_py.control.pd_torque import PdConfig
+from firmware_py.control.kanayama import KanayamaGains, kanayama_speeds, reference_feedforward
+from firmware_py.control.pd_torque import PdConfig, pd_torques
 from firmware_py.control.rbf_torque import RbfConfig
 from firmware_py.control.registry import KINEMATIC_LAWS, TORQUE_LAWS
-from firmware_py.control.stack import LimitsConfig
+from firmware_py.control.stack import LimitsConfig, limit_speeds
+from firmware_py.control.torque_guard import guard_equation
 from firmware_py.core import jit
 from firmware_py.core.dynamics import Dynamics
 from firmware_py.core.lane_math import exp_lanes, tanh_lanes
@@ -472,11 +474,10 @@ def _reference(kind: int, cx: float, cy: float, a: float, w: float, speed: float
 def _feedforward(dx: float, dy: float, ddx: float, ddy: float
                  ) -> tuple[float, float, float, float, float]:
     """(v_r m/s, w_r rad/s, theta_r rad, cos theta_r, sin theta_r) of a reference sample:
-    v_r = |(x', y')|, theta_r = atan2(y', x') (0 standing), w_r = (x' y'' - y' x'')/v_r^2."""
+    v_r = |(x', y')|, theta_r and w_r by the kinematic law's own
+    :func:`~firmware_py.control.kanayama.reference_feedforward`."""
     vr = math.hypot(dx, dy)
-    heading = math.atan2(dy, dx) if vr > 1e-9 else 0.0
-    v2 = dx * dx + dy * dy
-    turn = (dx * ddy - dy * ddx) / v2 if v2 > 1e-12 else 0.0
+    heading, turn = reference_feedforward(dx, dy, ddx, ddy, vr)
     return vr, turn, heading, math.cos(heading), math.sin(heading)
 
 
@@ -502,54 +503,25 @@ def _wrap(a: float) -> float:
 def _kanayama(x: float, y: float, c: float, s: float, rx: float, ry: float, vr: float,
               turn: float, ch: float, sh: float, kx: float, ky: float, kth: float
               ) -> tuple[float, float, float]:
-    """Kanayama's law with feedforward: e_x = c dx + s dy, e_y = -s dx + c dy (robot frame,
-    m), v_d = v_r cos e_th + kx e_x, w_d = w_r + v_r (ky e_y + kth sin e_th); cos e_th and
-    sin e_th of e_th = theta_r - theta from (ch, sh) and (c, s). Returns (v_d, w_d, e_x)."""
-    dx, dy = rx - x, ry - y
-    ex, ey = c * dx + s * dy, -s * dx + c * dy
+    """Kanayama's law, :func:`~firmware_py.control.kanayama.kanayama_speeds`, with cos e_th
+    and sin e_th of e_th = theta_r - theta formed from (ch, sh) = cos, sin theta_r and
+    (c, s) = cos, sin theta (no libm call in the lanes). Returns (v_d, w_d, e_x)."""
     ce = ch * c + sh * s
     se = sh * c - ch * s
-    return vr * ce + kx * ex, turn + vr * (ky * ey + kth * se), ex
-
-
-@_jit(inline='always')
-def _limit(vd: float, wd: float, vd_prev: float, r: float, big_r: float, wheel_max: float,
-           accel: float, dt: float) -> tuple[float, float]:
-    """ControlStack._limit: (v_d, w_d) scaled together so neither wheel exceeds wheel_max
-    rad/s, then v_d rate-limited to accel m/s^2 (0 = off)."""
-    rw = big_r * wd
-    a, b = abs(vd + rw), abs(vd - rw)
-    wmax = (a if a > b else b) / r
-    if wmax > wheel_max:
-        k = wheel_max / wmax
-        vd, wd = vd * k, wd * k
-    if accel > 0.0 and dt > 0.0:
-        dv = accel * dt
-        vd = min(max(vd, vd_prev - dv), vd_prev + dv)
-    return vd, wd
+    vd, wd, ex, _ = kanayama_speeds(rx - x, ry - y, c, s, ce, se, vr, turn, kx, ky, kth)
+    return vd, wd, ex
 
 
 @_jit(inline='always')
 def _derivative(a: float, b: float, pa: float, pb: float, da: float, db: float,
-                tau: float, inv_den: float, primed: bool) -> tuple[float, float]:
-    """FilteredDerivativePair.update: d_k = (tau d_{k-1} + (u_k - u_{k-1}))/(tau + dt), the
-    first sample giving the previous value (0); the division a multiplication by inv_den =
-    1/(tau + dt) (0 for dt <= 0: no update). Returns the new (da, db)."""
-    if not primed or inv_den == 0.0:
+                tau: float, den: float, primed: bool) -> tuple[float, float]:
+    """FilteredDerivativePair's step on a lane: each channel
+    :func:`~firmware_py.control.filters.filtered_derivative` with den = tau + dt, the
+    first sample (or dt <= 0, den = 0 here) keeping the previous values."""
+    if not primed or den == 0.0:
         return da, db
-    return (tau * da + (a - pa)) * inv_den, (tau * db + (b - pb)) * inv_den
-
-
-@_jit(inline='always')
-def _pd(ev: float, ew: float, dev: float, dew: float, kv: float, kvd: float, kw: float,
-        kwd: float, literal: bool) -> tuple[float, float]:
-    """PdTorqueController.update: tv = kv e_v + kvd e_v', tw = kw e_w + kwd e_w'; literal
-    (tau_R, tau_L) = (tv, tw), stable ((tv + tw)/2, (tv - tw)/2), Nm."""
-    tv = kv * ev + kvd * dev
-    tw = kw * ew + kwd * dew
-    if literal:
-        return tv, tw
-    return 0.5 * (tv + tw), 0.5 * (tv - tw)
+    return (filtered_derivative(a, pa, da, tau, den),
+            filtered_derivative(b, pb, db, tau, den))
 
 
 @_jit(inline='always')
@@ -560,10 +532,10 @@ def _clip(x: float, lim: float) -> float:
 
 @_jit(inline='always')
 def _guard(tr: float, tl: float, lim: float) -> tuple[float, float]:
-    """guard_torques: a non-finite torque zeroes both, then each clipped to +-lim Nm."""
-    if not (math.isfinite(tr) and math.isfinite(tl)):
-        return 0.0, 0.0
-    return _clip(tr, lim), _clip(tl, lim)
+    """:func:`~firmware_py.control.torque_guard.guard_torques`: a non-finite torque
+    zeroes both, then each clipped to +-lim Nm."""
+    tr, tl, _ = guard_equation(tr, tl, lim)
+    return tr, tl
 
 
 @_jit(inline='always')
@@ -877,8 +849,8 @@ def _group(b: int, m: int, k0: int, n_k: int, dt: float, settle: float, law: int
     turn_r, q = _row(zf, q)
     turn_l, q = _row(zf, q)
     k_enc, q = _row(zf, q)
-    inv_xd, q = _row(zf, q)
-    inv_pd, q = _row(zf, q)
+    den_xd, q = _row(zf, q)
+    den_pd, q = _row(zf, q)
     id_a, q = _row(zf, q)
     id_inv, q = _row(zf, q)
     rho_gv, q = _row(zf, q)
@@ -889,8 +861,8 @@ def _group(b: int, m: int, k0: int, n_k: int, dt: float, settle: float, law: int
         inv_cpr[ln] = 1.0 / cpr[ln] if cpr[ln] > 0.0 else 0.0
         turn_r[ln], turn_l[ln] = sign_r[ln] * (1.0 / TWO_PI), sign_l[ln] * (1.0 / TWO_PI)
         k_enc[ln] = min(1.0, dt / enc_tau[ln]) if enc_tau[ln] > 0.0 else 0.0
-        inv_xd[ln] = 1.0 / (tau_xd[ln] + dt) if dt > 0.0 else 0.0
-        inv_pd[ln] = 1.0 / (tau_pd[ln] + dt) if dt > 0.0 else 0.0
+        den_xd[ln] = tau_xd[ln] + dt if dt > 0.0 else 0.0
+        den_pd[ln] = tau_pd[ln] + dt if dt > 0.0 else 0.0
         id_tau = prm[b + ln if ln < m else b, P_ID_TAU]
         id_a[ln] = dt / (id_tau + dt)  # as GainIdentifier.step forms them
         id_inv[ln] = 1.0 / (id_tau + dt)
@@ -1087,11 +1059,11 @@ def _group(b: int, m: int, k0: int, n_k: int, dt: float, settle: float, law: int
             vd_, wd_, e_1[ln] = _kanayama(ox[ln], oy[ln], c_th[ln], s_th[ln], rx[ln], ry[ln],
                                           vr[ln], turn[ln], ch[ln], sh[ln], kx[ln], ky[ln],
                                           kth[ln])
-            vd_, wd_ = _limit(vd_, wd_, vd_prev[ln], r_n[ln], big_r_n[ln], wheel_max[ln],
-                              accel[ln], dt)
+            vd_, wd_ = limit_speeds(vd_, wd_, vd_prev[ln], r_n[ln], big_r_n[ln],
+                                    wheel_max[ln], accel[ln], dt)
             vd_prev[ln] = vd_
             xd_da[ln], xd_db[ln] = _derivative(vd_, wd_, xd_pa[ln], xd_pb[ln], xd_da[ln],
-                                               xd_db[ln], tau_xd[ln], inv_xd[ln], k > 0)
+                                               xd_db[ln], tau_xd[ln], den_xd[ln], k > 0)
             xd_pa[ln], xd_pb[ln] = vd_, wd_
             vd[ln], wd[ln] = vd_, wd_
             ev[ln], ew[ln] = vd_ - ov[ln], wd_ - ow[ln]
@@ -1249,10 +1221,10 @@ def _group(b: int, m: int, k0: int, n_k: int, dt: float, settle: float, law: int
             for ln in range(nl):
                 pd_da[ln], pd_db[ln] = _derivative(ev[ln], ew[ln], pd_pa[ln], pd_pb[ln],
                                                    pd_da[ln], pd_db[ln], tau_pd[ln],
-                                                   inv_pd[ln], k > 0)
+                                                   den_pd[ln], k > 0)
                 pd_pa[ln], pd_pb[ln] = ev[ln], ew[ln]
-                tr[ln], tl[ln] = _pd(ev[ln], ew[ln], pd_da[ln], pd_db[ln], kv[ln], kvd[ln],
-                                     kw[ln], kwd[ln], law == LAW_PD_LITERAL)
+                tr[ln], tl[ln] = pd_torques(ev[ln], ew[ln], pd_da[ln], pd_db[ln], kv[ln],
+                                            kvd[ln], kw[ln], kwd[ln], law == LAW_PD_LITERAL)
         # guard; the streamed figures (as run_batch: squared position error, |torque|)
         after = t >= settle
         for ln in range(nl):

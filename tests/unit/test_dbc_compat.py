@@ -1,9 +1,9 @@
 """Our CAN codec against DBC files, decoded and encoded with cantools, per firmware line.
 
 * 0.5 line: ODrive's own DBC from its firmware repository at fw-v0.5.6
-  (``odrive-cansimple-0.5.6.dbc`` of the reference material beside the project, messages ``Axis0_*`` .. ``Axis7_*``
-  for nodes 0..7). Every message of ODrive's file is in our 0.5 table with the same id and
-  name, and every message both have is compared field by field.
+  (``odrive-cansimple-0.5.6.dbc`` of the reference material beside the project, messages
+  ``Axis0_*`` .. ``Axis7_*`` for nodes 0..7). Every message of ODrive's file is in our 0.5
+  table with the same id and name, and every message both have is compared field by field.
 * 0.6 line: our DBC (``hal/odrive/dbc/rbfbot_odrive.dbc``, node-0 IDs plus our SYNC), which
   follows the 0.6 layouts of ODrive's ``can_simple_messages.hpp``; every message of the 0.6
   table is in it.
