@@ -59,11 +59,13 @@ def _numba_njit() -> Callable[..., Any] | None:
 
 def kernel_sources() -> list[Path]:
     """The modules whose source goes into compiled kernels: every module of
-    ``firmware_py/core``, ``firmware_py/control`` and ``sim_target/physics`` (kernels, the
-    kernels they call, the layout's positions) and the batch kernel."""
+    ``firmware_py/core``, ``firmware_py/control``, ``firmware_py/sim/lanes`` and
+    ``sim_target/physics`` (kernels, the kernels they call, the layout's positions) and the
+    batch kernel."""
     pkg = Path(__file__).resolve().parents[1]
     files = [pkg / "sim" / "batch_jit.py"]
-    for folder in (pkg / "core", pkg / "control", pkg.parent / "sim_target" / "physics"):
+    for folder in (pkg / "core", pkg / "control", pkg / "sim" / "lanes",
+                   pkg.parent / "sim_target" / "physics"):
         files.extend(sorted(folder.glob("*.py")))
     return [f for f in files if f.is_file()]
 
