@@ -67,8 +67,10 @@ import can
 
 from hal.odrive import can_codec as codec
 from sim_target.frontends.master_guard import MasterGuard
-from sim_target.odrive.axis import ERROR_BITS, LINEAR_COUNT_CPR, U32_MASK, AxisError, OdriveAxis
+from sim_target.odrive.axis import AxisError, OdriveAxis
 from sim_target.odrive.endpoints import Endpoint, endpoint_table
+from sim_target.odrive.errors import ERROR_BITS, U32_MASK
+from sim_target.odrive.estimate import LINEAR_COUNT_CPR
 from sim_target.target_core import TargetCore
 
 __all__ = [

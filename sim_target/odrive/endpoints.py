@@ -24,14 +24,15 @@ from pathlib import Path
 from typing import Final
 
 from sim_target.odrive.axis import OdriveAxis
+from sim_target.odrive.identity import firmware_text, hardware_text
 
 __all__ = ["FW_VERSION", "HW_VERSION", "TOP_LEVEL", "Endpoint", "endpoint_table",
            "flat_endpoints", "main"]
 
-FW_VERSION: Final = "0.6.10"
-"""Firmware version the emulated 0.6 drive reports (Get_Version)."""
-HW_VERSION: Final = "4.4.58"
-"""Hardware version ``product_line.version.variant`` it reports (an ODrive Pro)."""
+FW_VERSION: Final = firmware_text("0.6")
+"""Firmware version the emulated 0.6 drive reports (``0.6.10``, as in Get_Version)."""
+HW_VERSION: Final = hardware_text("0.6")
+"""Hardware version ``product_line.version.variant`` it reports (``4.4.58``, an ODrive Pro)."""
 
 TOP_LEVEL: Final = ("vbus_voltage", "ibus")
 """Board-level properties (read-only) besides the axis ones."""

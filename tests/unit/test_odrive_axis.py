@@ -680,9 +680,9 @@ def test_property_non_finite_setpoint_rejected_and_counted() -> None:
 
 def _integrate(traj: object, dt: float = 1e-4) -> tuple[float, float]:
     """Integrate the velocity of a trajectory; returns (end position, largest |jump|)."""
-    from sim_target.odrive.axis import _Trapezoid
+    from sim_target.odrive.trajectory import Trapezoid
 
-    assert isinstance(traj, _Trapezoid)
+    assert isinstance(traj, Trapezoid)
     x, worst = traj.start_pos, 0.0
     steps = int(traj.duration_s / dt) + 1
     for k in range(steps):
@@ -701,9 +701,9 @@ def _integrate(traj: object, dt: float = 1e-4) -> tuple[float, float]:
 ])
 def test_trapezoid_ends_at_rest_at_the_goal_within_limits(x0: float, v0: float,
                                                           x1: float) -> None:
-    from sim_target.odrive.axis import _Trapezoid
+    from sim_target.odrive.trajectory import Trapezoid
 
-    traj = _Trapezoid.plan(x0, v0, x1, 1.0, 2.0, 2.0)
+    traj = Trapezoid.plan(x0, v0, x1, 1.0, 2.0, 2.0)
     end, worst_jump = _integrate(traj)
     assert end == x1
     pos, vel, acc = traj.at(traj.duration_s)
@@ -740,11 +740,11 @@ def test_position_integrator_decays_while_saturated() -> None:
     axis.set_input_pos(0.01, 0.0, 0.0, 0.0)  # demand 0.2 turn/s: torque 0.2, not limited
     for k in range(1, 11):
         axis.update(k * 0.001, 0.0)
-    grown = axis._integrator
+    grown = axis.vel_integrator_nm
     assert grown == pytest.approx(10 * 10.0 * 0.001 * 0.2)
     axis.set_input_pos(5.0, 0.0, 0.0, 0.01)  # saturated from now on
     axis.update(0.011, 0.0)
-    assert axis._integrator == pytest.approx(grown * 0.99)
+    assert axis.vel_integrator_nm == pytest.approx(grown * 0.99)
     assert axis.torque_output_nm == 0.5
 
 
@@ -777,7 +777,7 @@ def test_limits_and_gains_setters_validate() -> None:
 
 @pytest.mark.parametrize("fw", ["0.5", "0.6"])
 def test_error_bits_follow_the_firmware_line(fw: str) -> None:
-    from sim_target.odrive.axis import ERROR_BITS
+    from sim_target.odrive.errors import ERROR_BITS
 
     axis = OdriveAxis(AxisConfig(fw=fw, watchdog_timeout_s=0.1))
     axis.set_controller_mode(ControlMode.TORQUE, InputMode.PASSTHROUGH, 0.0)
