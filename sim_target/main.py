@@ -52,13 +52,9 @@ from firmware_py.core.runtime import (
 from hal.bus_config import BusConfig, load_bus
 from hal.can_remote_server import RemoteBusServer, RemoteServerError
 from hal.odrive.can_codec import DEFAULT_FW
-from sim_target.frontends.can_target import (
-    BusLostError,
-    CanTarget,
-    FaultSpec,
-    TargetFrontEnd,
-    parse_fault,
-)
+from sim_target.frontends.can_target import BusLostError, CanTarget
+from sim_target.frontends.faults import FaultSpec, parse_fault
+from sim_target.frontends.frontend_base import TargetFrontEnd
 from sim_target.frontends.serial_target import SerialTarget
 from sim_target.odrive.target_spec import TargetSpec, load_target_spec
 from sim_target.options import DEFAULT_BUS_CONFIGS, add_sim_arguments, add_sim_subparser
@@ -231,7 +227,7 @@ def _serve(args: argparse.Namespace, cfg: BusConfig, spec: TargetSpec, res: Plan
         target.request_stop()
     try:
         for f in faults:
-            target.schedule_fault(f)
+            target.faults.schedule(f)
         log.info(
             "rbfbot sim: bus=%s %s odrive_fw=%s scenario=%s mode=%s period=%g s node_ids=%s "
             "(right, left) directions=%s watchdog=%s faults=[%s]",

@@ -26,18 +26,25 @@ numbers. :class:`MasterGuard` trips on either of:
   one (the old sequence goes on once) or a restarted master (a new sequence, the old one
   stops) does not trip it.
 
-The front-end latches an error on both axes when the guard trips (they disarm to IDLE
-with zero torque) and calls :meth:`MasterGuard.reset` on an explicit clear
-(Clear_Errors / ``sc``). Pure logic: no I/O; time comes in as arguments.
+:class:`MasterGuard` is pure logic: no I/O; time comes in as arguments.
+:class:`MasterRule` is what a front-end does with it: when the guard trips it latches the
+line's ``second_master`` error on both axes (they disarm to IDLE with zero torque, and
+setpoints are dropped) until an explicit clear (Clear_Errors / ``sc``) resets the guard.
 """
 
 from __future__ import annotations
 
+import logging
 from collections import deque
 from dataclasses import dataclass, field
 
+from sim_target.odrive.errors import ERROR_BITS
+from sim_target.target_core import TargetCore
+
 __all__ = ["CHAIN_RUN", "REALTIME_FACTOR", "SLACK", "SUSTAIN", "WINDOW_PERIODS",
-           "MasterGuard"]
+           "MasterGuard", "MasterRule"]
+
+log = logging.getLogger(__name__)
 
 WINDOW_PERIODS = 100
 """Control periods the setpoint count looks back over."""
@@ -194,3 +201,63 @@ class MasterGuard:
             return self._trip(f"sync_interleave: {len(live)} SYNC sequences run side by "
                               f"side (now at {heads})")
         return None
+
+
+class MasterRule:
+    """The one-master rule of a front-end: the guard (None when the bus file's ``target``
+    says ``single_master: false``) and what its tripping does to the drives of ``core``.
+
+    Attributes:
+        guard: The :class:`MasterGuard`, or None when the rule is off.
+        trips: How often a second master disarmed both drives.
+        refused: Setpoints dropped while the drives wait for a clear.
+    """
+
+    def __init__(self, core: TargetCore, period_s: float) -> None:
+        self.core = core
+        self.guard = MasterGuard(period_s) if core.spec.single_master else None
+        self.trips = 0
+        self.refused = 0
+
+    def setpoint_allowed(self, idx: int, key: object, *, lockstep: bool,
+                         wall_s: float) -> bool:
+        """Count setpoint ``key`` for axis index ``idx``; False when it must be dropped
+        (the guard tripped now, or earlier and no clear came)."""
+        g = self.guard
+        if g is None:
+            return True
+        if g.tripped:
+            self.refused += 1
+            return False
+        reason = g.setpoint(idx, key, lockstep=lockstep, wall_s=wall_s)
+        if reason is None:
+            return True
+        self._second_master(reason)
+        self.refused += 1
+        return False
+
+    def sync_seen(self, seq: int) -> None:
+        """Count a lockstep sync message with sequence number ``seq``."""
+        g = self.guard
+        if g is not None:
+            reason = g.sync(seq)
+            if reason is not None:
+                self._second_master(reason)
+
+    def cleared(self) -> None:
+        """An explicit clear (Clear_Errors / ``sc``): the guard starts over."""
+        if self.guard is not None and self.guard.tripped:
+            self.guard.reset()
+            log.warning("rbfbot sim: errors cleared: commands accepted again at t=%.4f s",
+                        self.core.t_s)
+
+    def _second_master(self, reason: str) -> None:
+        """Disarm both drives with the line's ``second_master`` error bit (latched until
+        Clear_Errors / ``sc``) and say so once."""
+        bits = ERROR_BITS[self.core.fw]["second_master"]
+        for ax in self.core.axes:
+            ax.inject_error(bits, self.core.t_s)
+        self.trips += 1
+        log.warning("rbfbot sim: a second master is commanding the drives (%s) at t=%.4f s: "
+                    "both drives disarmed to IDLE with error 0x%X until Clear_Errors",
+                    reason, self.core.t_s, bits)

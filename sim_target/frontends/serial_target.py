@@ -50,7 +50,7 @@ feedback replies that already reflect the period advanced by ``y k``.
 
 Time: in lockstep simulated time moves only on ``y``. In real time the serving loop
 advances one period per absolute wall-clock deadline
-(:class:`~sim_target.frontends.can_target.Deadlines`),
+(:class:`~sim_target.frontends.frontend_base.Deadlines`),
 sleeping in ``select()`` until the next deadline or input.
 
 Host disconnection: the target holds its own slave fd open until the host's first bytes
@@ -76,7 +76,7 @@ from pathlib import Path
 
 from firmware_py.core.files import atomic_write
 from hal.odrive import ascii_codec
-from sim_target.frontends.can_target import (
+from sim_target.frontends.frontend_base import (
     POLL_S,
     STOP_HOST_DISCONNECTED,
     STOP_MAX_SECONDS,
@@ -85,6 +85,7 @@ from sim_target.frontends.can_target import (
     TargetFrontEnd,
 )
 from sim_target.odrive.axis import ControlMode, InputMode, OdriveAxis
+from sim_target.odrive.identity import firmware_text, hardware_info_text
 from sim_target.target_core import TargetCore
 
 __all__ = [
@@ -133,10 +134,8 @@ class SerialTarget(TargetFrontEnd):
             clock: Wall clock [s] for the real-time mode.
             auto_lockstep: In real time, switch to lockstep for good at the first ``y``.
         """
-        super().__init__(core, period_s, lockstep)
-        self.auto_lockstep = bool(auto_lockstep)
+        super().__init__(core, period_s, lockstep, clock=clock, auto_lockstep=auto_lockstep)
         self.checksums = bool(checksums)
-        self._clock = clock
         self.slave_path: str | None = None
         self._slave_fd: int | None = None
         self._owns_fd = True
@@ -163,7 +162,6 @@ class SerialTarget(TargetFrontEnd):
         self.lines = 0
         self.replies = 0
         self.tx_dropped = 0
-        self.deadlines: Deadlines | None = None
         self._out = bytearray()
         self._pty_file: Path | None = None
         self._closed = False
@@ -259,22 +257,13 @@ class SerialTarget(TargetFrontEnd):
         cmd = line.value
         core = self.core
         if isinstance(cmd, ascii_codec.Sync):
-            if not self.lockstep and self.auto_lockstep:
-                self.lockstep, self.auto_lockstep = True, False
-                log.info("rbfbot sim: 'y' received at t=%.4f s: lockstep from now on",
-                         core.t_s)
-            if self.lockstep:
-                self._count_sync(cmd.seq)
-                self._sync_seen(cmd.seq)
-                self._step()
-            else:
-                self.ignored_syncs += 1
+            self._on_sync(cmd.seq, "'y'")
         elif isinstance(cmd, ascii_codec.FeedbackRequest):
             idx = core.axis_index(cmd.axis)
             if idx is None:
                 self._reply(ascii_codec.REPLY_INVALID_MOTOR, cs)
-            elif self.feedback_enabled(idx):
-                self._reply(ascii_codec.format_feedback_reply(*self.feedback(idx)), cs)
+            elif self.faults.feedback_enabled(idx):
+                self._reply(ascii_codec.format_feedback_reply(*self.faults.feedback(idx)), cs)
         elif isinstance(cmd, ascii_codec.TorqueCmd | ascii_codec.VelCmd
                         | ascii_codec.FeedWatchdog | ascii_codec.PosCmd
                         | ascii_codec.PosLimCmd | ascii_codec.TrajCmd
@@ -282,11 +271,11 @@ class SerialTarget(TargetFrontEnd):
             idx = core.axis_index(cmd.axis)
             if idx is None:
                 self._reply(ascii_codec.REPLY_INVALID_MOTOR, cs)
-            elif isinstance(cmd, _SETPOINT_LINES) and not self._setpoint_allowed(
-                    idx, cmd, time.time()):
+            elif isinstance(cmd, _SETPOINT_LINES) and not self.masters.setpoint_allowed(
+                    idx, cmd, lockstep=self.lockstep, wall_s=time.time()):
                 return
             else:
-                core.command(idx, self._guard(type(cmd).__name__, _setpoint_fn(cmd)))
+                self.command(idx, type(cmd).__name__, _setpoint_fn(cmd))
         elif isinstance(cmd, ascii_codec.ReadProperty):
             self._reply(self._read_property(cmd.name), cs)
         elif isinstance(cmd, ascii_codec.WriteProperty):
@@ -294,12 +283,10 @@ class SerialTarget(TargetFrontEnd):
             if err is not None:
                 self._reply(err, cs)
         elif isinstance(cmd, ascii_codec.ClearErrors):
-            self._master_cleared()
-            for i in range(2):
-                core.command(i, self._guard("sc", lambda ax, now: ax.clear_errors(now)))
+            self.clear_errors((0, 1), "sc")
         elif isinstance(cmd, ascii_codec.EraseConfig):
             for i in range(2):
-                core.command(i, self._guard("se", lambda ax, now: ax.reboot(2, now)))
+                self.command(i, "se", lambda ax, now: ax.reboot(2, now))
         elif isinstance(cmd, ascii_codec.Info):
             for text in self._info():
                 self._reply(text, cs)
@@ -308,15 +295,15 @@ class SerialTarget(TargetFrontEnd):
                 self._reply(text, cs)
         elif isinstance(cmd, ascii_codec.Reboot):
             for i in range(2):
-                core.command(i, self._guard("sr", lambda ax, now: ax.reboot(0, now)))
+                self.command(i, "sr", lambda ax, now: ax.reboot(0, now))
         elif isinstance(cmd, ascii_codec.SaveConfig):
             for i in range(2):
-                core.command(i, self._guard("ss", lambda ax, now: ax.save_configuration()))
+                self.command(i, "ss", lambda ax, now: ax.save_configuration())
 
     def _info(self) -> tuple[str, ...]:
         """The ``i`` reply lines: hardware, firmware, serial number (of the first drive)."""
-        fw = "0.5.6" if self.core.fw == "0.5" else "0.6.10"
-        hw = "3.6-56V" if self.core.fw == "0.5" else "4.4-58V"
+        fw = firmware_text(self.core.fw)
+        hw = hardware_info_text(self.core.fw)
         return (f"Hardware version: {hw}", f"Firmware version: {fw}",
                 f"Serial number: {self.core.serial_numbers[0]:012X}")
 
@@ -409,19 +396,13 @@ class SerialTarget(TargetFrontEnd):
                 return STOP_HOST_DISCONNECTED
         return STOP_REQUESTED
 
-    def stats(self) -> dict[str, object]:
-        """Counters and the simulated time, for logging."""
+    def _link_stats(self) -> dict[str, object]:
         r = self.reader
         return {
-            "t_s": round(self.core.t_s, 6), "syncs": self.syncs, "sync_gaps": self.sync_gaps,
             "lines": self.lines, "replies": self.replies, "malformed": r.malformed,
             "overlong": r.overlong, "garbage": r.garbage, "bad_checksum": r.bad_checksum,
             "missing_checksum": r.missing_checksum, "unparsable": r.unparsable,
-            "rejected_commands": self.rejected_commands, "tx_dropped": self.tx_dropped,
-            "ignored_syncs": self.ignored_syncs,
-            "skipped_periods": self.deadlines.skipped if self.deadlines else 0,
-            "second_master_trips": self.second_master_trips,
-            "second_master_refused": self.second_master_refused,
+            "tx_dropped": self.tx_dropped,
         }
 
     def close(self) -> None:

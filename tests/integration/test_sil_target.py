@@ -27,13 +27,9 @@ from hal.bus_config import load_bus
 from hal.can_remote_server import free_port
 from hal.odrive import ascii_codec
 from hal.odrive import can_codec as codec
-from sim_target.frontends.can_target import (
-    STOP_MAX_SECONDS,
-    CanTarget,
-    Deadlines,
-    FaultSpec,
-    parse_fault,
-)
+from sim_target.frontends.can_target import CanTarget
+from sim_target.frontends.faults import FaultSpec, parse_fault
+from sim_target.frontends.frontend_base import STOP_MAX_SECONDS, Deadlines
 from sim_target.odrive.axis import AxisError
 from sim_target.odrive.target_spec import load_target_spec
 from sim_target.physics.spec import PlantScenario, load_plant_scenario
@@ -308,7 +304,7 @@ def test_fault_injection_methods(rig: tuple[Host, CanTarget]) -> None:
     host.arm()
     for _ in range(5):
         host.cycle(0.5, -0.5)
-    target.freeze_feedback("right")
+    target.faults.freeze_feedback("right")
     frozen = target.core.encoders[RIGHT]
     seen_left = set()
     for _ in range(20):
@@ -321,42 +317,42 @@ def test_fault_injection_methods(rig: tuple[Host, CanTarget]) -> None:
     assert isinstance(requested, codec.EncoderEstimates)
     assert requested.pos_turns == pytest.approx(frozen[0])
 
-    target.stop_heartbeats(LEFT)
-    assert not target.heartbeats_enabled("left")
+    target.faults.stop_heartbeats(LEFT)
+    assert not target.faults.heartbeats_enabled("left")
     hbs = host.until_heartbeat(0.5, -0.5)
     assert set(hbs) == {RIGHT}
     host.request(LEFT, codec.Cmd.HEARTBEAT)  # requested heartbeats stop too
     assert host.drain() == []
     assert isinstance(host.ask(RIGHT, codec.Cmd.HEARTBEAT), codec.Heartbeat)
 
-    target.inject_error("right")
+    target.faults.inject_error("right")
     hbs = host.until_heartbeat(0.5, -0.5)
     assert hbs[RIGHT].axis_state == IDLE
     assert hbs[RIGHT].axis_error == AxisError.INJECTED_FAULT
     assert target.core.axes[LEFT].state == CL
-    target.inject_error(LEFT, codec.WATCHDOG_TIMER_EXPIRED)
+    target.faults.inject_error(LEFT, codec.WATCHDOG_TIMER_EXPIRED)
     assert target.core.axes[LEFT].errors == codec.WATCHDOG_TIMER_EXPIRED
     with pytest.raises(ValueError):
-        target.inject_error("middle")
+        target.faults.inject_error("middle")
 
 
 def test_scheduled_faults_take_effect_at_simulated_time(rig: tuple[Host, CanTarget]) -> None:
     host, target = rig
     host.arm()
-    target.schedule_fault(parse_fault("drive_error:left@0.05"))
-    target.schedule_fault(parse_fault("heartbeat_stop:right@0.05"))
-    target.schedule_fault(parse_fault("feedback_freeze:right@0.02"))
-    target.schedule_fault(FaultSpec("drive_error", RIGHT, 0.0, 0x10))  # due now: at once
+    target.faults.schedule(parse_fault("drive_error:left@0.05"))
+    target.faults.schedule(parse_fault("heartbeat_stop:right@0.05"))
+    target.faults.schedule(parse_fault("feedback_freeze:right@0.02"))
+    target.faults.schedule(FaultSpec("drive_error", RIGHT, 0.0, 0x10))  # due now: at once
     assert target.core.axes[RIGHT].errors == 0x10
-    assert len(target.pending_faults) == 3
+    assert len(target.faults.pending) == 3
     for _ in range(49):
         host.cycle(None, -0.2)
     assert target.core.axes[LEFT].state == CL  # t = 0.049 s
-    assert len(target.pending_faults) == 2
+    assert len(target.faults.pending) == 2
     host.cycle(None, -0.2)  # t = 0.050 s
-    assert target.pending_faults == ()
+    assert target.faults.pending == ()
     assert target.core.axes[LEFT].errors == AxisError.INJECTED_FAULT
-    assert not target.heartbeats_enabled(RIGHT)
+    assert not target.faults.heartbeats_enabled(RIGHT)
 
 
 def test_parse_fault() -> None:

@@ -33,7 +33,8 @@ import can
 import cantools
 import pytest
 
-from sim_target.frontends.can_target import REBOOT_GAP_S, CanTarget
+from sim_target.frontends.can_dispatch import REBOOT_GAP_S
+from sim_target.frontends.can_target import CanTarget
 from sim_target.frontends.serial_target import SerialTarget
 from sim_target.odrive.endpoints import main as endpoints_main
 from sim_target.odrive.target_spec import TargetSpec

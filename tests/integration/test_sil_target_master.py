@@ -31,7 +31,7 @@ RIGHT, LEFT = 0, 1
 CL = codec.AxisState.CLOSED_LOOP_CONTROL
 IDLE = codec.AxisState.IDLE
 PERIOD_S = 0.001
-GUARD_LOG = "sim_target.frontends.can_target"
+GUARD_LOG = "sim_target.frontends.master_guard"
 
 
 @pytest.fixture(scope="module")
