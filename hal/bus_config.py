@@ -14,7 +14,8 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from firmware_py.core.config import ConfigError, choice, load, resolve, rng
-from hal.odrive.can_codec import DEFAULT_FW, FW_LINES, MAX_NODE_ID
+from hal.odrive.can_codec import MAX_NODE_ID
+from hal.odrive.firmware import DEFAULT_FW, FW_LINES
 
 #: Section of a bus file read by the SIL target only.
 TARGET_SECTION = "target"

@@ -13,7 +13,7 @@ from __future__ import annotations
 from typing import Protocol
 
 from hal.interface import WheelDrives
-from hal.odrive.can_codec import AxisState
+from hal.odrive.firmware import AxisState
 
 
 class PlantLike(Protocol):

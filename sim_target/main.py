@@ -51,7 +51,7 @@ from firmware_py.core.runtime import (
 )
 from hal.bus_config import BusConfig, load_bus
 from hal.can_remote_server import RemoteBusServer, RemoteServerError
-from hal.odrive.can_codec import DEFAULT_FW
+from hal.odrive.firmware import DEFAULT_FW
 from sim_target.frontends.can_target import (
     BusLostError,
     CanTarget,

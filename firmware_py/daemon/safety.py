@@ -73,7 +73,7 @@ from typing import Any
 
 from firmware_py.core.config import ConfigError, choice, rng
 from hal.interface import DriveSet
-from hal.odrive.can_codec import AxisState
+from hal.odrive.firmware import AxisState
 
 __all__ = ["Fault", "FaultKind", "LoopFigures", "SafetyConfig", "SafetyState",
            "SafetySupervisor"]

@@ -86,11 +86,12 @@ from typing import Final
 
 from hal.errors import BusError, DriveArmError, DriveConnectError
 from hal.interface import WheelDrives
-from hal.odrive.can_codec import (
+from hal.odrive.firmware import (
     DEFAULT_FW,
     AxisState,
     ControlMode,
     InputMode,
+    check_fw,
     describe_axis_error,
 )
 
@@ -106,6 +107,8 @@ _U32_MASK: Final = 0xFFFF_FFFF
 _WAIT_SLICE_S: Final = 0.01
 #: Zero-torque feed interval while arm() waits for its confirmation (real time only), s.
 _ARM_FEED_S: Final = 0.01
+#: Pause after a failed blocking receive before the caller retries, s (avoids a busy loop).
+_RX_ERROR_BACKOFF_S: Final = 0.001
 #: Most messages one drain processes (so a flooded link cannot stall the caller forever).
 _MAX_DRAIN: Final = 10_000
 #: Largest magnitude a float32 field can carry; bigger torques are treated as non-finite.
@@ -141,8 +144,6 @@ def _state_name(state: int) -> str:
 class OdriveDrives(WheelDrives):
     """Two ODrive axes in torque control, independent of the transport.
 
-    ``fw`` (class default "0.6") is the drives' firmware line; it names error bits.
-
     Args:
         node_ids: CAN node ID (or serial axis number) of the right and the left drive.
         directions: +1/-1 per drive: ``wheel = direction * drive``.
@@ -163,6 +164,8 @@ class OdriveDrives(WheelDrives):
             on :meth:`_bus_clock`.
         limits: (velocity limit [turns/s], current limit [A]) that :meth:`arm` sets on
             both drives (:meth:`_tx_limits`), or None to leave the drives' own.
+        fw: The drives' ODrive firmware line ("0.6" or "0.5"); it names error bits and
+            selects the transport's message set (``ValueError`` for another).
 
     Attributes:
         armed: True between a confirmed :meth:`arm` and :meth:`disarm` / :meth:`estop`. While
@@ -171,16 +174,16 @@ class OdriveDrives(WheelDrives):
             replaced by 0 Nm.
     """
 
-    fw: str = DEFAULT_FW
-
     def __init__(self, node_ids: tuple[int, int], directions: tuple[int, int], *,
                  period_s: float, lockstep: bool,
                  bus_error_limit: int = DEFAULT_BUS_ERROR_LIMIT,
                  watchdog_timeout_s: float = 0.0, heartbeat_period_s: float = 0.0,
                  encoder_period_s: float = 0.0, electrical_poll_s: float = 0.0,
                  rx_timestamps: bool = True,
-                 limits: tuple[float, float] | None = None) -> None:
+                 limits: tuple[float, float] | None = None, fw: str = DEFAULT_FW) -> None:
         super().__init__()
+        #: Firmware line of the drives ("0.6" or "0.5").
+        self.fw: str = check_fw(fw)
         if len(node_ids) != 2 or node_ids[0] == node_ids[1]:
             raise ValueError(f"need two different node ids, got {node_ids!r}")
         if len(directions) != 2 or any(d not in (1, -1) for d in directions):
@@ -450,11 +453,15 @@ class OdriveDrives(WheelDrives):
         """A receive call succeeded (resets the consecutive receive failure count)."""
         self._rx_fail_streak = 0
 
-    def _rx_failed(self, exc: BaseException) -> None:
-        """A receive failed: counted in ``bus_errors``, never raised here."""
+    def _rx_failed(self, exc: BaseException, timeout_s: float = 0.0) -> None:
+        """A receive failed: counted in ``bus_errors``, never raised here. A blocking
+        receive (``timeout_s`` > 0) then pauses briefly (at most ``timeout_s``), so that
+        the caller's retry loop does not spin on a dead transport."""
         self.state.stats.bus_errors += 1
         self._rx_fail_streak += 1
         self._last_io_error = exc
+        if timeout_s > 0.0:
+            time.sleep(min(timeout_s, _RX_ERROR_BACKOFF_S))
 
     def _drain(self) -> None:
         """Process everything already received, without blocking."""

@@ -92,9 +92,6 @@ KERNEL_FILTER_INTERFACES: Final = frozenset({"socketcan"})
 
 log = logging.getLogger(__name__)
 
-#: Pause after a failed receive before the caller retries, s (avoids a busy loop).
-_RX_ERROR_BACKOFF_S: Final = 0.001
-
 #: Frames only a master sends to a drive: seen on the bus, they are another master's.
 _COMMANDS = (codec.SetAxisState, codec.SetInputTorque, codec.SetInputVel, codec.SetInputPos,
              codec.SetControllerMode, codec.SetLimits, codec.Estop, codec.ClearErrors,
@@ -133,7 +130,7 @@ class OdriveCanDrives(OdriveDrives):
                          encoder_period_s=config.encoder_period_s,
                          electrical_poll_s=config.electrical_poll_s,
                          rx_timestamps=spec.rx_timestamps == "wall",
-                         limits=config.drive_limits.pair)
+                         limits=config.drive_limits.pair, fw=config.odrive_fw)
         self.channel = channel if channel is not None else spec.channel
         #: ``channel: auto``: the bus is the one rbfbot sim --start-bus-server announced,
         #: looked up again by :meth:`reconnect` (a restarted target announces a new one).
@@ -145,8 +142,6 @@ class OdriveCanDrives(OdriveDrives):
                                "start the SIL target with rbfbot sim --bus can "
                                "--start-bus-server, or name the channel in the bus file")
             self.channel = found
-        #: Firmware line of the drives ("0.6" or "0.5"), from the bus configuration.
-        self.fw: str = codec.check_fw(config.odrive_fw)
         #: What :meth:`detect_firmware` found: "0.6", "0.5", or None (not run / no answer).
         self.detected_fw: str | None = None
         #: The drives' Get_Version answers (0.6), by drive index.
@@ -294,9 +289,7 @@ class OdriveCanDrives(OdriveDrives):
         try:
             msg = self.bus.recv(timeout_s)
         except Exception as exc:  # can.CanError, or an interface's own (OSError, websocket)
-            self._rx_failed(exc)
-            if timeout_s > 0.0:
-                time.sleep(min(timeout_s, _RX_ERROR_BACKOFF_S))
+            self._rx_failed(exc, timeout_s)
             return False
         self._rx_ok()
         if msg is None:

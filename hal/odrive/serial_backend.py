@@ -67,7 +67,7 @@ from hal.bus_config import BusConfig
 from hal.errors import BusError
 from hal.odrive import ascii_codec
 from hal.odrive.backend_base import DEFAULT_BUS_ERROR_LIMIT, OdriveDrives
-from hal.odrive.can_codec import AxisState
+from hal.odrive.firmware import FW_05, AxisState
 
 __all__ = ["DEFAULT_STATUS_POLL_EVERY", "OdriveSerialDrives"]
 
@@ -75,7 +75,6 @@ log = logging.getLogger(__name__)
 
 DEFAULT_STATUS_POLL_EVERY: Final = 50
 _READ_CHUNK: Final = 4096
-_RX_ERROR_BACKOFF_S: Final = 0.001
 #: Poll interval for ports without a file descriptor (pyserial URL handlers), s.
 _NO_FD_POLL_S: Final = 0.0005
 
@@ -110,16 +109,15 @@ class OdriveSerialDrives(OdriveDrives):
                          heartbeat_period_s=period_s * status_poll_every,
                          encoder_period_s=period_s,
                          electrical_poll_s=config.electrical_poll_s,
-                         limits=config.drive_limits.pair)
+                         limits=config.drive_limits.pair, fw=config.odrive_fw)
         if any(n not in (0, 1) for n in self.node_ids):
             raise ValueError(f"serial axis numbers must be 0 or 1, got {self.node_ids!r}")
         if status_poll_every < 1:
             raise ValueError(f"status_poll_every must be >= 1, got {status_poll_every!r}")
         spec = config.serial
-        self.fw = config.odrive_fw
-        self._error_property = "error" if self.fw == "0.5" else "active_errors"
+        self._error_property = "error" if self.fw == FW_05 else "active_errors"
         #: The motor's current limit [A]: 0.6 moved it under the axis' config.
-        self._current_limit_property = ("motor.config.current_lim" if self.fw == "0.5"
+        self._current_limit_property = ("motor.config.current_lim" if self.fw == FW_05
                                         else "config.motor.current_soft_max")
         self.port = port if port is not None else spec.port
         if not self.port:
@@ -362,9 +360,7 @@ class OdriveSerialDrives(OdriveDrives):
                 return False
             data = self.ser.read(max(1, min(self.ser.in_waiting, _READ_CHUNK)))
         except (serial.SerialException, OSError, ValueError) as exc:
-            self._rx_failed(exc)
-            if timeout_s > 0.0:
-                time.sleep(min(timeout_s, _RX_ERROR_BACKOFF_S))
+            self._rx_failed(exc, timeout_s)
             return False
         self._rx_ok()
         if not data:

@@ -61,8 +61,8 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from enum import IntEnum
 
-from hal.odrive import can_codec as _codec
-from hal.odrive.can_codec import AxisState, ControlMode, InputMode
+from hal.odrive import firmware as _firmware
+from hal.odrive.firmware import AxisState, ControlMode, InputMode
 
 __all__ = [
     "CALIBRATION_STATES",
@@ -82,7 +82,7 @@ U32_MASK = 0xFFFF_FFFF
 
 
 # AxisState, ControlMode and InputMode are the protocol's enums, defined once in
-# hal.odrive.can_codec and re-exported here (``from sim_target.odrive.axis import AxisState``
+# hal.odrive.firmware and re-exported here (``from sim_target.odrive.axis import AxisState``
 # keeps working). Requesting AxisState.UNDEFINED (0, "no request") is a no-op in this model.
 
 
@@ -121,17 +121,17 @@ class AxisError:
     INJECTED_FAULT = 0x0000_0400
     """Test hook: drive error injected by the SIL target (:meth:`OdriveAxis.inject_error`).
     Not an ODrive error; front-ends and hosts should treat it as a generic drive fault."""
-    WATCHDOG_TIMER_EXPIRED = _codec.WATCHDOG_TIMER_EXPIRED
-    ESTOP_REQUESTED = _codec.ESTOP_REQUESTED
+    WATCHDOG_TIMER_EXPIRED = _firmware.WATCHDOG_TIMER_EXPIRED
+    ESTOP_REQUESTED = _firmware.ESTOP_REQUESTED
     SYSTEM_LEVEL = 0x0000_0002
     """0.6 SYSTEM_LEVEL: what the SIL latches when it sees a second master."""
 
 
 ERROR_BITS: dict[str, dict[str, int]] = {
-    "0.6": {"watchdog": _codec.WATCHDOG_TIMER_EXPIRED, "estop": _codec.ESTOP_REQUESTED,
+    "0.6": {"watchdog": _firmware.WATCHDOG_TIMER_EXPIRED, "estop": _firmware.ESTOP_REQUESTED,
             "missing_estimate": 0x8, "second_master": AxisError.SYSTEM_LEVEL},
-    "0.5": {"watchdog": _codec.AXIS_ERROR_WATCHDOG_TIMER_EXPIRED_V05,
-            "estop": _codec.AXIS_ERROR_ESTOP_REQUESTED_V05, "missing_estimate": 0x100,
+    "0.5": {"watchdog": _firmware.AXIS_ERROR_WATCHDOG_TIMER_EXPIRED_V05,
+            "estop": _firmware.AXIS_ERROR_ESTOP_REQUESTED_V05, "missing_estimate": 0x100,
             "second_master": 0x1},
 }
 """Per firmware line: the axis error bit of each condition (0.5: ``axis.error``;

@@ -44,7 +44,7 @@ from firmware_py.persistence.checkpoint_store import CheckpointStore
 from firmware_py.sim.runner import make_inprocess
 from firmware_py.sim.scenario import load_sim_scenario
 from hal.inprocess import InProcessDrives
-from hal.odrive.can_codec import AxisState
+from hal.odrive.firmware import AxisState
 from sim_target.physics.plant import Plant
 
 REPO = Path(__file__).resolve().parents[2]
