@@ -74,6 +74,7 @@ import math
 import os
 import time
 from collections import Counter
+from collections.abc import Callable
 from typing import Any, Final
 
 import can
@@ -337,29 +338,35 @@ class OdriveCanDrives(OdriveDrives):
             stats.malformed += 1
             self.malformed_reasons[exc.reason] += 1
             return
-        if type(m) is codec.EncoderEstimates:
+        use = _USED_MESSAGES.get(type(m))
+        if use is not None:
             stats.received += 1
-            self._on_encoder(i, m.pos_turns, m.vel_turns_s, rx_s)
-        elif type(m) is codec.Heartbeat:
-            stats.received += 1
-            self._hb_byte7[i] = msg.data[7] if len(msg.data) == 8 else None
-            self._on_heartbeat(i, m.axis_error, m.axis_state, rx_s)
-        elif type(m) is codec.BusVoltageCurrent:
-            stats.received += 1
-            self._on_electrical(i, bus_voltage_v=m.voltage_v, bus_current_a=m.current_a,
-                                rx_s=rx_s)
-        elif type(m) is codec.Iq:
-            stats.received += 1
-            self._on_electrical(i, iq_setpoint_a=m.setpoint_a, iq_measured_a=m.measured_a,
-                                rx_s=rx_s)
-        else:
-            if isinstance(m, _COMMANDS):  # only a master sends these, and not us (no echo)
-                stats.foreign_commands += 1
-            stats.dropped += 1
-            name = (codec.cmd_name(m.cmd, self.fw) + " request"
-                    if isinstance(m, codec.Request)
-                    else codec.cmd_name(msg.arbitration_id & 0x1F, self.fw))
-            self.ignored[name] += 1
+            use(self, i, m, msg.data, rx_s)
+            return
+        if isinstance(m, _COMMANDS):  # only a master sends these, and not us (no echo)
+            stats.foreign_commands += 1
+        stats.dropped += 1
+        name = (codec.cmd_name(m.cmd, self.fw) + " request"
+                if isinstance(m, codec.Request)
+                else codec.cmd_name(msg.arbitration_id & 0x1F, self.fw))
+        self.ignored[name] += 1
+
+    def _use_estimate(self, i: int, m: codec.EncoderEstimates, data: bytes | bytearray,
+                      rx_s: float | None) -> None:
+        self._on_encoder(i, m.pos_turns, m.vel_turns_s, rx_s)
+
+    def _use_heartbeat(self, i: int, m: codec.Heartbeat, data: bytes | bytearray,
+                       rx_s: float | None) -> None:
+        self._hb_byte7[i] = data[7] if len(data) == 8 else None  # for detect_firmware
+        self._on_heartbeat(i, m.axis_error, m.axis_state, rx_s)
+
+    def _use_bus_voltage_current(self, i: int, m: codec.BusVoltageCurrent,
+                                 data: bytes | bytearray, rx_s: float | None) -> None:
+        self._on_electrical(i, bus_voltage_v=m.voltage_v, bus_current_a=m.current_a, rx_s=rx_s)
+
+    def _use_iq(self, i: int, m: codec.Iq, data: bytes | bytearray, rx_s: float | None) -> None:
+        self._on_electrical(i, iq_setpoint_a=m.setpoint_a, iq_measured_a=m.measured_a,
+                            rx_s=rx_s)
 
     # ------------------------------------------------------------------ firmware line
 
@@ -415,6 +422,16 @@ class OdriveCanDrives(OdriveDrives):
         finally:
             if self._log is not None:
                 self._log.stop()
+
+
+_USED_MESSAGES: Final[dict[type, Callable[[OdriveCanDrives, int, Any, bytes | bytearray,
+                                             float | None], None]]] = {
+    codec.EncoderEstimates: OdriveCanDrives._use_estimate,
+    codec.Heartbeat: OdriveCanDrives._use_heartbeat,
+    codec.BusVoltageCurrent: OdriveCanDrives._use_bus_voltage_current,
+    codec.Iq: OdriveCanDrives._use_iq,
+}
+"""The messages of our nodes that are used, by class: what to do with one received."""
 
 
 def _shutdown_quietly(bus: can.BusABC) -> Exception | None:

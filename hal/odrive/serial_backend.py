@@ -59,6 +59,7 @@ import logging
 import math
 import select
 import time
+from collections.abc import Callable
 from typing import Final
 
 import serial
@@ -82,6 +83,12 @@ _FB, _STATE, _ERR = "f", "state", "err"
 _VBUS, _IBUS, _IQ = "vbus", "ibus", "iq"
 #: Slots whose reply is a float property.
 _FLOAT_SLOTS = frozenset({_VBUS, _IBUS, _IQ})
+#: How the reply of each slot is parsed.
+_REPLY_PARSERS: Final[dict[str, Callable[[str], object]]] = {
+    _FB: ascii_codec.parse_feedback_reply,
+    _STATE: ascii_codec.parse_int_reply, _ERR: ascii_codec.parse_int_reply,
+    **{kind: ascii_codec.parse_float_reply for kind in _FLOAT_SLOTS},
+}
 
 
 class OdriveSerialDrives(OdriveDrives):
@@ -119,6 +126,11 @@ class OdriveSerialDrives(OdriveDrives):
         #: The motor's current limit [A]: 0.6 moved it under the axis' config.
         self._current_limit_property = ("motor.config.current_lim" if self.fw == FW_05
                                         else "config.motor.current_soft_max")
+        #: The property each query slot but feedback reads (``{a}``: the axis number).
+        self._query_property: dict[str, str] = {
+            _STATE: "axis{a}.current_state", _ERR: "axis{a}." + self._error_property,
+            _VBUS: "vbus_voltage", _IBUS: "ibus", _IQ: "axis{a}.motor.current_control.Iq_measured",
+        }
         self.port = port if port is not None else spec.port
         if not self.port:
             raise BusError("no serial port configured (config.serial.port is empty)")
@@ -207,26 +219,18 @@ class OdriveSerialDrives(OdriveDrives):
 
     def _send_batch(self, slots: list[tuple[str, int]]) -> None:
         self._drain()  # stale lines go now, unmatched, before they could meet new queries
-        texts = []
-        for kind, i in slots:
-            a = self._axis(i)
-            if kind == _FB:
-                texts.append(ascii_codec.format_feedback_request(a))
-            elif kind == _STATE:
-                texts.append(ascii_codec.format_read(f"axis{a}.current_state"))
-            elif kind == _VBUS:
-                texts.append(ascii_codec.format_read("vbus_voltage"))
-            elif kind == _IBUS:
-                texts.append(ascii_codec.format_read("ibus"))
-            elif kind == _IQ:
-                texts.append(ascii_codec.format_read(f"axis{a}.motor.current_control."
-                                                     "Iq_measured"))
-            else:
-                texts.append(ascii_codec.format_read(f"axis{a}.{self._error_property}"))
+        texts = [self._query_text(kind, i) for kind, i in slots]
         self._slots = slots
         self._replies = []
         self._batch_deadline = time.monotonic() + self.reply_timeout_s
         self._write_lines(texts)
+
+    def _query_text(self, kind: str, i: int) -> str:
+        """The query line of slot ``kind`` for drive ``i``: ``f N`` or ``r <property>``."""
+        a = self._axis(i)
+        if kind == _FB:
+            return ascii_codec.format_feedback_request(a)
+        return ascii_codec.format_read(self._query_property[kind].format(a=a))
 
     def _status_slots(self) -> list[tuple[str, int]]:
         return [(_STATE, 0), (_ERR, 0), (_STATE, 1), (_ERR, 1)]
@@ -287,12 +291,7 @@ class OdriveSerialDrives(OdriveDrives):
         values: list[tuple[str, int, object, float]] = []
         for (kind, i), (text, rx) in zip(self._slots, self._replies):
             try:
-                if kind == _FB:
-                    value: object = ascii_codec.parse_feedback_reply(text)
-                elif kind in _FLOAT_SLOTS:
-                    value = ascii_codec.parse_float_reply(text)
-                else:
-                    value = ascii_codec.parse_int_reply(text)
+                value: object = _REPLY_PARSERS[kind](text)
             except ascii_codec.LineError:
                 if kind in _FLOAT_SLOTS and self.electrical_every:
                     # a board without that property (another firmware): stop asking, so
