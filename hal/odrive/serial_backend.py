@@ -59,6 +59,7 @@ import logging
 import math
 import select
 import time
+from collections.abc import Callable
 from typing import Final
 
 import serial
@@ -67,7 +68,7 @@ from hal.bus_config import BusConfig
 from hal.errors import BusError
 from hal.odrive import ascii_codec
 from hal.odrive.backend_base import DEFAULT_BUS_ERROR_LIMIT, OdriveDrives
-from hal.odrive.can_codec import AxisState
+from hal.odrive.firmware import FW_05, AxisState
 
 __all__ = ["DEFAULT_STATUS_POLL_EVERY", "OdriveSerialDrives"]
 
@@ -75,7 +76,6 @@ log = logging.getLogger(__name__)
 
 DEFAULT_STATUS_POLL_EVERY: Final = 50
 _READ_CHUNK: Final = 4096
-_RX_ERROR_BACKOFF_S: Final = 0.001
 #: Poll interval for ports without a file descriptor (pyserial URL handlers), s.
 _NO_FD_POLL_S: Final = 0.0005
 
@@ -83,6 +83,12 @@ _FB, _STATE, _ERR = "f", "state", "err"
 _VBUS, _IBUS, _IQ = "vbus", "ibus", "iq"
 #: Slots whose reply is a float property.
 _FLOAT_SLOTS = frozenset({_VBUS, _IBUS, _IQ})
+#: How the reply of each slot is parsed.
+_REPLY_PARSERS: Final[dict[str, Callable[[str], object]]] = {
+    _FB: ascii_codec.parse_feedback_reply,
+    _STATE: ascii_codec.parse_int_reply, _ERR: ascii_codec.parse_int_reply,
+    **{kind: ascii_codec.parse_float_reply for kind in _FLOAT_SLOTS},
+}
 
 
 class OdriveSerialDrives(OdriveDrives):
@@ -110,17 +116,21 @@ class OdriveSerialDrives(OdriveDrives):
                          heartbeat_period_s=period_s * status_poll_every,
                          encoder_period_s=period_s,
                          electrical_poll_s=config.electrical_poll_s,
-                         limits=config.drive_limits.pair)
+                         limits=config.drive_limits.pair, fw=config.odrive_fw)
         if any(n not in (0, 1) for n in self.node_ids):
             raise ValueError(f"serial axis numbers must be 0 or 1, got {self.node_ids!r}")
         if status_poll_every < 1:
             raise ValueError(f"status_poll_every must be >= 1, got {status_poll_every!r}")
         spec = config.serial
-        self.fw = config.odrive_fw
-        self._error_property = "error" if self.fw == "0.5" else "active_errors"
+        self._error_property = "error" if self.fw == FW_05 else "active_errors"
         #: The motor's current limit [A]: 0.6 moved it under the axis' config.
-        self._current_limit_property = ("motor.config.current_lim" if self.fw == "0.5"
+        self._current_limit_property = ("motor.config.current_lim" if self.fw == FW_05
                                         else "config.motor.current_soft_max")
+        #: The property each query slot but feedback reads (``{a}``: the axis number).
+        self._query_property: dict[str, str] = {
+            _STATE: "axis{a}.current_state", _ERR: "axis{a}." + self._error_property,
+            _VBUS: "vbus_voltage", _IBUS: "ibus", _IQ: "axis{a}.motor.current_control.Iq_measured",
+        }
         self.port = port if port is not None else spec.port
         if not self.port:
             raise BusError("no serial port configured (config.serial.port is empty)")
@@ -209,26 +219,18 @@ class OdriveSerialDrives(OdriveDrives):
 
     def _send_batch(self, slots: list[tuple[str, int]]) -> None:
         self._drain()  # stale lines go now, unmatched, before they could meet new queries
-        texts = []
-        for kind, i in slots:
-            a = self._axis(i)
-            if kind == _FB:
-                texts.append(ascii_codec.format_feedback_request(a))
-            elif kind == _STATE:
-                texts.append(ascii_codec.format_read(f"axis{a}.current_state"))
-            elif kind == _VBUS:
-                texts.append(ascii_codec.format_read("vbus_voltage"))
-            elif kind == _IBUS:
-                texts.append(ascii_codec.format_read("ibus"))
-            elif kind == _IQ:
-                texts.append(ascii_codec.format_read(f"axis{a}.motor.current_control."
-                                                     "Iq_measured"))
-            else:
-                texts.append(ascii_codec.format_read(f"axis{a}.{self._error_property}"))
+        texts = [self._query_text(kind, i) for kind, i in slots]
         self._slots = slots
         self._replies = []
         self._batch_deadline = time.monotonic() + self.reply_timeout_s
         self._write_lines(texts)
+
+    def _query_text(self, kind: str, i: int) -> str:
+        """The query line of slot ``kind`` for drive ``i``: ``f N`` or ``r <property>``."""
+        a = self._axis(i)
+        if kind == _FB:
+            return ascii_codec.format_feedback_request(a)
+        return ascii_codec.format_read(self._query_property[kind].format(a=a))
 
     def _status_slots(self) -> list[tuple[str, int]]:
         return [(_STATE, 0), (_ERR, 0), (_STATE, 1), (_ERR, 1)]
@@ -289,12 +291,7 @@ class OdriveSerialDrives(OdriveDrives):
         values: list[tuple[str, int, object, float]] = []
         for (kind, i), (text, rx) in zip(self._slots, self._replies):
             try:
-                if kind == _FB:
-                    value: object = ascii_codec.parse_feedback_reply(text)
-                elif kind in _FLOAT_SLOTS:
-                    value = ascii_codec.parse_float_reply(text)
-                else:
-                    value = ascii_codec.parse_int_reply(text)
+                value: object = _REPLY_PARSERS[kind](text)
             except ascii_codec.LineError:
                 if kind in _FLOAT_SLOTS and self.electrical_every:
                     # a board without that property (another firmware): stop asking, so
@@ -362,9 +359,7 @@ class OdriveSerialDrives(OdriveDrives):
                 return False
             data = self.ser.read(max(1, min(self.ser.in_waiting, _READ_CHUNK)))
         except (serial.SerialException, OSError, ValueError) as exc:
-            self._rx_failed(exc)
-            if timeout_s > 0.0:
-                time.sleep(min(timeout_s, _RX_ERROR_BACKOFF_S))
+            self._rx_failed(exc, timeout_s)
             return False
         self._rx_ok()
         if not data:

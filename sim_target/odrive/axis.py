@@ -58,7 +58,7 @@ from __future__ import annotations
 
 import dataclasses
 
-from hal.odrive.can_codec import AxisState, ControlMode, InputMode
+from hal.odrive.firmware import AxisState, ControlMode, InputMode
 from sim_target.odrive.axis_config import AxisConfig
 from sim_target.odrive.controller import Controller, parse_control_mode, parse_input_mode
 from sim_target.odrive.errors import U32_MASK, AxisError
@@ -74,7 +74,7 @@ from sim_target.odrive.state_machine import (
 
 # The types of the axis' arguments, results and exceptions, re-exported so that a user of
 # the axis imports them with it; AxisState, ControlMode and InputMode are the protocol's
-# enums of hal.odrive.can_codec.
+# enums of hal.odrive.firmware.
 __all__ = [
     "CALIBRATION_STATES",
     "U32_MASK",

@@ -9,7 +9,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from hal.odrive.can_codec import ControlMode, InputMode
+from hal.odrive.firmware import ControlMode, InputMode
 from sim_target.odrive.numeric import require_finite
 
 __all__ = ["AxisConfig"]

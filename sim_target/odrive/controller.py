@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import math
 
-from hal.odrive.can_codec import ControlMode, InputMode
+from hal.odrive.firmware import ControlMode, InputMode
 from sim_target.odrive.axis_config import AxisConfig
 from sim_target.odrive.estimate import PositionEstimate
 from sim_target.odrive.numeric import clamp, is_finite_number, move_toward

@@ -17,7 +17,7 @@ import math
 from collections.abc import Callable
 from dataclasses import dataclass
 
-from hal.odrive.can_codec import InputMode
+from hal.odrive.firmware import InputMode
 from sim_target.odrive.axis_config import AxisConfig
 from sim_target.odrive.controller import Controller, parse_control_mode, parse_input_mode
 from sim_target.odrive.errors import U32_MASK

@@ -19,7 +19,7 @@ from __future__ import annotations
 
 from enum import IntEnum
 
-from hal.odrive.can_codec import AxisState
+from hal.odrive.firmware import AxisState
 from sim_target.odrive.axis_config import AxisConfig
 from sim_target.odrive.controller import Controller
 from sim_target.odrive.errors import ERROR_BITS, U32_MASK
