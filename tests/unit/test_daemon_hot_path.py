@@ -19,7 +19,8 @@ from firmware_py.daemon.clock import SimClock
 from firmware_py.daemon.command_socket import DisarmRequest, RearmRequest
 from firmware_py.daemon.daemon_config import DaemonConfig
 from firmware_py.daemon.loop import ControlDaemon, resolve_for_daemon
-from firmware_py.daemon.safety import FaultKind, SafetyConfig, SafetySupervisor
+from firmware_py.daemon.safety import Fault, FaultKind, SafetyConfig
+from firmware_py.daemon.safety_screens import SecondSourceRateDetector
 from firmware_py.sim.runner import make_inprocess
 from firmware_py.sim.scenario import load_sim_scenario
 from hal.interface import DriveSet
@@ -111,10 +112,9 @@ def test_lazy_rate_bucket_faults_where_the_eager_one_does(every: int) -> None:
     on cycles with new heartbeats) faults in the same cycles as one updated every cycle."""
     cfg = SafetyConfig(frame_rate_margin=0.5, frame_rate_burst=2, frame_rate_window_s=0.2)
     period, dt = every * 1e-3, 1e-3
-    sup = SafetySupervisor(cfg)
-    sup.begin_connect(0.0)
-    sup.connected(0.0)
-    sup.armed(0.0)
+    rate = SecondSourceRateDetector(cfg)
+    rate.reset()  # as at arming
+    found: list[Fault] = []
     ds = DriveSet(heartbeat_period_s=period)
     eager = _Eager(cfg, period)
     f = int(eager.full)
@@ -126,11 +126,12 @@ def test_lazy_rate_bucket_faults_where_the_eager_one_does(every: int) -> None:
         n = (1 if k % every == 0 else 0) + bursts.get(k, 0)
         for st in ds.status:
             st.seq += n
-        ok = sup._screen_sources(t, ds)
+        ok = rate.screen(t, ds, found)
         if not ok:
             lazy_faults.append(k)
-            assert all(f.kind is FaultKind.SECOND_SOURCE for f in sup._pending)
-            sup._pending.clear()
+            assert found and all(f.kind is FaultKind.SECOND_SOURCE for f in found)
+            found.clear()
+        assert not found
         if not eager.step(t, ds.status[0].seq):
             eager_faults.append(k)
     assert lazy_faults == eager_faults and lazy_faults
