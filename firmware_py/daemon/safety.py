@@ -78,18 +78,16 @@ from enum import StrEnum
 from types import MappingProxyType
 
 from firmware_py.daemon.safety_detectors import (
-    BusErrorDetector,
     FeedbackLivenessDetector,
-    ForeignMasterDetector,
     HeartbeatDetector,
     LoopTimingDetector,
     NonfiniteStateDetector,
+    TransportCountersDetector,
 )
 from firmware_py.daemon.safety_screens import (
     ElectricalDetector,
     EncoderContinuityDetector,
-    SecondSourceConflictDetector,
-    SecondSourceRateDetector,
+    SecondSourceDetector,
 )
 from firmware_py.daemon.safety_types import (
     MAX_POSITION_TURNS,
@@ -207,8 +205,8 @@ class SafetySupervisor:
     # lookup.
     __slots__ = ("cfg", "state", "torque_allowed", "idle_pending", "faults", "fault_count",
                  "rearms", "stop_requested", "transitions", "idle_at_s", "running_since_s",
-                 "state_since_s", "_pending", "_screened", "_heartbeats", "_feedback",
-                 "_timing", "_finite", "_foreign", "_bus_errors", "_conflicts", "_rate",
+                 "state_since_s", "odometry_hold", "_pending", "_screened", "_heartbeats",
+                 "_feedback", "_timing", "_finite", "_counters", "_second_source",
                  "_electrical", "_encoders")
 
     def __init__(self, cfg: SafetyConfig | None = None, history: int = 64, *,
@@ -235,13 +233,16 @@ class SafetySupervisor:
         self._feedback = FeedbackLivenessDetector(cfg)
         self._timing = LoopTimingDetector(cfg)
         self._finite = NonfiniteStateDetector()
-        self._foreign = ForeignMasterDetector()
-        self._bus_errors = BusErrorDetector(cfg)
+        self._counters = TransportCountersDetector(cfg)
         # ... and of screen_feedback
-        self._conflicts = SecondSourceConflictDetector()
-        self._rate = SecondSourceRateDetector(cfg)
+        self._second_source = SecondSourceDetector(cfg)
         self._electrical = ElectricalDetector(cfg, torque_limit_nm)
         self._encoders = EncoderContinuityDetector(cfg)
+        #: An encoder discontinuity was seen: the odometry is held until a re-arm (what
+        #: the encoder screen holds, kept here as a plain attribute: the loop reads it
+        #: every cycle; it changes only when that screen finds a discontinuity and at
+        #: :meth:`release_odometry`).
+        self.odometry_hold = False
 
     # ------------------------------------------------------------------ what it shows
 
@@ -254,12 +255,7 @@ class SafetySupervisor:
     def too_fast(self) -> int:
         """Times a node's frames were found faster than its drive sends them (telemetry:
         ``faults.rate_violations``)."""
-        return self._rate.too_fast
-
-    @property
-    def odometry_hold(self) -> bool:
-        """An encoder discontinuity was seen: the odometry is held until a re-arm."""
-        return self._encoders.held
+        return self._second_source.too_fast
 
     @property
     def last_transition(self) -> tuple[float, str, str, str] | None:
@@ -324,13 +320,11 @@ class SafetySupervisor:
         """ARMING -> RUNNING (both drives confirmed in closed loop); ``bus_errors`` is the
         transport's bus-error count now (the baseline; default: at the first check)."""
         next_state(self.state, SafetyEvent.ARMED)
-        self._bus_errors.reset(bus_errors)
-        self._foreign.reset()
+        self._counters.reset(bus_errors)
         self.running_since_s = t_s
         self._feedback.reset()
         self._pending.clear()
-        self._rate.reset()
-        self._conflicts.reset()
+        self._second_source.reset()
         self._enter(t_s, SafetyEvent.ARMED, "armed")
 
     def arm_failed(self, t_s: float, message: str) -> None:
@@ -413,7 +407,9 @@ class SafetySupervisor:
 
     def release_odometry(self) -> bool:
         """At a re-arm: True when the odometry was held and must be reset now."""
-        return self._encoders.release()
+        held = self._encoders.release()
+        self.odometry_hold = False
+        return held
 
     # ------------------------------------------------------------------ per cycle
 
@@ -427,13 +423,17 @@ class SafetySupervisor:
         the host's own stall, not a loss)."""
         if self.state is _RUNNING:
             found = self._pending
-            ok = (self._conflicts.screen(t_s, drives, found)
-                  & self._rate.screen(t_s, drives, found)
+            ok = (self._second_source.screen(t_s, drives, found)
                   & self._electrical.screen(t_s, drives, True, found))
-            return self._encoders.screen(t_s, drives, True, gaps_count, found) and ok
+            if self._encoders.screen(t_s, drives, True, gaps_count, found):
+                return ok
+            self.odometry_hold = self._encoders.held
+            return False
         found = self._screened
         ok = self._electrical.screen(t_s, drives, False, found)
-        ok = self._encoders.screen(t_s, drives, False, gaps_count, found) and ok
+        if not self._encoders.screen(t_s, drives, False, gaps_count, found):
+            self.odometry_hold = self._encoders.held
+            ok = False
         if found:
             for f in found:
                 self._record(f)
@@ -462,9 +462,7 @@ class SafetySupervisor:
             if loop.realtime:
                 self._timing.check(t_s, loop, found)
         self._finite.check(t_s, drives, values, found)
-        stats = drives.stats
-        self._foreign.check(t_s, stats, found)
-        self._bus_errors.check(t_s, stats, found)
+        self._counters.check(t_s, drives.stats, found)
         if found:
             self._pending = []
             self._enter_fault(t_s, found)

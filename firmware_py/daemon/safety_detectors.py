@@ -7,8 +7,7 @@ decision).
 * :class:`FeedbackLivenessDetector`: ``feedback_stale``, ``feedback_frozen``;
 * :class:`LoopTimingDetector`: ``overruns`` (real time only);
 * :class:`NonfiniteStateDetector`: ``nonfinite_state``;
-* :class:`ForeignMasterDetector`: ``foreign_master``;
-* :class:`BusErrorDetector`: ``bus_error``.
+* :class:`TransportCountersDetector`: ``foreign_master``, ``bus_error``.
 
 Ages count from the start of RUNNING at the earliest (``since``, loop clock s): what arrived
 while connecting and arming may carry the stamp of an earlier clock reading. No detector
@@ -29,8 +28,8 @@ from firmware_py.daemon.safety_types import (
 )
 from hal.interface import DriveSet, DriveStats
 
-__all__ = ["BusErrorDetector", "FeedbackLivenessDetector", "ForeignMasterDetector",
-           "HeartbeatDetector", "LoopTimingDetector", "NonfiniteStateDetector"]
+__all__ = ["FeedbackLivenessDetector", "HeartbeatDetector", "LoopTimingDetector",
+           "NonfiniteStateDetector", "TransportCountersDetector"]
 
 _WHEEL = WHEEL_NAMES
 
@@ -198,49 +197,40 @@ class NonfiniteStateDetector:
                     break
 
 
-class ForeignMasterDetector:
-    """``foreign_master``: command frames to our drives that we did not send (another
-    master on the bus, ``stats.foreign_commands``) since arming."""
+class TransportCountersDetector:
+    """What the transport counted since arming:
 
-    __slots__ = ("_base",)
+    * ``foreign_master``: command frames to our drives that we did not send (another
+      master on the bus, ``stats.foreign_commands``);
+    * ``bus_error``: more than ``max_bus_errors`` bus errors.
+    """
 
-    def __init__(self) -> None:
-        self._base: int | None = None
-
-    def reset(self) -> None:
-        """At arming: the count is taken as the baseline at the next check."""
-        self._base = None
-
-    def check(self, t_s: float, stats: DriveStats, found: list[Fault]) -> None:
-        foreign = stats.foreign_commands
-        if self._base is None:
-            self._base = foreign
-        if foreign > self._base:
-            found.append(Fault(FaultKind.FOREIGN_MASTER, None,
-                               {"frames": foreign - self._base}, t_s,
-                               f"{foreign - self._base} command frame(s) to our drives "
-                               "from another master on the bus"))
-
-
-class BusErrorDetector:
-    """``bus_error``: the transport counted more than ``max_bus_errors`` bus errors since
-    arming."""
-
-    __slots__ = ("cfg", "_base")
+    __slots__ = ("cfg", "_foreign_base", "_bus_base")
 
     def __init__(self, cfg: SafetyConfig) -> None:
         self.cfg = cfg
-        self._base: int | None = None
+        self._foreign_base: int | None = None
+        self._bus_base: int | None = None
 
     def reset(self, bus_errors: int | None) -> None:
-        """At arming: the transport's count now (None: the one at the next check)."""
-        self._base = bus_errors
+        """At arming: ``bus_errors`` is the transport's bus-error count now (None: the one
+        at the next check); the foreign-command count is taken at the next check."""
+        self._foreign_base = None
+        self._bus_base = bus_errors
 
     def check(self, t_s: float, stats: DriveStats, found: list[Fault]) -> None:
+        foreign = stats.foreign_commands
+        if self._foreign_base is None:
+            self._foreign_base = foreign
+        if foreign > self._foreign_base:
+            found.append(Fault(FaultKind.FOREIGN_MASTER, None,
+                               {"frames": foreign - self._foreign_base}, t_s,
+                               f"{foreign - self._foreign_base} command frame(s) to our drives "
+                               "from another master on the bus"))
         bus_errors = stats.bus_errors
-        if self._base is None:
-            self._base = bus_errors
-        new = bus_errors - self._base
+        if self._bus_base is None:
+            self._bus_base = bus_errors
+        new = bus_errors - self._bus_base
         if new > self.cfg.max_bus_errors:
             found.append(Fault(FaultKind.BUS_ERROR, None,
                                {"bus_errors": new, "limit": self.cfg.max_bus_errors}, t_s,

@@ -4,9 +4,8 @@ before the odometry uses a cycle's feedback: each looks at one thing, appends th
 feedback may be used (it never changes the supervisor's state: that is the supervisor's
 decision).
 
-* :class:`SecondSourceConflictDetector`, :class:`SecondSourceRateDetector`
-  (``second_source``, RUNNING only): frames of one of our nodes that another sender must
-  have sent;
+* :class:`SecondSourceDetector` (``second_source``, RUNNING only): frames of one of our
+  nodes that another sender must have sent;
 * :class:`ElectricalDetector` (``feedback_implausible``, RUNNING only): an electrical
   reading out of bounds;
 * :class:`EncoderContinuityDetector` (``feedback_implausible``, ``encoder_jump``, any
@@ -29,8 +28,7 @@ from firmware_py.daemon.safety_types import (
 )
 from hal.interface import DriveSet
 
-__all__ = ["ElectricalDetector", "EncoderContinuityDetector", "SecondSourceConflictDetector",
-           "SecondSourceRateDetector"]
+__all__ = ["ElectricalDetector", "EncoderContinuityDetector", "SecondSourceDetector"]
 
 _WHEEL = WHEEL_NAMES
 #: The four second-source rate buckets, in the order their faults are recorded: (wheel,
@@ -39,63 +37,18 @@ _BUCKETS = ((0, 0), (0, 1), (1, 0), (1, 1))
 _BUCKET_NAMES = ("heartbeats", "encoder estimates")
 
 
-class SecondSourceConflictDetector:
-    """``second_source`` from frames that contradict each other within one cycle (the HAL's
-    ``conflicts`` counts: two heartbeats with different states or error bits, an estimate
-    stepping back further than the speeds explain); that cycle's odometry is skipped."""
+class SecondSourceDetector:
+    """``second_source``: frames of one of our nodes that another sender must have sent;
+    that cycle's odometry is skipped. Two signs of a second sender on a node's ID:
 
-    __slots__ = ("_seen",)
+    * frames that contradict each other within one cycle (the HAL's ``conflicts`` counts:
+      two heartbeats with different states or error bits, an estimate stepping back
+      further than the speeds explain);
+    * heartbeats or encoder estimates arriving faster than the drive sends them
+      (``DriveSet.heartbeat_period_s`` / ``feedback_period_s`` from the bus file, with
+      ``frame_rate_margin`` over ``frame_rate_window_s`` and ``frame_rate_burst`` early).
 
-    def __init__(self) -> None:
-        # the conflict counts seen: heartbeats right, left, then encoder estimates right,
-        # left; None: not yet seen since arming
-        self._seen: list[int] | None = None
-
-    def reset(self) -> None:
-        """At arming: the counts now are the baseline."""
-        self._seen = None
-
-    def screen(self, t_s: float, drives: DriveSet, found: list[Fault]) -> bool:
-        """False when a wheel's count grew since the previous cycle (a fault per wheel)."""
-        s0, s1 = drives.status
-        f0, f1 = drives.feedback
-        seen = self._seen
-        if seen is None:
-            self._seen = [s0.conflicts, s1.conflicts, f0.conflicts, f1.conflicts]
-            return True
-        if (s0.conflicts != seen[0] or s1.conflicts != seen[1] or f0.conflicts != seen[2]
-                or f1.conflicts != seen[3]):
-            return self._faults(t_s, drives, found)
-        return True
-
-    def _faults(self, t_s: float, drives: DriveSet, found: list[Fault]) -> bool:
-        """The counts changed since the previous cycle: a fault per wheel whose count
-        grew; False when one did."""
-        seen = [drives.status[0].conflicts, drives.status[1].conflicts,
-                drives.feedback[0].conflicts, drives.feedback[1].conflicts]
-        before, self._seen = self._seen, seen
-        assert before is not None
-        ok = True
-        for i in (0, 1):
-            hb, fb = seen[i] - before[i], seen[2 + i] - before[2 + i]
-            if hb > 0 or fb > 0:
-                ok = False
-                what = (f"{hb} heartbeat(s) with another state or other error bits"
-                        if hb else f"{fb} encoder estimate(s) no speed explains")
-                found.append(Fault(FaultKind.SECOND_SOURCE, i,
-                                   {"heartbeat_conflicts": hb, "feedback_conflicts": fb},
-                                   t_s, f"{_WHEEL[i]} node: {what} in one cycle: a "
-                                        "second sender on its ID"))
-        return ok
-
-
-class SecondSourceRateDetector:
-    """``second_source`` from heartbeats or encoder estimates of a node arriving faster than
-    the drive sends them (``DriveSet.heartbeat_period_s`` / ``feedback_period_s`` from the
-    bus file, with ``frame_rate_margin`` over ``frame_rate_window_s`` and
-    ``frame_rate_burst`` early); that cycle's odometry is skipped.
-
-    The check is one token bucket per wheel and kind (:data:`_BUCKETS`), capped at
+    The rate check is one token bucket per wheel and kind (:data:`_BUCKETS`), capped at
     ``frame_rate_burst`` plus ``frame_rate_margin`` x ``frame_rate_window_s`` of messages
     and refilled at ``1 + frame_rate_margin`` messages per period of the drive, on the loop
     clock. A bucket is touched only on cycles that bring new messages of its kind
@@ -104,13 +57,16 @@ class SecondSourceRateDetector:
     which is what a per-cycle update gives.
     """
 
-    __slots__ = ("cfg", "_seq", "_tokens", "_t", "_t_prev", "_full", "_period", "_refill",
-                 "too_fast")
+    __slots__ = ("cfg", "_conflicts_seen", "_seq", "_tokens", "_t", "_t_prev", "_full",
+                 "_period", "_refill", "too_fast")
 
     def __init__(self, cfg: SafetyConfig) -> None:
         self.cfg = cfg
-        # per bucket: the frame count seen (-1: not yet seen since arming), the tokens left
-        # and when they were counted; the time of the previous screened cycle
+        # the conflict counts seen: heartbeats right, left, then encoder estimates right,
+        # left; None: not yet seen since arming
+        self._conflicts_seen: list[int] | None = None
+        # per rate bucket: the frame count seen (-1: not yet seen since arming), the tokens
+        # left and when they were counted; the time of the previous screened cycle
         self._seq = [-1, -1, -1, -1]
         self._tokens = [0.0, 0.0, 0.0, 0.0]
         self._t = [0.0, 0.0, 0.0, 0.0]
@@ -123,15 +79,23 @@ class SecondSourceRateDetector:
         self.too_fast = 0
 
     def reset(self) -> None:
-        """At arming: every bucket starts full at its next messages."""
+        """At arming: the conflict counts now are the baseline, and every rate bucket
+        starts full at its next messages."""
+        self._conflicts_seen = None
         self._seq = [-1, -1, -1, -1]
 
     def screen(self, t_s: float, drives: DriveSet, found: list[Fault]) -> bool:
-        """False when a wheel's frames of this cycle came faster than its drive sends
-        them."""
+        """False when a wheel's frames of this cycle came from a second sender (the faults
+        appended to ``found``: the conflicts first, then the rates)."""
         s0, s1 = drives.status
         f0, f1 = drives.feedback
         ok = True
+        seen = self._conflicts_seen
+        if seen is None:
+            self._conflicts_seen = [s0.conflicts, s1.conflicts, f0.conflicts, f1.conflicts]
+        elif (s0.conflicts != seen[0] or s1.conflicts != seen[1] or f0.conflicts != seen[2]
+              or f1.conflicts != seen[3]):
+            ok = self._conflict_faults(t_s, drives, found)
         t_prev, self._t_prev = self._t_prev, t_s
         hb, fb = drives.heartbeat_period_s, drives.feedback_period_s
         rseq, tokens, full, times, periods = (self._seq, self._tokens, self._full, self._t,
@@ -150,6 +114,26 @@ class SecondSourceRateDetector:
                 times[b] = t_s
                 continue
             ok = self._take_tokens(b, seq, period, t_s, t_prev, found) and ok
+        return ok
+
+    def _conflict_faults(self, t_s: float, drives: DriveSet, found: list[Fault]) -> bool:
+        """The conflict counts changed since the previous cycle: a fault per wheel whose
+        count grew; False when one did."""
+        seen = [drives.status[0].conflicts, drives.status[1].conflicts,
+                drives.feedback[0].conflicts, drives.feedback[1].conflicts]
+        before, self._conflicts_seen = self._conflicts_seen, seen
+        assert before is not None
+        ok = True
+        for i in (0, 1):
+            hb, fb = seen[i] - before[i], seen[2 + i] - before[2 + i]
+            if hb > 0 or fb > 0:
+                ok = False
+                what = (f"{hb} heartbeat(s) with another state or other error bits"
+                        if hb else f"{fb} encoder estimate(s) no speed explains")
+                found.append(Fault(FaultKind.SECOND_SOURCE, i,
+                                   {"heartbeat_conflicts": hb, "feedback_conflicts": fb},
+                                   t_s, f"{_WHEEL[i]} node: {what} in one cycle: a "
+                                        "second sender on its ID"))
         return ok
 
     def _take_tokens(self, b: int, seq: int, period: float, t_s: float, t_prev: float,

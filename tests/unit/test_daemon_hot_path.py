@@ -20,7 +20,7 @@ from firmware_py.daemon.command_socket import DisarmRequest, RearmRequest
 from firmware_py.daemon.daemon_config import DaemonConfig
 from firmware_py.daemon.loop import ControlDaemon, resolve_for_daemon
 from firmware_py.daemon.safety import Fault, FaultKind, SafetyConfig
-from firmware_py.daemon.safety_screens import SecondSourceRateDetector
+from firmware_py.daemon.safety_screens import SecondSourceDetector
 from firmware_py.sim.runner import make_inprocess
 from firmware_py.sim.scenario import load_sim_scenario
 from hal.interface import DriveSet
@@ -112,7 +112,7 @@ def test_lazy_rate_bucket_faults_where_the_eager_one_does(every: int) -> None:
     on cycles with new heartbeats) faults in the same cycles as one updated every cycle."""
     cfg = SafetyConfig(frame_rate_margin=0.5, frame_rate_burst=2, frame_rate_window_s=0.2)
     period, dt = every * 1e-3, 1e-3
-    rate = SecondSourceRateDetector(cfg)
+    rate = SecondSourceDetector(cfg)
     rate.reset()  # as at arming
     found: list[Fault] = []
     ds = DriveSet(heartbeat_period_s=period)
