@@ -121,7 +121,7 @@ from firmware_py.core import jit
 from firmware_py.core.jit import compiled
 
 __all__ = ["COULOMB_V_M_S", "COULOMB_W_RAD_S", "N_PARAMS", "RIDGE",
-           "SOLVE_PERIOD_S", "GainIdentifier", "channel_tick",
+           "SOLVE_PERIOD_S", "GainIdentifier", "channel_tick", "identifier_commit",
            "identifier_applied", "identifier_step"]
 
 #: Smoothing speed of the Coulomb regressor tanh(v / .), m/s.
@@ -140,6 +140,15 @@ _TRI = tuple(tuple((max(i, j) * (max(i, j) + 1)) // 2 + min(i, j) for j in range
              for i in range(N_PARAMS))
 _DIAG = tuple(_TRI[i][i] for i in range(N_PARAMS))
 _N_TRI = N_PARAMS * (N_PARAMS + 1) // 2
+
+
+# The identifier's fields relative to the start of its block (R_END in the stack's
+# container): the positions :func:`identifier_commit` reads at its offset.
+(_RHO_V, _RHO_W, _H, _N, _PEND_H, _PEND_N, _INFO_V, _INFO_W, _FORGET, _MIN_V, _MIN_W, _LO,
+ _HI, _S0, _PEND, _R_V, _R_W, _TH_V, _TH_W) = (
+    g - R_END for g in (G_RHO_V, G_RHO_W, G_H, G_N, G_PEND_H, G_PEND_N, G_INFO_V, G_INFO_W,
+                        G_FORGET, G_MIN_V, G_MIN_W, G_LO, G_HI, G_S0, G_PEND, G_R_V, G_R_W,
+                        G_TH_V, G_TH_W))
 
 
 @compiled("void(float64[::1], int64, int64, int64, float64, float64, float64, float64, "
@@ -244,6 +253,42 @@ def identifier_applied(s: Any, tau_r: float, tau_l: float) -> None:
     s[G_UW] = s[G_BW] * (tau_r - tau_l)
 
 
+@compiled("void(float64[::1], int64)")
+def identifier_commit(s: Any, o: int) -> None:
+    """The end of a block, on the identifier's block of ``s`` that starts at ``o`` (its
+    fields at their ``G_`` positions less R_END, :mod:`~firmware_py.control.layout`; the
+    stack's container has it at ``o = R_END``, the batch's lanes kernel one row per robot
+    at ``o = 0``): commit the pending block (each channel's least squares,
+    :func:`channel_tick`, with lambda = exp(-h/T), then rho_hat = 1/beta_hat projected onto
+    [G_LO, G_HI] where I_beta >= the gate G_MIN_V, G_MIN_W), then hold this block's sums
+    (G_S0..) pending and start the next block."""
+    if s[o + _PEND_N] != 0.0:
+        e = o + _PEND
+        h = s[o + _PEND_H]
+        m = 1.0 / s[o + _PEND_N]
+        lam = math.exp(-h / s[o + _FORGET])
+        c = s[e + 6] * m
+        channel_tick(s, o + _R_V, o + _TH_V, o + _INFO_V, s[e] * m, s[e + 1] * m, c,
+                     s[e + 2] * m, s[e + 7] * m, s[e + 9] * m, h, lam)
+        channel_tick(s, o + _R_W, o + _TH_W, o + _INFO_W, s[e + 3] * m, s[e + 4] * m, c,
+                     s[e + 5] * m, s[e + 8] * m, s[e + 10] * m, h, lam)
+        lo, hi = s[o + _LO], s[o + _HI]
+        b = s[o + _TH_V + N_PARAMS - 1]
+        if s[o + _INFO_V] >= s[o + _MIN_V] and b > 0.0:
+            r = 1.0 / b
+            s[o + _RHO_V] = lo if r < lo else (hi if r > hi else r)
+        b = s[o + _TH_W + N_PARAMS - 1]
+        if s[o + _INFO_W] >= s[o + _MIN_W] and b > 0.0:
+            r = 1.0 / b
+            s[o + _RHO_W] = lo if r < lo else (hi if r > hi else r)
+    for k in range(11):
+        s[o + _PEND + k] = s[o + _S0 + k]
+        s[o + _S0 + k] = 0.0
+    s[o + _PEND_H], s[o + _PEND_N] = s[o + _H], s[o + _N]
+    s[o + _H] = 0.0
+    s[o + _N] = 0.0
+
+
 @compiled("void(float64[::1], float64, float64, float64, boolean)")
 def identifier_step(s: Any, v: float, w: float, dt_s: float, evidence: bool) -> None:
     """:meth:`GainIdentifier.step` on the identifier's block of ``s`` (the ``G_``
@@ -314,32 +359,7 @@ def identifier_step(s: Any, v: float, w: float, dt_s: float, evidence: bool) -> 
     h = s[G_H] = s[G_H] + dt_s
     if h < SOLVE_PERIOD_S:
         return
-    # end of a block: commit the pending one (the least squares, rho_hat), hold this
-    if s[G_PEND_N] != 0.0:
-        e = G_PEND
-        h = s[G_PEND_H]
-        m = 1.0 / s[G_PEND_N]
-        lam = math.exp(-h / s[G_FORGET])
-        c = s[e + 6] * m
-        channel_tick(s, G_R_V, G_TH_V, G_INFO_V, s[e] * m, s[e + 1] * m, c, s[e + 2] * m,
-                     s[e + 7] * m, s[e + 9] * m, h, lam)
-        channel_tick(s, G_R_W, G_TH_W, G_INFO_W, s[e + 3] * m, s[e + 4] * m, c,
-                     s[e + 5] * m, s[e + 8] * m, s[e + 10] * m, h, lam)
-        lo, hi = s[G_LO], s[G_HI]
-        b = s[G_TH_V + N_PARAMS - 1]
-        if s[G_INFO_V] >= s[G_MIN_V] and b > 0.0:
-            r = 1.0 / b
-            s[G_RHO_V] = lo if r < lo else (hi if r > hi else r)
-        b = s[G_TH_W + N_PARAMS - 1]
-        if s[G_INFO_W] >= s[G_MIN_W] and b > 0.0:
-            r = 1.0 / b
-            s[G_RHO_W] = lo if r < lo else (hi if r > hi else r)
-    for k in range(11):
-        s[G_PEND + k] = s[G_S0 + k]
-        s[G_S0 + k] = 0.0
-    s[G_PEND_H], s[G_PEND_N] = s[G_H], s[G_N]
-    s[G_H] = 0.0
-    s[G_N] = 0.0
+    identifier_commit(s, R_END)
 
 
 class _Channel:

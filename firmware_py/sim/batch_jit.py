@@ -99,8 +99,13 @@ from firmware_py.sim.lanes.columns import (
     BLOCK,
     F_COLS,
     G_COLS,
+    G_FORGET,
+    G_HI,
     G_INFO_V,
     G_INFO_W,
+    G_LO,
+    G_MIN_V,
+    G_MIN_W,
     G_R_V,
     G_R_W,
     G_RHO_V,
@@ -433,6 +438,14 @@ def _ident_start(n: int) -> np.ndarray:
     return gst
 
 
+def _ident_settings(gst: np.ndarray, prm: np.ndarray) -> None:
+    """The identifier's settings into each robot's row, where identifier_commit reads
+    them: T s, the gate's information excitation^2 T per channel, rho_hat's projection."""
+    gst[:, G_FORGET] = prm[:, P_ID_FORGET]
+    gst[:, G_MIN_V], gst[:, G_MIN_W] = prm[:, P_ID_MIN_V], prm[:, P_ID_MIN_W]
+    gst[:, G_LO], gst[:, G_HI] = prm[:, P_RHO_LO], prm[:, P_RHO_HI]
+
+
 def _plant_tables(plants: Sequence[Plant], ist: np.ndarray
                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, list[list[Any]]]:
     """Pulses, dynamics coefficients (before and after each payload change), payload
@@ -567,6 +580,7 @@ def run_kernel(scs: Sequence[SimScenario], plants: Sequence[Plant], record: bool
     ist = np.zeros((n, I_COLS), dtype=np.int64)
     for i, (s, pl) in enumerate(zip(scs, plants)):
         _pack_robot(i, s, pl, dt, prm, st)
+    _ident_settings(gst, prm)
     pulses, coefs, pay_at, ring, params = _plant_tables(plants, ist)
     if law == LAW_RBF:
         units = {s.controller.rbf.n_units for s in scs}

@@ -6,6 +6,8 @@ from __future__ import annotations
 
 import math
 
+from firmware_py.control import layout
+
 TWO_PI = 2.0 * math.pi
 #: |d| below which cos d and sin d come from their Taylor series (see :func:`_rotate`).
 ROTATE_TAYLOR_MAX = 1.0 / 64.0
@@ -54,20 +56,20 @@ I_COLS = 9
 # --- columns of the shared reference table (steps, F_COLS) -----------------------------
 F_X, F_Y, F_VR, F_TURN, F_HEADING, F_COS_H, F_SIN_H = range(7)
 F_COLS = 7
-# --- columns of the per-robot identifier state (N, G_COLS): GainIdentifier's fields ----
-(G_RHO_V, G_RHO_W, G_PRIMED, G_UV, G_UW, G_XV, G_XW, G_H, G_N, G_PEND_H, G_PEND_N,
- G_INFO_V, G_INFO_W) = range(13)
-G_P = 13              # psi at the last step (6): v, w^2, tanh_v, w, v w, tanh_w
-G_Q = G_P + 6         # filter states (9): F[psi] (6), F[1], F[u_v], F[u_w]
-G_SUM = G_Q + 9       # block sums (11): the nine filter states, y_v, y_w
-G_PEND = G_SUM + 11   # the block before (11), pending
-G_R_V = G_PEND + 11   # R of each channel, packed lower triangle (15)
-G_R_W = G_R_V + 15
-G_TH_V = G_R_W + 15   # theta_hat of each channel (5)
-G_TH_W = G_TH_V + 5
-G_L = G_TH_W + 5      # work space: the Cholesky factor (15) and the step (5)
-G_D = G_L + 15
-G_COLS = G_D + 5
+# --- columns of the per-robot identifier state (N, G_COLS): the single form's identifier
+# block (control/layout.py's G_ positions less R_END), so that a robot's row is what
+# gain_identifier.identifier_commit works on at offset 0 ------------------------------
+(G_RHO_V, G_PRIMED, G_UV, G_UW, G_XV, G_XW, G_H, G_N, G_PEND_N, G_INFO_V, G_INFO_W,
+ G_FORGET, G_MIN_V, G_MIN_W, G_LO, G_HI, G_P, G_Q, G_SUM, G_PEND, G_R_V, G_R_W, G_TH_V,
+ G_TH_W, G_COLS) = (g - layout.R_END for g in (
+    layout.G_RHO_V, layout.G_PRIMED, layout.G_UV, layout.G_UW, layout.G_XV, layout.G_XW,
+    layout.G_H, layout.G_N, layout.G_PEND_N, layout.G_INFO_V, layout.G_INFO_W,
+    layout.G_FORGET, layout.G_MIN_V, layout.G_MIN_W, layout.G_LO, layout.G_HI, layout.G_P0,
+    layout.G_Q0, layout.G_S0, layout.G_PEND, layout.G_R_V, layout.G_R_W, layout.G_TH_V,
+    layout.G_TH_W, layout.G_END))
+G_RHO_W = G_RHO_V + 1
+if not (G_Q == G_P + 6 and G_SUM == G_Q + 9):  # the kernel loads P, Q, SUM as one run
+    raise ImportError("the identifier's psi, filters and sums are not contiguous")
 # The learnt input gain's laws as the kernel's codes (P_RHO_LAW).
 RHO_OFF, RHO_IDENT, RHO_GRADIENT = 0, 1, 2
 #: Record columns (:data:`firmware_py.sim.runner.COLUMNS`): 20.

@@ -13,6 +13,7 @@ from firmware_py.control.gain_identifier import (
     COULOMB_V_M_S,
     COULOMB_W_RAD_S,
     SOLVE_PERIOD_S,
+    identifier_commit,
 )
 from firmware_py.control.pd_torque import pd_torques
 from firmware_py.control.stack import limit_speeds
@@ -67,12 +68,9 @@ from firmware_py.sim.lanes.columns import (
     P_GAIN,
     P_ID_BV,
     P_ID_BW,
-    P_ID_FORGET,
     P_ID_GATE_V,
     P_ID_GATE_W,
     P_ID_LIM,
-    P_ID_MIN_V,
-    P_ID_MIN_W,
     P_ID_TAU,
     P_IV,
     P_IW,
@@ -155,7 +153,6 @@ from firmware_py.sim.lanes.stages import (
     _feedforward,
     _guard,
     _ident_applied,
-    _ident_solve,
     _jit,
     _kanayama,
     _lane,
@@ -550,8 +547,7 @@ def _group(b: int, m: int, k0: int, n_k: int, dt: float, settle: float, law: int
                             for col in range(11):
                                 g[G_SUM + col] = zf[sums + col, ln]
                             g[G_H], g[G_N] = blk_h[ln], blk_n[ln]
-                            _ident_solve(g, prm[b + ln, P_ID_FORGET], prm[b + ln, P_ID_MIN_V],
-                                         prm[b + ln, P_ID_MIN_W], rho_lo[ln], rho_hi[ln])
+                            identifier_commit(g, 0)
                             for col in range(11):
                                 zf[sums + col, ln] = 0.0
                             blk_h[ln] = blk_n[ln] = 0.0

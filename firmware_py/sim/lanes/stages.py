@@ -13,9 +13,6 @@ from typing import Any
 import numpy as np
 
 from firmware_py.control.filters import filtered_derivative
-from firmware_py.control.gain_identifier import (
-    RIDGE,
-)
 from firmware_py.control.kanayama import kanayama_speeds, reference_feedforward
 from firmware_py.control.torque_guard import guard_equation
 from firmware_py.core import jit
@@ -27,22 +24,6 @@ from firmware_py.sim.lanes.columns import (
     F_VR,
     F_X,
     F_Y,
-    G_D,
-    G_H,
-    G_INFO_V,
-    G_INFO_W,
-    G_L,
-    G_N,
-    G_PEND,
-    G_PEND_H,
-    G_PEND_N,
-    G_R_V,
-    G_R_W,
-    G_RHO_V,
-    G_RHO_W,
-    G_SUM,
-    G_TH_V,
-    G_TH_W,
     LANES,
     N_COLUMNS,
     ROTATE_TAYLOR_MAX,
@@ -272,90 +253,6 @@ def _ident_applied(tau_r: float, tau_l: float, lim: float, bv: float, bw: float
         tau_r = tau_l = 0.0
     tau_r, tau_l = _clip(tau_r, lim), _clip(tau_l, lim)
     return bv * (tau_r + tau_l), bw * (tau_r - tau_l)
-
-
-@_jit(inline='always')
-def _ident_tick(g: np.ndarray, r0: int, t0: int, info: int, z0: float, z1: float,
-                z2: float, z3: float, z4: float, y: float, h: float, lam: float) -> None:
-    """gain_identifier._Channel.tick on the channel whose R starts at column r0, theta_hat
-    at t0 and I_beta at ``info`` of ``g``: R <- lam R + h z z^T + (1 - lam) RIDGE I,
-    theta_hat += R^-1 (h z eps + (1 - lam) RIDGE (theta0 - theta_hat)) by the Cholesky
-    factor (work space G_L, G_D), I_beta = the last pivot squared."""
-    eps = y - (z0 * g[t0] + z1 * g[t0 + 1] + z2 * g[t0 + 2] + z3 * g[t0 + 3]
-               + z4 * g[t0 + 4])
-    prior = (1.0 - lam) * RIDGE
-    he = h * eps
-    z = (z0, z1, z2, z3, z4)
-    for i in range(5):
-        ti = r0 + i * (i + 1) // 2
-        for j in range(i):
-            g[ti + j] = lam * g[ti + j] + h * z[i] * z[j]
-        g[ti + i] = lam * g[ti + i] + h * z[i] * z[i] + prior
-    for i in range(4):
-        g[G_D + i] = he * z[i] - prior * g[t0 + i]
-    g[G_D + 4] = he * z4 + prior * (1.0 - g[t0 + 4])
-    for i in range(5):  # Cholesky R = L L^T, packed
-        ti = i * (i + 1) // 2
-        for j in range(i + 1):
-            tj = j * (j + 1) // 2
-            s = g[r0 + ti + j]
-            for k in range(j):
-                s -= g[G_L + ti + k] * g[G_L + tj + k]
-            if j == i:
-                if s <= 0.0:  # cannot happen with R >= RIDGE I; keep theta_hat
-                    return
-                g[G_L + ti + i] = math.sqrt(s)
-            else:
-                g[G_L + ti + j] = s / g[G_L + tj + j]
-    for i in range(5):  # forward L c = g
-        ti = i * (i + 1) // 2
-        s = g[G_D + i]
-        for k in range(i):
-            s -= g[G_L + ti + k] * g[G_D + k]
-        g[G_D + i] = s / g[G_L + ti + i]
-    for i in range(4, -1, -1):  # back L^T Delta = c
-        s = g[G_D + i]
-        for k in range(i + 1, 5):
-            s -= g[G_L + k * (k + 1) // 2 + i] * g[G_D + k]
-        g[G_D + i] = s / g[G_L + i * (i + 1) // 2 + i]
-    for i in range(5):
-        g[t0 + i] += g[G_D + i]
-    last = g[G_L + 14]
-    g[info] = last * last
-
-
-@_jit()
-def _ident_solve(g: np.ndarray, forget: float, min_v: float, min_w: float, lo: float,
-                 hi: float) -> None:
-    """The end of a block of GainIdentifier.step on robot i's row ``g`` (the block's sums
-    G_SUM, its length G_H s and samples G_N stored there by the caller): the pending
-    block's least squares (GainIdentifier._solve: R, theta_hat of each channel by
-    :func:`_ident_tick` with lam = exp(-h/forget)) and rho_hat = 1/beta clipped to
-    [lo, hi] where I_beta >= min; then this block pending, the sums zeroed. Not inlined:
-    it runs once a block (SOLVE_PERIOD_S), the period loop stays short."""
-    if g[G_PEND_N] != 0.0:  # commit the pending block: the least squares, rho_hat
-        h = g[G_PEND_H]
-        m = 1.0 / g[G_PEND_N]
-        lam = math.exp(-h / forget)
-        c = g[G_PEND + 6] * m
-        _ident_tick(g, G_R_V, G_TH_V, G_INFO_V, g[G_PEND] * m, g[G_PEND + 1] * m, c,
-                    g[G_PEND + 2] * m, g[G_PEND + 7] * m, g[G_PEND + 9] * m, h, lam)
-        _ident_tick(g, G_R_W, G_TH_W, G_INFO_W, g[G_PEND + 3] * m, g[G_PEND + 4] * m, c,
-                    g[G_PEND + 5] * m, g[G_PEND + 8] * m, g[G_PEND + 10] * m, h, lam)
-        b = g[G_TH_V + 4]
-        if g[G_INFO_V] >= min_v and b > 0.0:
-            r = 1.0 / b
-            g[G_RHO_V] = lo if r < lo else (hi if r > hi else r)
-        b = g[G_TH_W + 4]
-        if g[G_INFO_W] >= min_w and b > 0.0:
-            r = 1.0 / b
-            g[G_RHO_W] = lo if r < lo else (hi if r > hi else r)
-    for k in range(11):  # hold this block for one block
-        g[G_PEND + k] = g[G_SUM + k]
-        g[G_SUM + k] = 0.0
-    g[G_PEND_H], g[G_PEND_N] = g[G_H], g[G_N]
-    g[G_H] = 0.0
-    g[G_N] = 0.0
 
 
 @_jit(inline='always')
