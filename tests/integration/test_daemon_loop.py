@@ -417,10 +417,11 @@ def test_periodic_checkpoints_in_the_worker_thread(tmp_path: Path) -> None:
     d, _, _ = make_daemon(cfg)  # checkpoint_thread=True: fsync off the loop
     d.start()
     run_cycles(d, int(1.0 * RATE))
-    d._ckpt.drain()
+    d.checkpoints.writer.drain()
     periodic = d.checkpoints_written
     assert periodic >= 1
-    assert periodic + d._ckpt.skipped == 4  # one submitted every 0.2 s, skipped when busy
+    skipped = d.checkpoints.writer.skipped
+    assert periodic + skipped == 4  # one submitted every 0.2 s, skipped when busy
     d.shutdown()  # the final save waits for the worker, then runs in this thread
     assert d.checkpoints_written == periodic + 1
     assert not any(t.name == "rbfbot-checkpoint" for t in threading.enumerate())
@@ -514,17 +515,17 @@ def test_commands_change_the_task(tmp_path: Path) -> None:
     d, _, _ = make_daemon(make_cfg(tmp_path), checkpoint_thread=False)
     d.start()
     run_cycles(d, 10)
-    r = d._handle(GotoRequest(x=1.0, y=0.5))
+    r = d.command_handler.handle(GotoRequest(x=1.0, y=0.5))
     assert r["mode"] == "goto" and d.law == "positioning_pd"
     run_cycles(d, 5)
     assert (d.rs.x, d.rs.y) == (1.0, 0.5)
-    d._handle(d.prepare_request(FollowRequest(scenario="lemniscate")))
+    d.command_handler.handle(d.prepare_request(FollowRequest(scenario="lemniscate")))
     assert d.mode == "follow" and d.target == "lemniscate" and d.law == "kanayama"
-    d._handle(StopRequest())
+    d.command_handler.handle(StopRequest())
     assert d.mode == "hold" and d.law == "positioning_pd"
     with pytest.raises(RequestError, match="cannot be used"):
         d.prepare_request(FollowRequest(scenario="no-such-scenario"))
-    assert d._handle(StatusRequest())["status"]["state"] == "RUNNING"
+    assert d.command_handler.handle(StatusRequest())["status"]["state"] == "RUNNING"
     d.shutdown()
 
 
@@ -542,7 +543,7 @@ def test_follow_reads_only_scenarios_of_the_config_folders(tmp_path: Path) -> No
         assert "secret line" not in str(info.value) and "root:" not in str(info.value)
     # a request that reaches the handler unprepared is refused, never read in the loop
     d.start()
-    reply = d._handle(FollowRequest(scenario="lemniscate"))
+    reply = d.command_handler.handle(FollowRequest(scenario="lemniscate"))
     assert reply["ok"] is False and d.target != "lemniscate"
     d.shutdown()
 
@@ -710,20 +711,20 @@ def test_commands_in_every_state_and_rearm_on_command(tmp_path: Path) -> None:
     d, drives, _ = make_daemon(make_cfg(tmp_path), checkpoint_thread=False)
     d.start()
     run_cycles(d, 20)
-    assert d._handle(GotoRequest(1.0, 2.0))["ok"] is True
-    reply = d._handle(DisarmRequest())
+    assert d.command_handler.handle(GotoRequest(1.0, 2.0))["ok"] is True
+    reply = d.command_handler.handle(DisarmRequest())
     assert reply["ok"] is True and reply["state"] == "SAFE_STOP"
     assert [e[0] for e in drives.events[-2:]] == ["send", "disarm"]
     assert drives.events[-2][2:] == (0.0, 0.0)
-    refused = d._handle(GotoRequest(1.0, 1.0))
+    refused = d.command_handler.handle(GotoRequest(1.0, 1.0))
     assert refused["ok"] is False and refused["state"] == "SAFE_STOP"
     assert "cannot move" in refused["error"] and "rearm" in refused["error"]
-    assert d._handle(DisarmRequest())["ok"] is False
+    assert d.command_handler.handle(DisarmRequest())["ok"] is False
     run_cycles(d, 10)
     assert all(t == (0.0, 0.0) for t in drives.torques()[-10:])
-    back = d._handle(RearmRequest())
+    back = d.command_handler.handle(RearmRequest())
     assert back["ok"] is True and back["state"] == "RUNNING"
-    assert d._handle(RearmRequest())["error"] == "cannot re-arm: already RUNNING"
+    assert d.command_handler.handle(RearmRequest())["error"] == "cannot re-arm: already RUNNING"
     run_cycles(d, 20)
     assert any(t != (0.0, 0.0) for t in drives.torques()[-5:])
     d.shutdown()
@@ -736,11 +737,11 @@ def test_rearm_refused_while_the_cause_is_there(tmp_path: Path) -> None:
     drives.hb_stale = True  # the drives stop answering
     run_cycles(d, 200)
     assert d.supervisor.state is SafetyState.SAFE_STOP
-    reply = d._handle(RearmRequest())
+    reply = d.command_handler.handle(RearmRequest())
     assert reply["ok"] is False and "heartbeat" in reply["error"]
     drives.hb_stale = False
     run_cycles(d, 2)
-    assert d._handle(RearmRequest())["ok"] is True
+    assert d.command_handler.handle(RearmRequest())["ok"] is True
     d.shutdown()
 
 
@@ -756,7 +757,7 @@ def test_encoder_jump_holds_odometry_until_rearm_resets_it(tmp_path: Path) -> No
     assert d.supervisor.state is SafetyState.SAFE_STOP and d.supervisor.odometry_hold
     assert math.hypot(d.odo.x - pose[0], d.odo.y - pose[1]) < 0.01  # the jump was not driven
     assert "odometry held" in " ".join(d.snapshot()["warnings"])
-    assert d._handle(RearmRequest(pose=(0.5, -0.5, 90.0)))["ok"] is True
+    assert d.command_handler.handle(RearmRequest(pose=(0.5, -0.5, 90.0)))["ok"] is True
     run_cycles(d, 1)
     assert (d.odo.x, d.odo.y) == pytest.approx((0.5, -0.5), abs=0.01)
     assert d.odo.theta == pytest.approx(math.pi / 2, abs=0.05)

@@ -73,9 +73,9 @@ def test_tracking_errors_are_those_of_the_last_cycle(tmp_path: Path) -> None:
     snap = d.snapshot()["errors"]
     assert snap["pos_m"] == e.dist and snap["theta_rad"] == e.eth
     before = (e.ex, e.ey, e.eth)
-    assert d._handle(DisarmRequest())["ok"]
+    assert d.command_handler.handle(DisarmRequest())["ok"]
     # the re-arm moves the pose between cycles: err stays the last cycle's until the next
-    assert d._handle(RearmRequest(pose=(0.0, 0.0, 0.0)))["ok"]
+    assert d.command_handler.handle(RearmRequest(pose=(0.0, 0.0, 0.0)))["ok"]
     assert (odo.x, odo.y) == (0.0, 0.0)
     assert (d.err.ex, d.err.ey, d.err.eth) == before
     d.shutdown()
