@@ -108,7 +108,8 @@ class DaemonConfig:
     rms_trend_len: int = field(default=60, metadata=rng(2, 10_000))
     #: Cycles kept for the loop statistics.
     stats_window: int = field(default=4096, metadata=rng(16, 10_000_000))
-    #: Full-rate run log file (binary float64 rows, see firmware_py.daemon.loop); empty = off.
+    #: Full-rate run log file (binary float64 rows, see firmware_py.persistence.run_log);
+    #: empty = off.
     run_log: str = ""
     #: Stop by itself after this long, s; 0 = run until stopped.
     run_for_s: float = field(default=0.0, metadata=rng(0.0, 1e9))

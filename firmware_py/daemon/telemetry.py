@@ -2,7 +2,7 @@
 
 The daemon builds a snapshot (a plain dict: state, rate, jitter, overruns, drive states,
 pose and reference, errors, torques, weight norm, RMS error trend, checkpoint age, bus
-statistics; see :meth:`firmware_py.daemon.loop.ControlDaemon.snapshot`) at
+statistics; see :mod:`firmware_py.daemon.snapshot`) at
 ``telemetry_rate_hz`` and :class:`TelemetryPublisher` sends it to every attached reader as
 one JSON line (UTF-8, ``\\n``-terminated; non-finite numbers become ``null``).
 
