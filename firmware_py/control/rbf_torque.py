@@ -87,7 +87,7 @@ from firmware_py.control.layout import (
 )
 from firmware_py.core import jit
 from firmware_py.core.config import ConfigError, choice, rng
-from firmware_py.core.jit import compiled
+from firmware_py.core.jit import compiled, equation, python_of
 from firmware_py.core.robot import RobotParams
 
 
@@ -157,6 +157,44 @@ class RbfConfig:
 
 _exp = math.exp  # one global lookup per unit in the interpreter (numba sees math.exp)
 
+
+@equation
+def rbf_exponent(v: float, w: float, cv: float, cw: float, iv: float, iw: float) -> float:
+    """ln phi_i(X) of unit i (Sec. V.A): -((v - c_i1)^2 / s_1^2 + (w - c_i2)^2 / s_2^2) / 2
+    for X = (v m/s, w rad/s), the centre (c_i1, c_i2) and iv = 1/s_1 s/m, iw = 1/s_2 s/rad."""
+    zv = (v - cv) * iv
+    zw = (w - cw) * iw
+    return (zv * zv + zw * zw) * -0.5
+
+
+@equation
+def rbf_weight_step(w: float, keep: float, p: float, e: float, g: float) -> float:
+    """One weight of eq. (22) with the sigma-modification: W_ij <- keep W_ij + g phi_i e_j,
+    with g = -F dt (+F dt with the printed sign) and keep = 1 - F sigma dt (1 = off)."""
+    return w * keep + p * e * g
+
+
+@equation
+def rbf_torques(f0: float, f1: float, dvd: float, dwd: float, ev: float, ew: float,
+                rv: float, rw: float, k0: float, k1: float, b00: float, b01: float,
+                b10: float, b11: float) -> tuple[float, float, float, float]:
+    """Eq. (12) with the learnt input gain: y = X_d' - f^ (f^ = W^T phi = (f0, f1)),
+    a = diag(rho_hat) y + K e, U = Bu^-1 a with Bu^-1 = [[b00, b01], [b10, b11]]: returns
+    (tau_R Nm, tau_L Nm, y_v m/s^2, y_w rad/s^2)."""
+    y0 = dvd - f0
+    y1 = dwd - f1
+    a0 = rv * y0 + k0 * ev
+    a1 = rw * y1 + k1 * ew
+    return b00 * a0 + b01 * a1, b10 * a0 + b11 * a1, y0, y1
+
+
+@equation
+def gain_gradient_step(rho: float, gamma_dt: float, e: float, y: float, lo: float,
+                       hi: float) -> float:
+    """The gradient law of rho_hat, one channel: rho <- clip(rho + gamma dt e y, lo, hi)."""
+    r = rho + gamma_dt * e * y
+    return lo if r < lo else (hi if r > hi else r)
+
 @compiled("UniTuple(float64, 2)(float64[::1], float64, float64, float64, float64, "
           "float64, float64, float64, boolean)")
 def rbf_update(s: Any, v: float, w: float, vd: float, wd: float, dvd: float, dwd: float,
@@ -180,9 +218,7 @@ def rbf_update(s: Any, v: float, w: float, vd: float, wd: float, dvd: float, dwd
     f0 = f1 = 0.0
     if not adapt:
         for j in range(U_0, u1, 4):
-            zv = (v - s[j]) * iv
-            zw = (w - s[j + 1]) * iw
-            p = _exp((zv * zv + zw * zw) * -0.5)
+            p = _exp(rbf_exponent(v, w, s[j], s[j + 1], iv, iw))
             f0 += p * s[j + 2]
             f1 += p * s[j + 3]
     else:
@@ -193,15 +229,13 @@ def rbf_update(s: Any, v: float, w: float, vd: float, wd: float, dvd: float, dwd
         # bit for bit)
         keep = 1.0 - decay * dt_s if decay > 0.0 else 1.0
         for j in range(U_0, u1, 4):
-            j1, j2, j3 = j + 1, j + 2, j + 3
-            zv = (v - s[j]) * iv
-            zw = (w - s[j1]) * iw
-            p = _exp((zv * zv + zw * zw) * -0.5)
+            j2, j3 = j + 2, j + 3
+            p = _exp(rbf_exponent(v, w, s[j], s[j + 1], iv, iw))
             w0, w1 = s[j2], s[j3]
             f0 += p * w0
             f1 += p * w1
-            w0 = s[j2] = w0 * keep + p * ev * g
-            w1 = s[j3] = w1 * keep + p * ew * g
+            w0 = s[j2] = rbf_weight_step(w0, keep, p, ev, g)
+            w1 = s[j3] = rbf_weight_step(w1, keep, p, ew, g)
             n2 += w0 * w0 + w1 * w1
         bound = s[R_BOUND]
         if bound > 0.0 and math.sqrt(n2) > bound:  # projection onto |W|_F <= bound
@@ -213,9 +247,6 @@ def rbf_update(s: Any, v: float, w: float, vd: float, wd: float, dvd: float, dwd
                 n2 += w0 * w0 + w1 * w1
         s[R_N2] = n2
         s[R_COUNT] += 1.0
-    # y = X_d' - f^, a = diag(rho_hat) y + K e, then U = Bu^-1 a
-    y0 = dvd - f0
-    y1 = dwd - f1
     k0, k1 = s[R_K0], s[R_K1]
     b00, b01, b10, b11 = s[R_B00], s[R_B01], s[R_B10], s[R_B11]
     if s[R_ID] != 0.0:  # least squares on the filtered plant, inside the gate
@@ -223,22 +254,19 @@ def rbf_update(s: Any, v: float, w: float, vd: float, wd: float, dvd: float, dwd
                         and abs(ew) < s[R_ID_GATE_W])
         rv = s[R_RHO_V] = s[G_RHO_V]
         rw = s[R_RHO_W] = s[G_RHO_W]
-        a0 = rv * y0 + k0 * ev
-        a1 = rw * y1 + k1 * ew
-        tr, tl = b00 * a0 + b01 * a1, b10 * a0 + b11 * a1
+        tr, tl, _, _ = rbf_torques(f0, f1, dvd, dwd, ev, ew, rv, rw, k0, k1, b00, b01, b10,
+                                   b11)
         identifier_applied(s, tr, tl)  # acts over the next period
         return tr, tl
     rv, rw = s[R_RHO_V], s[R_RHO_W]
-    a0 = rv * y0 + k0 * ev
-    a1 = rw * y1 + k1 * ew
+    tr, tl, y0, y1 = rbf_torques(f0, f1, dvd, dwd, ev, ew, rv, rw, k0, k1, b00, b01, b10,
+                                 b11)
     if (adapt and s[R_GAIN_ON] != 0.0 and abs(ev) < s[R_GATE_V]
             and abs(ew) < s[R_GATE_W]):
         lo, hi = s[R_LO], s[R_HI]
-        rv += s[R_GV] * dt_s * ev * y0  # rho_hat' = Gamma e y, then the projection
-        rw += s[R_GW] * dt_s * ew * y1
-        s[R_RHO_V] = lo if rv < lo else (hi if rv > hi else rv)
-        s[R_RHO_W] = lo if rw < lo else (hi if rw > hi else rw)
-    return b00 * a0 + b01 * a1, b10 * a0 + b11 * a1
+        s[R_RHO_V] = gain_gradient_step(rv, s[R_GV] * dt_s, ev, y0, lo, hi)
+        s[R_RHO_W] = gain_gradient_step(rw, s[R_GW] * dt_s, ew, y1, lo, hi)
+    return tr, tl
 
 
 class RbfTorqueController:
@@ -401,10 +429,9 @@ class RbfTorqueController:
         """phi(X) of Sec. V.A into ``self.phi`` (and returned): for X = (v m/s, w rad/s),
         phi_i = exp(-((v - c_i1)^2/s_1^2 + (w - c_i2)^2/s_2^2) / 2)."""
         iv, iw, ex, phi = self._iv, self._iw, math.exp, self.phi
+        exponent = python_of(rbf_exponent)
         for i, (cv, cw) in enumerate(self._units):
-            zv = (v - cv) * iv
-            zw = (w - cw) * iw
-            phi[i] = ex((zv * zv + zw * zw) * -0.5)
+            phi[i] = ex(exponent(v, w, cv, cw, iv, iw))
         return phi
 
     def update(self, v: float, w: float, vd: float, wd: float, dvd: float, dwd: float,

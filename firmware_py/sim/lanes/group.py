@@ -16,6 +16,12 @@ from firmware_py.control.gain_identifier import (
     identifier_commit,
 )
 from firmware_py.control.pd_torque import pd_torques
+from firmware_py.control.rbf_torque import (
+    gain_gradient_step,
+    rbf_exponent,
+    rbf_torques,
+    rbf_weight_step,
+)
 from firmware_py.control.stack import limit_speeds
 from firmware_py.core.lane_math import exp_lanes, tanh_lanes
 from firmware_py.sim.lanes.columns import (
@@ -557,19 +563,16 @@ def _group(b: int, m: int, k0: int, n_k: int, dt: float, settle: float, law: int
                 acc0[ln] = acc1[ln] = m2[ln] = 0.0
             for u in range(n_units):
                 for ln in range(nl):
-                    zv = (ov[ln] - cen_v[u, ln]) * iv[ln]
-                    zw = (ow[ln] - cen_w[u, ln]) * iw[ln]
-                    z[ln] = (zv * zv + zw * zw) * -0.5
+                    z[ln] = rbf_exponent(ov[ln], ow[ln], cen_v[u, ln], cen_w[u, ln], iv[ln],
+                                         iw[ln])
                 exp_lanes(z, p_u, nl, work)
                 for ln in range(nl):
                     p = p_u[ln]
                     w0, w1 = w_v[u, ln], w_w[u, ln]
                     acc0[ln] += p * w0
                     acc1[ln] += p * w1
-                    kp = keep[ln]
-                    ge_v, ge_w = p * ev[ln] * gain[ln], p * ew[ln] * gain[ln]
-                    u0 = w0 * kp + ge_v if kp != 1.0 else w0 + ge_v
-                    u1 = w1 * kp + ge_w if kp != 1.0 else w1 + ge_w
+                    u0 = rbf_weight_step(w0, keep[ln], p, ev[ln], gain[ln])
+                    u1 = rbf_weight_step(w1, keep[ln], p, ew[ln], gain[ln])
                     w0 = u0 if adapt[ln] else w0
                     w1 = u1 if adapt[ln] else w1
                     w_v[u, ln], w_w[u, ln] = w0, w1
@@ -590,12 +593,9 @@ def _group(b: int, m: int, k0: int, n_k: int, dt: float, settle: float, law: int
                             s2 += w0 * w0 + w1 * w1
                         n2[ln] = s2
             for ln in range(nl):
-                y0[ln] = xd_da[ln] - acc0[ln]
-                y1[ln] = xd_db[ln] - acc1[ln]
-                a0 = rho_v[ln] * y0[ln] + k_v[ln] * ev[ln]
-                a1 = rho_w[ln] * y1[ln] + k_w[ln] * ew[ln]
-                tr[ln] = b00[ln] * a0 + b01[ln] * a1
-                tl[ln] = b10[ln] * a0 + b11[ln] * a1
+                tr[ln], tl[ln], y0[ln], y1[ln] = rbf_torques(
+                    acc0[ln], acc1[ln], xd_da[ln], xd_db[ln], ev[ln], ew[ln], rho_v[ln],
+                    rho_w[ln], k_v[ln], k_w[ln], b00[ln], b01[ln], b10[ln], b11[ln])
                 updates[ln] += 1 if adapt[ln] else 0
             if any_ident:  # the torque acts over the next period
                 for ln in range(nl):
@@ -607,11 +607,9 @@ def _group(b: int, m: int, k0: int, n_k: int, dt: float, settle: float, law: int
                 for ln in range(nl):
                     on = ((rho_law[ln] == RHO_GRADIENT) & adapt[ln]
                           & (abs(ev[ln]) < rho_gate_v[ln]) & (abs(ew[ln]) < rho_gate_w[ln]))
-                    rv = rho_v[ln] + rho_gv[ln] * ev[ln] * y0[ln]
-                    rw = rho_w[ln] + rho_gw[ln] * ew[ln] * y1[ln]
                     lo, hi = rho_lo[ln], rho_hi[ln]
-                    rv = lo if rv < lo else (hi if rv > hi else rv)
-                    rw = lo if rw < lo else (hi if rw > hi else rw)
+                    rv = gain_gradient_step(rho_v[ln], rho_gv[ln], ev[ln], y0[ln], lo, hi)
+                    rw = gain_gradient_step(rho_w[ln], rho_gw[ln], ew[ln], y1[ln], lo, hi)
                     rho_v[ln] = rv if on else rho_v[ln]
                     rho_w[ln] = rw if on else rho_w[ln]
         else:
