@@ -118,7 +118,7 @@ from firmware_py.control.layout import (
     Slot,
 )
 from firmware_py.core import jit
-from firmware_py.core.jit import compiled
+from firmware_py.core.jit import compiled, equation
 
 __all__ = ["COULOMB_V_M_S", "COULOMB_W_RAD_S", "N_PARAMS", "RIDGE",
            "SOLVE_PERIOD_S", "GainIdentifier", "channel_tick", "identifier_commit",
@@ -140,6 +140,20 @@ _TRI = tuple(tuple((max(i, j) * (max(i, j) + 1)) // 2 + min(i, j) for j in range
              for i in range(N_PARAMS))
 _DIAG = tuple(_TRI[i][i] for i in range(N_PARAMS))
 _N_TRI = N_PARAMS * (N_PARAMS + 1) // 2
+
+
+@equation
+def lowpass_step(q: float, a: float, x: float) -> float:
+    """One step of the identifier's filter F = 1/(tau s + 1): q <- q + a (x - q), with
+    a = dt / (tau + dt)."""
+    return q + a * (x - q)
+
+
+@equation
+def lowpass_step_trapezoid(q: float, a: float, prev: float, x: float) -> float:
+    """F on the trapezoid of the last two samples of a regressor: q <- q + a ((prev + x)/2
+    - q), with a = dt / (tau + dt)."""
+    return q + a * (0.5 * (prev + x) - q)
 
 
 # The identifier's fields relative to the start of its block (R_END in the stack's
@@ -319,38 +333,38 @@ def identifier_step(s: Any, v: float, w: float, dt_s: float, evidence: bool) -> 
     xv, xw = s[G_XV], s[G_XW]
     yv = (v - xv) * inv  # F[s v] = (v - F[v]) / tau, discretely
     yw = (w - xw) * inv
-    s[G_XV] = xv + a * (v - xv)
-    s[G_XW] = xw + a * (w - xw)
+    s[G_XV] = lowpass_step(xv, a, v)
+    s[G_XW] = lowpass_step(xw, a, w)
     w2, tv, vw, tw = w * w, math.tanh(v / COULOMB_V_M_S), v * w, math.tanh(
         w / COULOMB_W_RAD_S)
     # F[psi], psi by the trapezoid; F[1]; F[u], the torque held over the last period;
     # and each into the block sums
     q = s[G_Q0]
-    q = s[G_Q0] = q + a * (0.5 * (s[G_P0] + v) - q)
+    q = s[G_Q0] = lowpass_step_trapezoid(q, a, s[G_P0], v)
     s[G_S0] += q
     q = s[G_Q1]
-    q = s[G_Q1] = q + a * (0.5 * (s[G_P1] + w2) - q)
+    q = s[G_Q1] = lowpass_step_trapezoid(q, a, s[G_P1], w2)
     s[G_S1] += q
     q = s[G_Q2]
-    q = s[G_Q2] = q + a * (0.5 * (s[G_P2] + tv) - q)
+    q = s[G_Q2] = lowpass_step_trapezoid(q, a, s[G_P2], tv)
     s[G_S2] += q
     q = s[G_Q3]
-    q = s[G_Q3] = q + a * (0.5 * (s[G_P3] + w) - q)
+    q = s[G_Q3] = lowpass_step_trapezoid(q, a, s[G_P3], w)
     s[G_S3] += q
     q = s[G_Q4]
-    q = s[G_Q4] = q + a * (0.5 * (s[G_P4] + vw) - q)
+    q = s[G_Q4] = lowpass_step_trapezoid(q, a, s[G_P4], vw)
     s[G_S4] += q
     q = s[G_Q5]
-    q = s[G_Q5] = q + a * (0.5 * (s[G_P5] + tw) - q)
+    q = s[G_Q5] = lowpass_step_trapezoid(q, a, s[G_P5], tw)
     s[G_S5] += q
     q = s[G_Q6]
-    q = s[G_Q6] = q + a * (1.0 - q)
+    q = s[G_Q6] = lowpass_step(q, a, 1.0)
     s[G_S6] += q
     q = s[G_Q7]
-    q = s[G_Q7] = q + a * (s[G_UV] - q)
+    q = s[G_Q7] = lowpass_step(q, a, s[G_UV])
     s[G_S7] += q
     q = s[G_Q8]
-    q = s[G_Q8] = q + a * (s[G_UW] - q)
+    q = s[G_Q8] = lowpass_step(q, a, s[G_UW])
     s[G_S8] += q
     s[G_S9] += yv
     s[G_S10] += yw

@@ -14,6 +14,8 @@ from firmware_py.control.gain_identifier import (
     COULOMB_W_RAD_S,
     SOLVE_PERIOD_S,
     identifier_commit,
+    lowpass_step,
+    lowpass_step_trapezoid,
 )
 from firmware_py.control.pd_torque import pd_torques
 from firmware_py.control.rbf_torque import (
@@ -494,18 +496,18 @@ def _group(b: int, m: int, k0: int, n_k: int, dt: float, settle: float, law: int
                     a = id_a[ln]
                     yv = (o_v - xv[ln]) * id_inv[ln]
                     yw = (o_w - xw[ln]) * id_inv[ln]
-                    n_xv = xv[ln] + a * (o_v - xv[ln])
-                    n_xw = xw[ln] + a * (o_w - xw[ln])
+                    n_xv = lowpass_step(xv[ln], a, o_v)
+                    n_xw = lowpass_step(xw[ln], a, o_w)
                     # F[psi], psi = (v, w^2, tanh_v, w, v w, tanh_w) by the trapezoid
-                    n0 = f0[ln] + a * (0.5 * (ps0[ln] + o_v) - f0[ln])
-                    n1 = f1[ln] + a * (0.5 * (ps1[ln] + w2) - f1[ln])
-                    n2_ = f2[ln] + a * (0.5 * (ps2[ln] + t_v) - f2[ln])
-                    n3 = f3[ln] + a * (0.5 * (ps3[ln] + o_w) - f3[ln])
-                    n4 = f4[ln] + a * (0.5 * (ps4[ln] + vw) - f4[ln])
-                    n5 = f5[ln] + a * (0.5 * (ps5[ln] + t_w) - f5[ln])
-                    n6 = f6[ln] + a * (1.0 - f6[ln])
-                    n7 = f7[ln] + a * (uv[ln] - f7[ln])
-                    n8 = f8[ln] + a * (uw[ln] - f8[ln])
+                    n0 = lowpass_step_trapezoid(f0[ln], a, ps0[ln], o_v)
+                    n1 = lowpass_step_trapezoid(f1[ln], a, ps1[ln], w2)
+                    n2_ = lowpass_step_trapezoid(f2[ln], a, ps2[ln], t_v)
+                    n3 = lowpass_step_trapezoid(f3[ln], a, ps3[ln], o_w)
+                    n4 = lowpass_step_trapezoid(f4[ln], a, ps4[ln], vw)
+                    n5 = lowpass_step_trapezoid(f5[ln], a, ps5[ln], t_w)
+                    n6 = lowpass_step(f6[ln], a, 1.0)
+                    n7 = lowpass_step(f7[ln], a, uv[ln])
+                    n8 = lowpass_step(f8[ln], a, uw[ln])
                     f0[ln] = n0 if adv else (0.0 if rst else f0[ln])
                     f1[ln] = n1 if adv else (0.0 if rst else f1[ln])
                     f2[ln] = n2_ if adv else (0.0 if rst else f2[ln])
