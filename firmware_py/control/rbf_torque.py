@@ -168,10 +168,12 @@ def rbf_exponent(v: float, w: float, cv: float, cw: float, iv: float, iw: float)
 
 
 @equation
-def rbf_weight_step(w: float, keep: float, p: float, e: float, g: float) -> float:
-    """One weight of eq. (22) with the sigma-modification: W_ij <- keep W_ij + g phi_i e_j,
-    with g = -F dt (+F dt with the printed sign) and keep = 1 - F sigma dt (1 = off)."""
-    return w * keep + p * e * g
+def rbf_weight_step(w0: float, w1: float, keep: float, p: float, ev: float, ew: float,
+                    g: float) -> tuple[float, float]:
+    """Row i of eq. (22) with the sigma-modification: W_ij <- keep W_ij + g phi_i e_j for
+    e = (e_v m/s, e_w rad/s), with g = -F dt (+F dt with the printed sign) and
+    keep = 1 - F sigma dt (1 = off)."""
+    return w0 * keep + p * ev * g, w1 * keep + p * ew * g
 
 
 @equation
@@ -234,8 +236,8 @@ def rbf_update(s: Any, v: float, w: float, vd: float, wd: float, dvd: float, dwd
             w0, w1 = s[j2], s[j3]
             f0 += p * w0
             f1 += p * w1
-            w0 = s[j2] = rbf_weight_step(w0, keep, p, ev, g)
-            w1 = s[j3] = rbf_weight_step(w1, keep, p, ew, g)
+            w0, w1 = rbf_weight_step(w0, w1, keep, p, ev, ew, g)
+            s[j2], s[j3] = w0, w1
             n2 += w0 * w0 + w1 * w1
         bound = s[R_BOUND]
         if bound > 0.0 and math.sqrt(n2) > bound:  # projection onto |W|_F <= bound

@@ -573,8 +573,7 @@ def _group(b: int, m: int, k0: int, n_k: int, dt: float, settle: float, law: int
                     w0, w1 = w_v[u, ln], w_w[u, ln]
                     acc0[ln] += p * w0
                     acc1[ln] += p * w1
-                    u0 = rbf_weight_step(w0, keep[ln], p, ev[ln], gain[ln])
-                    u1 = rbf_weight_step(w1, keep[ln], p, ew[ln], gain[ln])
+                    u0, u1 = rbf_weight_step(w0, w1, keep[ln], p, ev[ln], ew[ln], gain[ln])
                     w0 = u0 if adapt[ln] else w0
                     w1 = u1 if adapt[ln] else w1
                     w_v[u, ln], w_w[u, ln] = w0, w1
