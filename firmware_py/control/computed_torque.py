@@ -10,6 +10,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from firmware_py.control.laws import LawEntry
 from firmware_py.core.dynamics import Dynamics
 from firmware_py.core.robot import RobotParams
 
@@ -43,3 +44,8 @@ class ComputedTorqueController:
         av = -fv + dvd + k[0] * (vd - v)
         aw = -fw + dwd + k[1] * (wd - w)
         return self._bi[0] * av + self._bi[1] * aw, self._bi[0] * av - self._bi[1] * aw
+
+
+#: The law's registry entry (:mod:`firmware_py.control.registry`).
+LAW = LawEntry("ct", CtConfig, lambda s, c: ComputedTorqueController(
+    s, c.truth or c.nominal, c.offset_terms))

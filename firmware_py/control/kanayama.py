@@ -15,6 +15,7 @@ import math
 from dataclasses import dataclass, field
 from typing import Any
 
+from firmware_py.control.laws import LawEntry
 from firmware_py.control.layout import K_END, K_ETH, K_EX, K_EY, K_KTH, K_KX, K_KY, Slot
 from firmware_py.control.references import RefSample
 from firmware_py.core import jit
@@ -115,3 +116,7 @@ class Kanayama:
         rdx, rdy = ref.dx, ref.dy
         return kanayama_law(self._s, x, y, theta, ref.x, ref.y, rdx, rdy, ref.ddx,
                             ref.ddy, math.hypot(rdx, rdy))
+
+
+#: The law's registry entry (:mod:`firmware_py.control.registry`).
+LAW = LawEntry("kanayama", KanayamaGains, lambda s, _c: Kanayama(s), lanes=True)

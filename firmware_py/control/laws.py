@@ -4,16 +4,20 @@ A kinematic law (Fig. 8, outer loop) turns the pose error into desired body spee
 X_d = (v_d, w_d); a torque law (inner loop, eq. 12) turns X_d, its derivative and the
 measured speeds into the two wheel torques. Laws are small classes with explicit state: no
 clock (``dt_s`` comes in), no I/O. A new law is one module implementing one of these
-protocols plus one line in :mod:`firmware_py.control.registry`.
+protocols, with a :class:`LawEntry` named ``LAW`` (its settings, how to build it, the
+engines it runs on), plus its line in :mod:`firmware_py.control.law_names`.
 """
 
 from __future__ import annotations
 
-from typing import Protocol, runtime_checkable
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
 from firmware_py.control.references import RefSample
+from firmware_py.core.robot import RobotParams
 
 
 class KinematicLaw(Protocol):
@@ -76,3 +80,31 @@ class AdaptiveTorqueLaw(TorqueLaw, Protocol):
         """The loop did not run this law's last output (a fault, a stop, another torque
         sent): what it learns from consecutive periods (the input-gain identifier's
         filters) starts again from the next update."""
+
+
+@dataclass(frozen=True, slots=True)
+class LawContext:
+    """What a law may know besides its own settings."""
+
+    #: The parameters the controller believes (Bu for the RBF law).
+    nominal: RobotParams
+    #: The plant's true parameters: only the computed-torque oracle uses them (None: the
+    #: nominal ones, e.g. in the daemon, which knows no truth).
+    truth: RobotParams | None = None
+    #: The plant keeps the mass-centre offset terms (for the oracle's model).
+    offset_terms: bool = True
+
+
+@dataclass(frozen=True, slots=True)
+class LawEntry:
+    #: Key of the law's settings in a controller file.
+    section: str
+    #: The settings dataclass (its defaults are the law's defaults).
+    settings: type
+    #: ``make(settings, context)`` builds the law.
+    make: Callable[[Any, LawContext], Any]
+    #: One line for ``--help`` (filled in from :mod:`firmware_py.control.law_names`).
+    summary: str = ""
+    #: The batch's compiled lanes kernel implements this law (``rbfbot batch``'s default
+    #: engine); a law without it runs robot by robot (``--engine serial``).
+    lanes: bool = False

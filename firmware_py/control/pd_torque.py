@@ -13,6 +13,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 from firmware_py.control.filters import FilteredDerivativePair, derivative_pair
+from firmware_py.control.laws import LawEntry
 from firmware_py.core.config import choice, rng
 from firmware_py.core.jit import equation, python_of
 
@@ -61,3 +62,7 @@ class PdTorqueController:
         dev, dew = derivative_pair(self._de.state, ev, ew, dt_s)  # self._de.update's kernel
         return _pd_torques(ev, ew, dev, dew, self._kv, self._kvd, self._kw, self._kwd,
                            self._literal)
+
+
+#: The law's registry entry (:mod:`firmware_py.control.registry`).
+LAW = LawEntry("pd", PdConfig, lambda s, _c: PdTorqueController(s), lanes=True)

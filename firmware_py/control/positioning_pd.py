@@ -16,6 +16,7 @@ import math
 from dataclasses import dataclass, field
 
 from firmware_py.control.filters import FilteredDerivativePair
+from firmware_py.control.laws import LawEntry
 from firmware_py.control.references import RefSample
 from firmware_py.core.config import rng
 from firmware_py.core.robot import wrap_angle
@@ -66,3 +67,7 @@ class PositioningPd:
         self.e_s, self.e_theta = e_s, e_th
         de_s, de_th = self._de.update(e_s, e_th, dt_s)
         return g.ks * e_s + g.ksd * de_s, g.kth * e_th + g.kthd * de_th
+
+
+#: The law's registry entry (:mod:`firmware_py.control.registry`).
+LAW = LawEntry("positioning_pd", PositioningPdGains, lambda s, _c: PositioningPd(s))

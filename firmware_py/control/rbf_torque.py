@@ -55,6 +55,7 @@ from firmware_py.control.gain_identifier import (
     identifier_applied,
     identifier_step,
 )
+from firmware_py.control.laws import LawEntry
 from firmware_py.control.layout import (
     R_B00,
     R_B01,
@@ -461,3 +462,7 @@ class RbfTorqueController:
             w0, w1 = self._row(i)
             n2 += w0 * w0 + w1 * w1
         return n2
+
+
+#: The law's registry entry (:mod:`firmware_py.control.registry`).
+LAW = LawEntry("rbf", RbfConfig, lambda s, c: RbfTorqueController(s, c.nominal), lanes=True)

@@ -1,11 +1,13 @@
 """Every control law by name: its settings class, the key of its settings in a controller
-file, and how to build it.
+file, how to build it and the engines it runs on.
 
-The controller file's schema (:data:`firmware_py.control.stack.ControllerConfig`), the
-scenario files' law overrides, the CLI's ``--kinematic`` and ``--controller`` choices and
-the daemon's set of kinematic laws are all read from these two tables, so adding a law is
-one module plus one line here and its name and summary in
-:mod:`firmware_py.control.law_names`. What each engine can run is read from here too:
+The tables are assembled from :mod:`firmware_py.control.law_names` (one line per law: its
+name, module and summary) and each law module's ``LAW`` entry
+(:class:`~firmware_py.control.laws.LawEntry`), so adding a law is its module, one line in
+law_names and its test. The controller file's schema
+(:data:`firmware_py.control.stack.ControllerConfig`), the scenario files' law overrides,
+the CLI's ``--kinematic`` and ``--controller`` choices and the daemon's set of kinematic
+laws are all read from these two tables. What each engine can run is read from here too:
 every law runs in single runs, the daemon and the serial batch; the compiled lanes kernel
 of ``rbfbot batch`` and ``rbfbot sweep`` runs the laws whose entry has ``lanes=True`` and
 refuses the others by name.
@@ -13,72 +15,32 @@ refuses the others by name.
 
 from __future__ import annotations
 
-from collections.abc import Callable
-from dataclasses import dataclass
+import dataclasses
+from importlib import import_module
 from typing import Any
 
 from firmware_py.control import law_names
-from firmware_py.control.computed_torque import ComputedTorqueController, CtConfig
-from firmware_py.control.kanayama import Kanayama, KanayamaGains
-from firmware_py.control.laws import KinematicLaw, TorqueLaw
-from firmware_py.control.pd_torque import PdConfig, PdTorqueController
-from firmware_py.control.positioning_pd import PositioningPd, PositioningPdGains
-from firmware_py.control.rbf_torque import RbfConfig, RbfTorqueController
-from firmware_py.core.robot import RobotParams
+from firmware_py.control.laws import KinematicLaw, LawContext, LawEntry, TorqueLaw
 
 __all__ = ["KINEMATIC_LAWS", "TORQUE_LAWS", "LawContext", "LawEntry", "make_kinematic",
            "make_torque", "register", "settings_of"]
 
 
-@dataclass(frozen=True, slots=True)
-class LawContext:
-    """What a law may know besides its own settings."""
-
-    #: The parameters the controller believes (Bu for the RBF law).
-    nominal: RobotParams
-    #: The plant's true parameters: only the computed-torque oracle uses them (None: the
-    #: nominal ones, e.g. in the daemon, which knows no truth).
-    truth: RobotParams | None = None
-    #: The plant keeps the mass-centre offset terms (for the oracle's model).
-    offset_terms: bool = True
-
-
-@dataclass(frozen=True, slots=True)
-class LawEntry:
-    #: Key of the law's settings in a controller file.
-    section: str
-    #: The settings dataclass (its defaults are the law's defaults).
-    settings: type
-    #: ``make(settings, context)`` builds the law.
-    make: Callable[[Any, LawContext], Any]
-    #: One line for ``--help`` (:mod:`firmware_py.control.law_names`).
-    summary: str
-    #: The batch's compiled lanes kernel implements this law (``rbfbot batch``'s default
-    #: engine); a law without it runs robot by robot (``--engine serial``).
-    lanes: bool = False
+def _table(modules: dict[str, str], summaries: dict[str, str]) -> dict[str, LawEntry]:
+    """name -> the ``LAW`` of the module law_names gives, with its summary."""
+    out: dict[str, LawEntry] = {}
+    for name, module in modules.items():
+        entry = import_module(module).LAW
+        if entry.section != name:
+            raise ImportError(f"{module}.LAW is for {entry.section!r}, law_names says {name!r}")
+        out[name] = dataclasses.replace(entry, summary=summaries[name])
+    return out
 
 
 _K, _T = law_names.KINEMATIC, law_names.TORQUE
 
-KINEMATIC_LAWS: dict[str, LawEntry] = {
-    "kanayama": LawEntry("kanayama", KanayamaGains, lambda s, _c: Kanayama(s), _K["kanayama"],
-                         lanes=True),
-    "positioning_pd": LawEntry("positioning_pd", PositioningPdGains,
-                               lambda s, _c: PositioningPd(s), _K["positioning_pd"]),
-}
-
-TORQUE_LAWS: dict[str, LawEntry] = {
-    "rbf": LawEntry("rbf", RbfConfig, lambda s, c: RbfTorqueController(s, c.nominal),
-                    _T["rbf"], lanes=True),
-    "pd": LawEntry("pd", PdConfig, lambda s, _c: PdTorqueController(s), _T["pd"],
-                   lanes=True),
-    "ct": LawEntry("ct", CtConfig,
-                   lambda s, c: ComputedTorqueController(s, c.truth or c.nominal,
-                                                         c.offset_terms), _T["ct"]),
-}
-
-if list(KINEMATIC_LAWS) != list(_K) or list(TORQUE_LAWS) != list(_T):  # one list of names
-    raise ImportError("control.registry and control.law_names list different laws")
+KINEMATIC_LAWS: dict[str, LawEntry] = _table(law_names.KINEMATIC_MODULES, _K)
+TORQUE_LAWS: dict[str, LawEntry] = _table(law_names.TORQUE_MODULES, _T)
 
 
 def register(kind: str, name: str, entry: LawEntry) -> None:
