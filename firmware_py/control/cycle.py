@@ -166,10 +166,10 @@ class ControlCycle:
                  reference: ReferenceSpec) -> None:
         nominal = stack.nominal
         self.stack = stack
-        self._s: Any = stack._s
+        self._s: Any = stack.state
         self.odo = Odometry(nominal.wheel_radius_m, nominal.track_width_m, start_pose)
         #: The cycle's container (odometry's, the reference's, the record row).
-        self._c: Any = self.odo._s
+        self._c: Any = self.odo.state
         self.ref = Reference(reference)
         self.ref.bind(self._c)
         #: The latest reference sample (a view of the container).
@@ -189,8 +189,7 @@ class ControlCycle:
     def fused(self) -> bool:
         """Whether a period is the compiled kernels alone (Kanayama + the RBF law; asked
         every period: the daemon switches kinematic laws)."""
-        stack = self.stack
-        return stack._fused and stack.kinematic is stack._kan
+        return self.stack.fused
 
     def observe(self, feedback: Sequence[WheelFeedback], t_s: float,
                 odometry: bool = True) -> None:

@@ -75,6 +75,12 @@ class Odometry:
         self.x, self.y, self.theta = pose
         self.v = self.w = 0.0
 
+    @property
+    def state(self) -> Any:
+        """The flat container odometry's kernel runs on (the control cycle's, beside the
+        reference and the record row)."""
+        return self._s
+
     x = Slot(O_X, "x of the axle centre, m.")
     y = Slot(O_Y, "y of the axle centre, m.")
     theta = Slot(O_TH, "Heading, rad (not wrapped).")

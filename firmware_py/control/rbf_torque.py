@@ -350,7 +350,7 @@ class RbfTorqueController:
         s[R_IV:self.size] = self._s[R_IV:self.size]
         self._s = s
         if self.identifier is not None:
-            self.identifier._s = s
+            self.identifier.bind(s)
 
     def _fill(self, w0: float) -> None:
         """Every weight = ``w0``, and |W|_F^2 from them."""

@@ -190,6 +190,18 @@ class ControlStack:
         self._fused = rbf is not None
         self.out = StepOut()
 
+    @property
+    def state(self) -> Any:
+        """The step's flat state block (the laws' parts of it at their positions,
+        :mod:`~firmware_py.control.layout`): what :func:`stack_step` runs on."""
+        return self._s
+
+    @property
+    def fused(self) -> bool:
+        """Whether a step is one call of :func:`stack_step` (Kanayama and the RBF law,
+        both with their state in the block; the daemon may swap the kinematic law)."""
+        return self._fused and self.kinematic is self._kan
+
     def interrupt(self) -> None:
         """The loop did not apply the last step's torques (a fault, a stop, or the safety
         gate changed them): learning that needs consecutive periods restarts
