@@ -105,6 +105,8 @@ G_END = G_TH_W + 5
 #: (W_i1, W_i2); they are the last block and run to the container's end (the RBF law's
 #: and the stack's containers are U_0 + 4 n floats long).
 U_0 = G_END
+if U_0 != max(K_END, R_END, G_END):  # the units' loop runs from U_0 to the container's end
+    raise ImportError("control.layout: the RBF units must be the stack's last block")
 
 # === the control cycle's own container (control/cycle.py), beside the stack's =============
 # Odometry and the reference sample, with the period's record row; the cycle's kernels

@@ -346,7 +346,12 @@ class RbfTorqueController:
 
     def bind(self, s: Any) -> None:
         """Move the state (the identifier's with it) into ``s``, a container of the same
-        kind (at the same positions): the control stack's, for its one-call step."""
+        kind (at the same positions): the control stack's, for its one-call step. The
+        units are the container's last block (:func:`rbf_update` runs them from U_0 to its
+        end), so ``s`` must end where they do."""
+        if len(s) != self.size:
+            raise ValueError(f"the RBF law's units run to the container's end: it must be "
+                             f"{self.size} floats long, not {len(s)}")
         s[R_IV:self.size] = self._s[R_IV:self.size]
         self._s = s
         if self.identifier is not None:

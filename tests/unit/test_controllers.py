@@ -448,3 +448,18 @@ def test_rbf_weights_array_is_a_read_only_view_of_the_state() -> None:
     ctrl.reset_weights()
     assert np.all(ctrl.weights == 0.25) and ctrl.update_count == 0
     assert ctrl.weight_norm == pytest.approx(float(np.linalg.norm(ctrl.weights)), rel=1e-15)
+
+
+def test_the_rbf_units_must_end_the_container() -> None:
+    """rbf_update runs the units from U_0 to the container's end: a longer container
+    (another block after them) is refused where it would be bound, not read as units."""
+    from firmware_py.control.rbf_torque import RbfConfig, RbfTorqueController, rbf_update
+    from firmware_py.core import jit
+    from firmware_py.core.robot import load_robot
+
+    law = RbfTorqueController(RbfConfig(), load_robot("paper"))
+    with pytest.raises(ValueError, match="units run to the container's end"):
+        law.bind(jit.buffer_for(rbf_update, law.size + 4))
+    law.bind(jit.buffer_for(rbf_update, law.size))  # the right length binds
+    tau = law.update(0.1, 0.0, 0.2, 0.0, 0.0, 0.0, 1e-3)
+    assert all(math.isfinite(x) for x in tau) and law.update_count == 1
