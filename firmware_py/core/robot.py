@@ -18,7 +18,7 @@ import math
 from dataclasses import dataclass, field
 
 from firmware_py.core.config import ConfigError, rng
-from firmware_py.core.jit import compiled
+from firmware_py.core.jit import compiled, equation
 
 
 @dataclass(frozen=True, slots=True)
@@ -96,6 +96,8 @@ def body_from_wheels(wr_rad_s: float, wl_rad_s: float, r: float, track: float
 #: without numba or with RBFBOT_JIT=0; :mod:`firmware_py.core.jit`).
 body_from_wheels_kernel = compiled("UniTuple(float64, 2)(float64, float64, float64, float64)"
                                    )(body_from_wheels)
+#: :func:`body_from_wheels` for kernels that inline the equations (the batch's lanes).
+body_from_wheels_equation = equation(body_from_wheels)
 
 
 def wheels_from_body(v_m_s: float, w_rad_s: float, r: float, track: float

@@ -19,7 +19,7 @@ REANCHOR = 64
 #: Robots advanced together, one per lane of each stage's loop (see :func:`_group`).
 LANES = 16
 #: Rows of :func:`_group`'s lane buffers: float, integer and flag lane arrays.
-LANE_ROWS, LANE_INT_ROWS, LANE_FLAG_ROWS = 174, 9, 5
+LANE_ROWS, LANE_INT_ROWS, LANE_FLAG_ROWS = 173, 9, 5
 
 # Torque laws and reference kinds as the kernel's integer codes.
 LAW_RBF, LAW_PD_STABLE, LAW_PD_LITERAL = 0, 1, 2

@@ -250,7 +250,6 @@ def _group(b: int, m: int, k0: int, n_k: int, dt: float, settle: float, law: int
     tau_pd, q = _lane(zf, q, prm, P_TAU_PD, b, m)
     # formed from them, as the single modules form them;
     # reciprocals of the divisors constant over the run (see the module doc)
-    inv_track, q = _row(zf, q)
     inv_cpr, q = _row(zf, q)
     turn_r, q = _row(zf, q)
     turn_l, q = _row(zf, q)
@@ -263,7 +262,6 @@ def _group(b: int, m: int, k0: int, n_k: int, dt: float, settle: float, law: int
     rho_gw, q = _row(zf, q)
     any_noisy = any_ident = any_grad = False
     for ln in range(LANES):
-        inv_track[ln] = 1.0 / track[ln]
         inv_cpr[ln] = 1.0 / cpr[ln] if cpr[ln] > 0.0 else 0.0
         turn_r[ln], turn_l[ln] = sign_r[ln] * (1.0 / TWO_PI), sign_l[ln] * (1.0 / TWO_PI)
         k_enc[ln] = min(1.0, dt / enc_tau[ln]) if enc_tau[ln] > 0.0 else 0.0
@@ -432,14 +430,14 @@ def _group(b: int, m: int, k0: int, n_k: int, dt: float, settle: float, law: int
         for ln in range(nl):
             ox[ln], oy[ln], oth[ln], c_th[ln], s_th[ln], ov[ln], ow[ln], ok = _odometry(
                 pos_r[ln], pos_l[ln], vel_r[ln], vel_l[ln], prev_r[ln], prev_l[ln], ox[ln],
-                oy[ln], oth[ln], c_th[ln], s_th[ln], r_n[ln], inv_track[ln], k > 0, True)
+                oy[ln], oth[ln], c_th[ln], s_th[ln], r_n[ln], track[ln], k > 0, True)
             large += 0 if ok else 1
         if large:
             for ln in range(nl):
                 ox[ln], oy[ln], oth[ln], c_th[ln], s_th[ln], ov[ln], ow[ln], ok = _odometry(
                     pos_r[ln], pos_l[ln], vel_r[ln], vel_l[ln], prev_r[ln], prev_l[ln],
                     keep9[0, ln], keep9[1, ln], keep9[2, ln], keep9[3, ln], keep9[4, ln],
-                    r_n[ln], inv_track[ln], k > 0, False)
+                    r_n[ln], track[ln], k > 0, False)
         for ln in range(nl):
             prev_r[ln], prev_l[ln] = pos_r[ln], pos_l[ln]
         # the reference at t

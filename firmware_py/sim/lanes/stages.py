@@ -16,6 +16,7 @@ from firmware_py.control.filters import filtered_derivative
 from firmware_py.control.kanayama import kanayama_speeds, reference_feedforward
 from firmware_py.control.torque_guard import guard_equation
 from firmware_py.core import jit
+from firmware_py.core.robot import body_from_wheels_equation
 from firmware_py.sim.lanes.columns import (
     F_COS_H,
     F_HEADING,
@@ -123,28 +124,26 @@ def _encoder(phi: float, omega: float, sign: float, cpr: float, inv_cpr: float,
 @_jit(inline='always')
 def _odometry(pos_r: float, pos_l: float, vel_r: float, vel_l: float, prev_r: float,
               prev_l: float, x: float, y: float, th: float, c: float, s: float, r: float,
-              inv_track: float, primed: bool, series: bool
+              track: float, primed: bool, series: bool
               ) -> tuple[float, float, float, float, float, float, float, bool]:
-    """Odometry.update: ds = r (dphi_R + dphi_L)/2, dtheta = r (dphi_R - dphi_L)/D (eq. 2),
-    integrated at the midpoint heading theta + dtheta/2 (rotated from (c, s) = cos, sin of
-    theta); v, w from the wheel speeds. Wheel input in turns, turns/s. Returns (x m, y m,
-    theta rad, cos theta, sin theta, v m/s, w rad/s, ok), cos and sin rotated by dtheta
-    (by the series alone if ``series``; ok: then |dtheta| was small enough for it). The
-    division by D is a multiplication by inv_track = 1/D."""
+    """Odometry.update: (ds, dtheta) of the wheels' position change and (v, w) of their
+    speeds by eq. (2), :func:`~firmware_py.core.robot.body_from_wheels`; the pose
+    integrated at the midpoint heading theta + dtheta/2, rotated from (c, s) = cos, sin of
+    theta. Wheel input in turns, turns/s. Returns (x m, y m, theta rad, cos theta,
+    sin theta, v m/s, w rad/s, ok), cos and sin rotated by dtheta (by the series alone if
+    ``series``; ok: then |dtheta| was small enough for it)."""
     ok = True
     if primed:
         d_r = (pos_r - prev_r) * TWO_PI
         d_l = (pos_l - prev_l) * TWO_PI
-        ds = 0.5 * r * (d_r + d_l)
-        dth = r * (d_r - d_l) * inv_track
+        ds, dth = body_from_wheels_equation(d_r, d_l, r, track)
         ok = _small(dth)
         cm, sm = _rot(c, s, 0.5 * dth, series)
         x += ds * cm
         y += ds * sm
         th += dth
         c, s = _rot(c, s, dth, series)
-    v = 0.5 * r * (vel_r * TWO_PI + vel_l * TWO_PI)
-    w = r * (vel_r * TWO_PI - vel_l * TWO_PI) * inv_track
+    v, w = body_from_wheels_equation(vel_r * TWO_PI, vel_l * TWO_PI, r, track)
     return x, y, th, c, s, v, w, ok
 
 
