@@ -10,8 +10,11 @@ One control period of one robot, stage by stage, and where each stage's equation
     wheel-speed / acceleration limits, X_d'     :func:`~firmware_py.control.stack.
                                                 limit_speeds`, :func:`~firmware_py.control.
                                                 filters.filtered_derivative`
-    RBF law, eq. (12), (22), sigma leak,        :mod:`firmware_py.control.rbf_torque`,
-      projection, the learnt input gain         :mod:`firmware_py.control.gain_identifier`
+    RBF law, eq. (12), (22), sigma leak,        :mod:`firmware_py.control.rbf_torque`
+      projection, the learnt input gain         (``rbf_exponent``, ``rbf_weight_step``,
+                                                ``rbf_torques``, ``gain_gradient_step``),
+                                                :mod:`firmware_py.control.gain_identifier`
+                                                (``lowpass_step``, ``identifier_commit``)
       | stable or literal PD                    :func:`~firmware_py.control.pd_torque.
                                                 pd_torques`
     finite guard and saturation                 :func:`~firmware_py.control.torque_guard.
@@ -19,10 +22,11 @@ One control period of one robot, stage by stage, and where each stage's equation
     plant step: delay line, torque limits,      :mod:`sim_target.physics.plant`,
       pulses, payloads, RK4 of eq. (7)-(10)     :mod:`firmware_py.core.dynamics`
 
-The stages whose module names a function call that function (a
-:func:`~firmware_py.core.jit.equation`, inlined here with this kernel's compile options);
-the RBF law, the identifier, the encoders, the odometry and the RK4 are still written here
-beside their single forms (not done yet: see docs/architecture.md). Robot i of a batch
+The stages whose entry names a function call that function (a
+:func:`~firmware_py.core.jit.equation`, inlined here with this kernel's compile options;
+the odometry calls :func:`~firmware_py.core.robot.body_from_wheels`); the encoders'
+sampling and the RK4 are still written here beside their single forms (not done yet: see
+docs/architecture.md). Robot i of a batch
 gives the numbers of ``run_scenario(scenarios[i])`` to 1e-9 in every column
 (``tests/unit/test_batch_jit.py``; measured: below 2e-14 over 3 s).
 
@@ -34,7 +38,8 @@ tanh and the series rotation, :func:`_rotate_series`), no branch that differs be
 lanes (selects: both sides formed, one kept) and no division check (numpy's error model).
 What happens to one robot now and then is a scalar pass over the lanes after the vector
 one: a payload change, a pulse, the delay line, the identifier's restart and block end
-(:func:`_ident_solve`), the projection. The groups are split over the threads.
+(:func:`~firmware_py.control.gain_identifier.identifier_commit`), the projection. The
+groups are split over the threads.
 
 Where the arithmetic departs from the single runs' (each by a few ulp per operation):
 
@@ -46,8 +51,8 @@ Where the arithmetic departs from the single runs' (each by a few ulp per operat
   come from the cos and sin of theta_r and theta. Fresh cos and sin every
   :data:`REANCHOR` periods keep the rounding from accumulating; an increment of 1/64 rad
   or more runs that stage again with libm's cos and sin.
-- **Multiplications by reciprocals** of the run's constants on the loop's chain: 1/r, 1/D,
-  1/2pi, 1/cpr (after the floor: exact for a power of two). The encoders' turns =
+- **Multiplications by reciprocals** of the run's constants in the encoders and the RK4:
+  1/r, 1/2pi, 1/cpr (after the floor: exact for a power of two). The encoders' turns =
   sign phi/2pi is still divided: it is floored to counts.
 - **Fused multiply-add** (numba's ``fastmath={'contract'}``, nothing else of fastmath:
   NaN, inf and signed zeros keep their IEEE meaning, so the finite guards act as in the

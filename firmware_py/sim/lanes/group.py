@@ -546,7 +546,7 @@ def _group(b: int, m: int, k0: int, n_k: int, dt: float, settle: float, law: int
                     for ln in range(m):
                         if restart[ln]:
                             gst[b + ln, G_PEND_N] = 0.0
-                if n_end:  # the block's end: its least squares (_ident_solve) on the row
+                if n_end:  # the block's end: its least squares (identifier_commit) on the row
                     for ln in range(m):
                         if block_end[ln]:
                             g = gst[b + ln]
