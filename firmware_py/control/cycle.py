@@ -82,7 +82,7 @@ assert len(RECORD_FIELDS) == C_END - C_0
 RIGHT, LEFT = 0, 1
 
 
-@compiled("void(float64[::1], float64, float64, float64, float64, float64, boolean)")
+@compiled
 def observe_step(c: Any, pos_r_turns: float, pos_l_turns: float, vel_r_turns_s: float,
                  vel_l_turns_s: float, t_s: float, odometry: bool) -> None:
     """:meth:`ControlCycle.observe` on the cycle's container ``c``: odometry from the
@@ -94,7 +94,7 @@ def observe_step(c: Any, pos_r_turns: float, pos_l_turns: float, vel_r_turns_s: 
     c[C_T] = t_s
 
 
-@compiled("UniTuple(float64, 11)(float64[::1])")
+@compiled
 def cycle_inputs(c: Any) -> tuple[float, float, float, float, float, float, float, float,
                                   float, float, float]:
     """What the last :func:`observe_step` left for the control step: the pose (x m, y m,
@@ -104,8 +104,7 @@ def cycle_inputs(c: Any) -> tuple[float, float, float, float, float, float, floa
             c[F_DDX], c[F_DDY])
 
 
-@compiled("void(float64[::1], float64, float64, float64, float64, float64, float64, "
-          "float64)")
+@compiled
 def record_rest(c: Any, vd: float, wd: float, tau_r: float, tau_l: float, e_1: float,
                 e_theta: float, weight_norm: float) -> None:
     """The record row's numbers after the time, the pose and the reference point: the
@@ -116,8 +115,7 @@ def record_rest(c: Any, vd: float, wd: float, tau_r: float, tau_l: float, e_1: f
     c[C_E1], c[C_ETH], c[C_WN] = e_1, e_theta, weight_norm
 
 
-@compiled("Tuple((float64, float64, float64, float64, float64, float64, boolean))("
-          "float64[::1], float64[::1], float64, boolean)")
+@compiled
 def act_step(c: Any, s: Any, dt_s: float, adapt: bool
              ) -> tuple[float, float, float, float, float, float, bool]:
     """:meth:`ControlCycle.act` with the fused stack: :func:`~firmware_py.control.stack.
@@ -134,8 +132,7 @@ def act_step(c: Any, s: Any, dt_s: float, adapt: bool
     return vd, wd, dvd, dwd, tr, tl, ok
 
 
-@compiled("UniTuple(float64, 2)(float64[::1], float64[::1], float64, float64, float64, "
-          "float64, float64, float64, boolean)")
+@compiled
 def cycle_step(c: Any, s: Any, pos_r_turns: float, pos_l_turns: float, vel_r_turns_s: float,
                vel_l_turns_s: float, t_s: float, dt_s: float, adapt: bool
                ) -> tuple[float, float]:

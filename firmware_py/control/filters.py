@@ -17,7 +17,7 @@ def filtered_derivative(u: float, u_prev: float, d_prev: float, tau_s: float, de
     return (tau_s * d_prev + (u - u_prev)) / den
 
 
-@compiled("UniTuple(float64, 2)(float64[::1], float64, float64, float64)")
+@compiled
 def derivative_pair(s: Any, a: float, b: float, dt_s: float) -> tuple[float, float]:
     """:meth:`FilteredDerivativePair.update` on the pair's block of ``s`` (the ``D_``
     positions of :mod:`~firmware_py.control.layout`): (a', b') for the new samples ``a``,

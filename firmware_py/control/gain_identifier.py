@@ -165,8 +165,7 @@ def lowpass_step_trapezoid(q: float, a: float, prev: float, x: float) -> float:
                         G_TH_V, G_TH_W))
 
 
-@compiled("void(float64[::1], int64, int64, int64, float64, float64, float64, float64, "
-          "float64, float64, float64, float64)")
+@compiled
 def channel_tick(s: Any, r: int, t: int, info: int, z0: float, z1: float, z2: float,
                  z3: float, z4: float, y: float, h: float, lam: float) -> None:
     """One block of one channel's least squares (the RLS update of the module docstring)
@@ -252,7 +251,7 @@ def channel_tick(s: Any, r: int, t: int, info: int, z0: float, z1: float, z2: fl
 
 
 
-@compiled("void(float64[::1], float64, float64)")
+@compiled
 def identifier_applied(s: Any, tau_r: float, tau_l: float) -> None:
     """:meth:`GainIdentifier.applied` on the identifier's block of ``s`` (the ``G_``
     positions of :mod:`~firmware_py.control.layout`): the torques (Nm), saturated at
@@ -267,7 +266,7 @@ def identifier_applied(s: Any, tau_r: float, tau_l: float) -> None:
     s[G_UW] = s[G_BW] * (tau_r - tau_l)
 
 
-@compiled("void(float64[::1], int64)")
+@compiled
 def identifier_commit(s: Any, o: int) -> None:
     """The end of a block, on the identifier's block of ``s`` that starts at ``o`` (its
     fields at their ``G_`` positions less R_END, :mod:`~firmware_py.control.layout`; the
@@ -303,7 +302,7 @@ def identifier_commit(s: Any, o: int) -> None:
     s[o + _N] = 0.0
 
 
-@compiled("void(float64[::1], float64, float64, float64, boolean)")
+@compiled
 def identifier_step(s: Any, v: float, w: float, dt_s: float, evidence: bool) -> None:
     """:meth:`GainIdentifier.step` on the identifier's block of ``s`` (the ``G_``
     positions): with X = (v m/s, w rad/s) after ``dt_s`` s, restart (``evidence`` False:

@@ -56,8 +56,7 @@ def kanayama_speeds(dx: float, dy: float, c: float, sn: float, ce: float, se: fl
     return vd, wr + vr * (ky * ey + kth * se), ex, ey
 
 
-@compiled("UniTuple(float64, 2)(float64[::1], float64, float64, float64, float64, "
-          "float64, float64, float64, float64, float64, float64)")
+@compiled
 def kanayama_law(s: Any, x: float, y: float, theta: float, rx: float, ry: float,
                  rdx: float, rdy: float, rddx: float, rddy: float, vr: float
                  ) -> tuple[float, float]:

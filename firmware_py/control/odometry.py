@@ -37,7 +37,7 @@ from firmware_py.core.robot import body_from_wheels_kernel
 TWO_PI = 2.0 * math.pi
 
 
-@compiled("void(float64[::1], float64, float64, float64, float64)")
+@compiled
 def odometry_update(s: Any, pos_r_turns: float, pos_l_turns: float, vel_r_turns_s: float,
                     vel_l_turns_s: float) -> None:
     """One period of the module doc's dead reckoning on the ``O_`` block of ``s``: the pose

@@ -198,8 +198,7 @@ def gain_gradient_step(rho: float, gamma_dt: float, e: float, y: float, lo: floa
     r = rho + gamma_dt * e * y
     return lo if r < lo else (hi if r > hi else r)
 
-@compiled("UniTuple(float64, 2)(float64[::1], float64, float64, float64, float64, "
-          "float64, float64, float64, boolean)")
+@compiled
 def rbf_update(s: Any, v: float, w: float, vd: float, wd: float, dvd: float, dwd: float,
                dt_s: float, adapt: bool) -> tuple[float, float]:
     """:meth:`RbfTorqueController.update` on the law's blocks of ``s`` (the ``R_``

@@ -91,7 +91,7 @@ class RefView(_Derived):
     ddy = Slot(F_DDY, "y_r'', m/s^2.")
 
 
-@compiled("void(float64[::1], float64)")
+@compiled
 def reference_sample(s: Any, t: float) -> None:
     """:meth:`Reference.sample` at control time ``t`` s on the ``F_`` block of ``s`` (the
     reference's own time is t - F_T0; its constants as :meth:`Reference.bind` wrote

@@ -115,7 +115,7 @@ def limit_speeds(vd: float, wd: float, vd_prev: float, r: float, big_r: float,
     return vd, wd
 
 
-@compiled("UniTuple(float64, 2)(float64[::1], float64, float64, float64)")
+@compiled
 def limit_xd(s: Any, vd: float, wd: float, dt_s: float) -> tuple[float, float]:
     """:func:`limit_speeds` on the stack's block (the ``S_`` positions): the limits
     S_WHEEL_MAX and S_ACCEL, the last v_d S_VD_PREV (updated)."""
@@ -125,9 +125,7 @@ def limit_xd(s: Any, vd: float, wd: float, dt_s: float) -> tuple[float, float]:
     return vd, wd
 
 
-@compiled("Tuple((float64, float64, float64, float64, float64, float64, boolean))("
-          "float64[::1], float64, float64, float64, float64, float64, float64, float64, "
-          "float64, float64, float64, float64, float64, float64, boolean)")
+@compiled
 def stack_step(s: Any, x: float, y: float, theta: float, v: float, w: float, rx: float,
                ry: float, rdx: float, rdy: float, rddx: float, rddy: float, vr: float,
                dt_s: float, adapt: bool

@@ -23,5 +23,4 @@ guard_equation = equation(guard_torques)
 
 #: :func:`guard_torques` compiled for the control step's kernel
 #: (:func:`firmware_py.control.stack.stack_step`); the same function without numba.
-guard_kernel = compiled("Tuple((float64, float64, boolean))(float64, float64, float64)")(
-    guard_torques)
+guard_kernel = compiled(guard_torques)

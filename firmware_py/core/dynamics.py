@@ -115,8 +115,7 @@ class Dynamics:
         return 0.5 * v * v / self._inv_m + 0.5 * w * w / self._inv_j
 
 
-@compiled("UniTuple(float64, 7)(" + ", ".join(["float64"] * 8 + ["int64"] + ["float64"] * 4)
-          + ", float64[::1])")
+@compiled
 def rk4_body_steps(x: float, y: float, th: float, v: float, w: float, pr: float,
                    pl: float, h: float, n: int, u_v: float, u_w: float, f_long: float,
                    dfl: float, coef: Any) -> State:

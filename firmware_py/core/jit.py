@@ -25,15 +25,18 @@ hash of every module that holds kernels or their constants (:func:`kernel_finger
 ``rbfbot/numba/<fingerprint>``; any change of those sources starts an empty folder, and
 the oldest folders beyond :data:`KEEP_CACHES` are removed. Where no such folder can be
 written, nothing is cached (every process compiles).
-Each kernel has one explicit signature, so nothing is compiled inside a loop.
+Each kernel has one signature, derived from its type hints (:func:`signature_of`), so nothing
+is compiled inside a loop.
 """
 
 from __future__ import annotations
 
 import hashlib
+import inspect
 import os
 import shutil
 import sys
+import typing
 from collections.abc import Callable, Iterable
 from pathlib import Path
 from typing import Any, TypeVar
@@ -119,19 +122,45 @@ ENABLED = _NJIT is not None
 CACHE = ENABLED and _versioned_cache()
 
 
-def compiled(signature: str) -> Callable[[F], F]:
-    """Decorator: the function compiled by numba for ``signature`` alone (numba's type
-    syntax, e.g. ``"float64(float64, int64)"``), or the function itself without numba.
+#: numba's names of the types a kernel's annotations may use. ``Any`` is the kernels' flat
+#: state container (:func:`buffer_for`): a contiguous float64 array.
+_NUMBA_TYPES: dict[Any, str] = {float: "float64", int: "int64", bool: "boolean",
+                                Any: "float64[::1]", type(None): "void", None: "void"}
+
+
+def _numba_type(tp: Any) -> str:
+    """numba's name of one annotation: a scalar, the state container, or a tuple of
+    scalars (UniTuple when they are all the same)."""
+    if tp in _NUMBA_TYPES:
+        return _NUMBA_TYPES[tp]
+    if typing.get_origin(tp) is tuple:
+        items = [_numba_type(a) for a in typing.get_args(tp)]
+        if len(set(items)) == 1:
+            return f"UniTuple({items[0]}, {len(items)})"
+        return f"Tuple(({', '.join(items)}))"
+    raise TypeError(f"no numba type for the annotation {tp!r}")
+
+
+def signature_of(fn: Callable[..., Any]) -> str:
+    """The numba signature of ``fn`` from its type hints, e.g. ``float64(float64, int64)``
+    for ``def f(x: float, n: int) -> float``."""
+    hints = typing.get_type_hints(fn)
+    params = list(inspect.signature(fn).parameters)
+    args = ", ".join(_numba_type(hints[name]) for name in params)
+    return f"{_numba_type(hints.get('return'))}({args})"
+
+
+def compiled(fn: F) -> F:
+    """Decorator: the function compiled by numba for the one signature its type hints give
+    (:func:`signature_of`), or the function itself without numba.
 
     The one signature is compiled (or loaded from the cache) when the module is imported,
     and arguments of other types are converted to it, so nothing is ever compiled later,
     inside a loop (an int where a float was passed before would otherwise compile a
     second version, about a second)."""
-    def wrap(fn: F) -> F:
-        if _NJIT is None:
-            return fn
-        return _NJIT(signature, cache=CACHE)(fn)  # type: ignore[no-any-return]
-    return wrap
+    if _NJIT is None:
+        return fn
+    return _NJIT(signature_of(fn), cache=CACHE)(fn)  # type: ignore[no-any-return]
 
 
 def equation(fn: F) -> F:

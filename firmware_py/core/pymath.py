@@ -83,4 +83,4 @@ def cpython_hypot(x: float, y: float) -> float:
 #: ``math.hypot`` for kernels: :func:`cpython_hypot` compiled, or ``math.hypot`` itself
 #: without numba (see the module doc).
 hypot_kernel: Callable[[float, float], float] = (
-    compiled("float64(float64, float64)")(cpython_hypot) if jit.ENABLED else math.hypot)
+    compiled(cpython_hypot) if jit.ENABLED else math.hypot)

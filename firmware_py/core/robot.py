@@ -94,8 +94,7 @@ def body_from_wheels(wr_rad_s: float, wl_rad_s: float, r: float, track: float
 
 #: :func:`body_from_wheels` compiled for the kernels of the hot path (the same function
 #: without numba or with RBFBOT_JIT=0; :mod:`firmware_py.core.jit`).
-body_from_wheels_kernel = compiled("UniTuple(float64, 2)(float64, float64, float64, float64)"
-                                   )(body_from_wheels)
+body_from_wheels_kernel = compiled(body_from_wheels)
 #: :func:`body_from_wheels` for kernels that inline the equations (the batch's lanes).
 body_from_wheels_equation = equation(body_from_wheels)
 
@@ -115,7 +114,7 @@ def wrap_angle(a: float) -> float:
 
 #: :func:`wrap_angle` compiled for the kernels of the hot path (the same function without
 #: numba or with RBFBOT_JIT=0; :mod:`firmware_py.core.jit`).
-wrap_angle_kernel = compiled("float64(float64)")(wrap_angle)
+wrap_angle_kernel = compiled(wrap_angle)
 
 
 def load_robot(name_or_path: str) -> RobotParams:

@@ -34,7 +34,7 @@ class EncoderSpec:
     seed: int = field(default=1, metadata=rng(0, 2**31 - 1))
 
 
-@compiled("UniTuple(float64, 2)(float64[::1], int64, float64, float64, float64)")
+@compiled
 def encoder_sample(q: Any, i: int, phi_rad: float, omega_rad_s: float, dt_s: float
                    ) -> tuple[float, float]:
     """The encoder whose block starts at ``q[i]`` sampled at wheel angle ``phi_rad`` and

@@ -53,7 +53,7 @@ P_N_PULSES = P_ENC_L + E_SIZE
 P_PULSES = P_N_PULSES + 1
 
 
-@compiled("void(float64[::1], float64[::1], float64, float64, float64, float64, int64)")
+@compiled
 def plant_step(q: Any, coef: Any, tau_r_nm: float, tau_l_nm: float, t_s: float,
                dt_s: float, n: int) -> None:
     """One step of :meth:`Plant.step` on the container ``q`` from time ``t_s``: the
@@ -83,7 +83,7 @@ def plant_step(q: Any, coef: Any, tau_r_nm: float, tau_l_nm: float, t_s: float,
         (tr + tl) / r, coef[1] * (tr - tl) / r, fl, q[P_D] * ft, coef)
 
 
-@compiled("UniTuple(float64, 4)(float64[::1], float64[::1], float64)")
+@compiled
 def plant_encoders(q: Any, coef: Any, dt_s: float) -> tuple[float, float, float, float]:
     """Both encoders sampled at the current state, ``dt_s`` s after the last sample:
     (pos turns, vel turns/s) right, then left, before noise; the wheel speeds
@@ -95,8 +95,7 @@ def plant_encoders(q: Any, coef: Any, dt_s: float) -> tuple[float, float, float,
     return pos_r, vel_r, pos_l, vel_l
 
 
-@compiled("UniTuple(float64, 4)(float64[::1], float64[::1], float64, float64, float64, "
-          "float64, int64)")
+@compiled
 def plant_advance(q: Any, coef: Any, tau_r_nm: float, tau_l_nm: float, t_s: float,
                   dt_s: float, n: int) -> tuple[float, float, float, float]:
     """:func:`plant_step`, then :func:`plant_encoders` at the new state with ``dt_s``."""

@@ -423,3 +423,26 @@ def test_cycle_record_row_without_the_fused_stack(torque: str, kinematic: str) -
                odo.w, o.vd, o.wd, o.tau_r, o.tau_l, e_1, e_th,
                rbf.weight_norm if rbf is not None else 0.0)
         assert _bits(c.record_row()) == _bits(row), i
+
+
+def test_a_kernels_signature_comes_from_its_type_hints() -> None:
+    """compiled() reads the one signature from the annotations: the state container (Any)
+    is a float64 array, tuples of one type are UniTuples, of several Tuples."""
+
+    from firmware_py.control.stack import stack_step
+    from firmware_py.core.dynamics import rk4_body_steps
+
+    assert jit.signature_of(jit.python_of(rk4_body_steps)) == (
+        "UniTuple(float64, 7)(" + ", ".join(["float64"] * 8 + ["int64"] + ["float64"] * 4)
+        + ", float64[::1])")
+    assert jit.signature_of(jit.python_of(stack_step)).startswith(
+        "Tuple((float64, float64, float64, float64, float64, float64, boolean))("
+        "float64[::1], float64")
+
+    def f(s: Any, n: int, on: bool) -> None: ...
+
+    def g(x: list[float]) -> float: ...
+
+    assert jit.signature_of(f) == "void(float64[::1], int64, boolean)"
+    with pytest.raises(TypeError, match="no numba type"):
+        jit.signature_of(g)
