@@ -116,7 +116,8 @@ class BatchResult:
 
 def _check_shape(scs: Sequence[SimScenario]) -> None:
     """The robots share what makes a batch one shape: duration, rate, settle time, the
-    laws and the reference kind (ValueError naming the first robot that differs)."""
+    laws, the reference kind and the RBF network's size (the weights of every robot are
+    one array; ValueError naming the first robot that differs)."""
     first = scs[0]
     for i, s in enumerate(scs):
         for what, a, b in (("duration_s", s.scenario.duration_s, first.scenario.duration_s),
@@ -128,7 +129,9 @@ def _check_shape(scs: Sequence[SimScenario]) -> None:
                            ("kinematic law", s.controller.kinematic,
                             first.controller.kinematic),
                            ("reference kind", s.scenario.reference.kind,
-                            first.scenario.reference.kind)):
+                            first.scenario.reference.kind),
+                           ("RBF size", s.controller.rbf.n_units,
+                            first.controller.rbf.n_units)):
             if a != b:
                 raise ValueError(f"batch robot {i}: {what} {a!r} differs from robot 0's "
                                  f"{b!r} (a batch is of one kind)")
@@ -163,7 +166,7 @@ def run_batch(scenarios: Sequence[SimScenario], record: bool = False,
     if engine == "auto":
         engine = "jit" if batch_jit.AVAILABLE else "serial"
         if engine == "serial":
-            note = f"numba is not installed ({batch_jit.INSTALL}): robot by robot"
+            note = f"{batch_jit.unavailable_reason()}: robot by robot"
             log.info("batch of %d: %s", len(scs), note)
     if engine == "serial":
         return _run_serial(scs, record, note)

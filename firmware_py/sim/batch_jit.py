@@ -228,11 +228,19 @@ except ImportError:  # pragma: no cover - exercised where numba is missing
 __all__ = ["AVAILABLE", "INSTALL", "KernelRun", "KernelUnsupported", "NumbaMissing",
            "check_supported", "compile_kernel", "compile_notice", "run_kernel", "warm"]
 
-#: numba imports: the kernel can run.
-AVAILABLE = numba is not None
+#: numba imports and compiling is on: the kernel can run. Its stages inline the laws'
+#: equations (:func:`firmware_py.core.jit.equation`), which are numba functions only while
+#: compiling is on, so ``RBFBOT_JIT=0`` switches the kernel off too.
+AVAILABLE = numba is not None and jit.ENABLED
 #: How to get numba.
 INSTALL = "pip install -e '.[fast]'"
 
+
+def unavailable_reason() -> str:
+    """Why the kernel cannot run (when :data:`AVAILABLE` is False)."""
+    if numba is not None and not jit.ENABLED:
+        return "compiling is switched off (RBFBOT_JIT=0)"
+    return f"numba is not installed ({INSTALL})"
 
 
 class KernelUnsupported(ValueError):
@@ -241,10 +249,10 @@ class KernelUnsupported(ValueError):
 
 
 class NumbaMissing(ImportError):
-    """The kernel was asked for, but numba is not installed."""
+    """The kernel was asked for, but numba is not installed (or compiling is off)."""
 
     def __init__(self) -> None:
-        super().__init__(f"engine 'jit' needs numba, which is not installed: {INSTALL}")
+        super().__init__(f"engine 'jit' needs numba: {unavailable_reason()}")
 
 
 # ------------------------------------------------------------------------------------------
@@ -493,7 +501,7 @@ def _kernel(n: int, parallel: bool | None) -> tuple[Callable[..., None], int]:
 
 def compile_kernel(parallel: bool = True) -> float:
     """Compile (or load from the cache) one kernel; returns the seconds it took."""
-    if numba is None:
+    if not AVAILABLE:
         raise NumbaMissing()
     f = _advance_parallel if parallel else _advance_serial
     t0 = time.perf_counter()
@@ -513,7 +521,7 @@ def _marker(f: Callable[..., None]) -> Path | None:
 def compile_notice(n_robots: int) -> str | None:
     """A line for the user when the kernel that ``n_robots`` robots run on is not in the
     cache yet (its first run compiles it: 1-2 min on this 2-core machine), else None."""
-    if numba is None:
+    if not AVAILABLE:
         return None
     mark = _marker(_kernel(n_robots, None)[0])
     if mark is None or mark.exists():
@@ -557,7 +565,7 @@ def run_kernel(scs: Sequence[SimScenario], plants: Sequence[Plant], record: bool
         NumbaMissing: numba is not installed.
         KernelUnsupported: see :func:`check_supported`.
     """
-    if numba is None:
+    if not AVAILABLE:
         raise NumbaMissing()
     check_supported(scs)
     n = len(scs)

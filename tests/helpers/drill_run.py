@@ -40,7 +40,6 @@ reference: {{kind: lemniscate, centre: [0.5, 2.5], amplitude_m: 1.5, period_s: 6
 start: {{pose: [0.9, 2.7, 20.0], velocity: [0.0, 0.0]}}
 metrics: {{settle_s: 2, vel_settle_s: 2}}
 """
-SCENARIO = ""  # the file's path, set by run()
 
 
 def _cli(argv: list[str]) -> tuple[int, str]:
@@ -50,13 +49,13 @@ def _cli(argv: list[str]) -> tuple[int, str]:
     return status, err.getvalue()
 
 
-def _daemon(out: Path) -> list[list[float]]:
-    rate = load_sim_scenario(SCENARIO).scenario.control_rate_hz
-    cfg = DaemonConfig(scenario=SCENARIO, transport="inprocess", bus="", rate_hz=rate,
+def _daemon(out: Path, scenario: str) -> list[list[float]]:
+    rate = load_sim_scenario(scenario).scenario.control_rate_hz
+    cfg = DaemonConfig(scenario=scenario, transport="inprocess", bus="", rate_hz=rate,
                        weights_dir=str(out / "weights"), checkpoint_interval_s=0.0,
                        command_socket=str(out / "c.sock"), telemetry_socket=str(out / "t.sock"),
                        connect_wait_s=0.0, warm_start=False)
-    res = resolve_for_daemon(cfg, load_sim_scenario(SCENARIO)).with_laws(drill_law.NAME)
+    res = resolve_for_daemon(cfg, load_sim_scenario(scenario)).with_laws(drill_law.NAME)
     plant, drives = make_inprocess(res)
     sent: list[list[float]] = []
     send = drives.send_torques
@@ -82,22 +81,21 @@ def _daemon(out: Path) -> list[list[float]]:
 
 
 def run(out: Path) -> None:
-    global SCENARIO
     out.mkdir(parents=True, exist_ok=True)
     (out / "drill.yaml").write_text(SCENARIO_YAML)
-    SCENARIO = str(out / "drill.yaml")
+    scenario = str(out / "drill.yaml")
     law = ["--controller", drill_law.NAME]
-    status, err = _cli(["scenario", SCENARIO, *law, "--out", str(out / "scenario")])
+    status, err = _cli(["scenario", scenario, *law, "--out", str(out / "scenario")])
     if status != 0:
         raise SystemExit(f"rbfbot scenario: {status} {err}")
-    np.save(out / "scenario.npy", run_scenario(load_sim_scenario(SCENARIO), drill_law.NAME).data)
-    (out / "daemon.json").write_text(json.dumps(_daemon(out)))
-    batch = ["batch", SCENARIO, "-n", "3", "--duration", str(DURATION_S), *law]
+    np.save(out / "scenario.npy", run_scenario(load_sim_scenario(scenario), drill_law.NAME).data)
+    (out / "daemon.json").write_text(json.dumps(_daemon(out, scenario)))
+    batch = ["batch", scenario, "-n", "3", "--duration", str(DURATION_S), *law]
     status, err = _cli([*batch, "--engine", "serial", "--json", str(out / "batch.json")])
     if status != 0:
         raise SystemExit(f"rbfbot batch: {status} {err}")
     spec = out / "drill_sweep.yaml"
-    spec.write_text(f"name: drill\nscenario: {SCENARIO}\ntorque_laws: [{drill_law.NAME}]\n"
+    spec.write_text(f"name: drill\nscenario: {scenario}\ntorque_laws: [{drill_law.NAME}]\n"
                     "samples: 2\n")
     refusals = {"batch_jit": _cli([*batch, "--engine", "jit"]),
                 "batch_auto": _cli(batch),

@@ -309,3 +309,24 @@ def test_a_cold_cache_is_announced_once(tmp_path: Path, capsys: pytest.CaptureFi
     assert list(tmp_path.glob("rbfbot-_advance_*.compiled"))
     assert args.func(args) == 0
     assert "compiling" not in capsys.readouterr().err
+
+
+@pytest.mark.timeout(120)
+def test_with_compiling_switched_off_the_batch_runs_robot_by_robot(tmp_path: Path) -> None:
+    """RBFBOT_JIT=0: the laws' equations are plain Python, so the lanes kernel (which
+    inlines them) is off too: auto runs serial and says why, jit is a usage error."""
+    import os
+    import subprocess
+    import sys
+
+    env = {**os.environ, "RBFBOT_JIT": "0"}
+    argv = [sys.executable, "-m", "firmware_py.cli.main", "batch", "lemniscate_short", "-n",
+            "2", "--duration", "0.05"]
+    auto = subprocess.run(argv, capture_output=True, text=True, timeout=100, env=env,
+                          cwd=tmp_path)
+    assert auto.returncode == 0, auto.stderr
+    assert "(serial: compiling is switched off (RBFBOT_JIT=0)" in auto.stdout
+    jit_run = subprocess.run([*argv, "--engine", "jit"], capture_output=True, text=True,
+                             timeout=100, env=env, cwd=tmp_path)
+    assert jit_run.returncode == 2
+    assert "RBFBOT_JIT=0" in jit_run.stderr and "Traceback" not in jit_run.stderr

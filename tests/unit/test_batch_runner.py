@@ -130,6 +130,11 @@ def test_batch_refuses_what_it_cannot_batch() -> None:
     with pytest.raises(ValueError, match="one kind"):
         run_batch([res, dataclasses.replace(res, scenario=dataclasses.replace(
             res.scenario, reference=ReferenceSpec(kind="circle")))])
+    c = res.controller
+    smaller = dataclasses.replace(c, rbf=dataclasses.replace(c.rbf, centres=c.rbf.centres[:4]))
+    for engine in ("auto", "serial"):
+        with pytest.raises(ValueError, match="RBF size 4 differs"):
+            run_batch([res, variant(res, controller=smaller)], engine=engine)
     with pytest.raises(ValueError, match="at least one"):
         run_batch([])
 
