@@ -217,11 +217,6 @@ class OdriveAxis:
         return self._est.pos_turns
 
     @property
-    def vel_estimate_turns_s(self) -> float:
-        """Velocity estimate [turns/s]: the last measured velocity."""
-        return self._est.vel_turns_s
-
-    @property
     def pos_offset_turns(self) -> float:
         """Offset [turns] added to the measured position (Set_Absolute_Position)."""
         return self._est.offset_turns
